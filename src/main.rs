@@ -1,0 +1,25 @@
+//! `obm`: the command line of the OBM project. Each subcommand lives in `commands/`.
+
+mod commands;
+
+use clap::{Parser, Subcommand};
+
+/// OBM: a live object-based memory for household robots (OBM-Net).
+#[derive(Parser)]
+#[command(name = "obm", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate episodes of a task as JSON Lines (and optionally a Rerun recording of one).
+    Simulate(commands::simulate::SimulateArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Simulate(args) => commands::simulate::run(&args),
+    }
+}
