@@ -26,7 +26,12 @@ pub enum Task {
 }
 
 impl Task {
-    pub const ALL: [Task; 4] = [Task::Household, Task::Kitchen, Task::Clustering, Task::Tracking];
+    pub const ALL: [Task; 4] = [
+        Task::Household,
+        Task::Kitchen,
+        Task::Clustering,
+        Task::Tracking,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -51,7 +56,9 @@ impl FromStr for Task {
         Task::ALL
             .into_iter()
             .find(|t| t.name() == s)
-            .ok_or_else(|| format!("unknown task {s:?} (known: household, kitchen, clustering, tracking)"))
+            .ok_or_else(|| {
+                format!("unknown task {s:?} (known: household, kitchen, clustering, tracking)")
+            })
     }
 }
 
@@ -105,7 +112,13 @@ pub struct RobotView {
 #[serde(untagged)]
 pub enum TruthEntry {
     /// An object on a table (household and kitchen).
-    Object { object: ObjectId, class: ObjectClass, table: TableId, offset: [f64; 2], mesh: MeshId },
+    Object {
+        object: ObjectId,
+        class: ObjectClass,
+        table: TableId,
+        offset: [f64; 2],
+        mesh: MeshId,
+    },
     /// A latent point (illustrative tasks: a cluster mean, a tracked position).
     Vector { object: ObjectId, value: Vec<f64> },
 }

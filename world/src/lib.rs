@@ -5,6 +5,14 @@
 //! consume them, the viewer draws them. [`sim`] generates episodes of the paper's tasks with ground truth;
 //! [`episode`] is the JSON Lines dataset format that `obm simulate` writes.
 //!
+//! ```
+//! use obm_world::Observation;
+//!
+//! let obs: Observation = serde_json::from_str(r#"{"t":3,"table":1,"offset":[0.02,-0.05],"class":"mug"}"#).unwrap();
+//! assert_eq!(obs.detection().unwrap().table, 1);
+//! assert!(serde_json::from_str::<Observation>(r#"{"t":3,"table":1}"#).is_err());
+//! ```
+//!
 //! Conventions: metres, right-handed, z up. A table's frame has its origin at the centre of the table top,
 //! x along the table's first size component; an object's 2D offset is its position in that frame.
 

@@ -47,7 +47,9 @@ impl Observation {
     /// The observation's time, in simulation steps (must not decrease within a session).
     pub fn t(&self) -> u64 {
         match self {
-            Observation::Empty { t } | Observation::Detection { t, .. } | Observation::Vector { t, .. } => *t,
+            Observation::Empty { t }
+            | Observation::Detection { t, .. }
+            | Observation::Vector { t, .. } => *t,
         }
     }
 
@@ -148,7 +150,11 @@ impl TryFrom<ObservationWire> for Observation {
         .flatten()
         .collect();
         let describe = || {
-            if fields.is_empty() { "only \"t\"".to_string() } else { format!("fields {}", fields.join(", ")) }
+            if fields.is_empty() {
+                "only \"t\"".to_string()
+            } else {
+                format!("fields {}", fields.join(", "))
+            }
         };
         let obs = match (w.empty, w.table, w.offset, w.value) {
             (Some(false), ..) => return Err(ObservationError::EmptyFalse),
@@ -157,7 +163,12 @@ impl TryFrom<ObservationWire> for Observation {
             }
             (None, Some(table), Some(offset), None) => Observation::Detection {
                 t: w.t,
-                detection: Detection { table, offset, class: w.class, points: w.points },
+                detection: Detection {
+                    table,
+                    offset,
+                    class: w.class,
+                    points: w.points,
+                },
             },
             (None, None, None, Some(value)) if w.class.is_none() && w.points.is_none() => {
                 Observation::Vector { t: w.t, value }
@@ -172,7 +183,11 @@ impl TryFrom<ObservationWire> for Observation {
 impl From<Observation> for ObservationWire {
     fn from(obs: Observation) -> Self {
         match obs {
-            Observation::Empty { t } => ObservationWire { t, empty: Some(true), ..Default::default() },
+            Observation::Empty { t } => ObservationWire {
+                t,
+                empty: Some(true),
+                ..Default::default()
+            },
             Observation::Detection { t, detection } => ObservationWire {
                 t,
                 table: Some(detection.table),
@@ -181,7 +196,11 @@ impl From<Observation> for ObservationWire {
                 points: detection.points,
                 ..Default::default()
             },
-            Observation::Vector { t, value } => ObservationWire { t, value: Some(value), ..Default::default() },
+            Observation::Vector { t, value } => ObservationWire {
+                t,
+                value: Some(value),
+                ..Default::default()
+            },
         }
     }
 }
@@ -199,7 +218,10 @@ mod tests {
 
     #[test]
     fn every_kind_round_trips() {
-        assert_eq!(round_trip(&Observation::Empty { t: 4 }), r#"{"t":4,"empty":true}"#);
+        assert_eq!(
+            round_trip(&Observation::Empty { t: 4 }),
+            r#"{"t":4,"empty":true}"#
+        );
         let household = Observation::Detection {
             t: 7,
             detection: Detection {
@@ -215,31 +237,58 @@ mod tests {
         );
         let kitchen = Observation::Detection {
             t: 2,
-            detection: Detection { table: 1, offset: [0.1, 0.2], class: Some(ObjectClass::Mug), points: None },
+            detection: Detection {
+                table: 1,
+                offset: [0.1, 0.2],
+                class: Some(ObjectClass::Mug),
+                points: None,
+            },
         };
-        assert_eq!(round_trip(&kitchen), r#"{"t":2,"table":1,"offset":[0.1,0.2],"class":"mug"}"#);
         assert_eq!(
-            round_trip(&Observation::Vector { t: 0, value: vec![0.5, -1.25] }),
+            round_trip(&kitchen),
+            r#"{"t":2,"table":1,"offset":[0.1,0.2],"class":"mug"}"#
+        );
+        assert_eq!(
+            round_trip(&Observation::Vector {
+                t: 0,
+                value: vec![0.5, -1.25]
+            }),
             r#"{"t":0,"value":[0.5,-1.25]}"#
         );
     }
 
     #[test]
     fn malformed_observations_are_refused_with_a_reason() {
-        let err = |json: &str| serde_json::from_str::<Observation>(json).unwrap_err().to_string();
+        let err = |json: &str| {
+            serde_json::from_str::<Observation>(json)
+                .unwrap_err()
+                .to_string()
+        };
         assert!(err(r#"{"t":1}"#).contains("only \"t\""));
         assert!(err(r#"{"t":1,"table":2}"#).contains("fields table"));
         assert!(err(r#"{"t":1,"empty":true,"table":2,"offset":[0,0]}"#).contains("needs one of"));
         assert!(err(r#"{"t":1,"empty":false}"#).contains("may only be true"));
-        assert!(err(r#"{"t":1,"table":2,"offset":[0,0],"points":[]}"#).contains("at least one point"));
-        assert!(err(r#"{"t":1,"table":2,"offset":[0,0],"colour":"red"}"#).contains("unknown field"));
+        assert!(
+            err(r#"{"t":1,"table":2,"offset":[0,0],"points":[]}"#).contains("at least one point")
+        );
+        assert!(
+            err(r#"{"t":1,"table":2,"offset":[0,0],"colour":"red"}"#).contains("unknown field")
+        );
         assert!(err(r#"{"t":-1,"empty":true}"#).contains("invalid value"));
-        assert!(err(r#"{"t":1,"table":2,"offset":[0,0],"class":"sofa"}"#).contains("unknown variant"));
+        assert!(
+            err(r#"{"t":1,"table":2,"offset":[0,0],"class":"sofa"}"#).contains("unknown variant")
+        );
     }
 
     #[test]
     fn non_finite_numbers_are_refused() {
-        let obs = Observation::Vector { t: 0, value: vec![1.0, f64::NAN] };
-        assert_eq!(obs.validate(), Err(ObservationError::NotFinite("value[1]".into())));
+        let obs = Observation::Vector {
+            t: 0,
+            value: vec![1.0, f64::NAN],
+        };
+        assert_eq!(
+            obs.validate(),
+            Err(ObservationError::NotFinite("value[1]".into()))
+        );
     }
 }
