@@ -135,6 +135,9 @@ impl TruthEntry {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeStep {
     pub obs: Observation,
+    /// Ground truth: the object (or cluster) the observation shows; absent for empty looks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observed: Option<ObjectId>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot: Option<RobotView>,
     /// Every object observed up to and including this step, in its current state, by object id.

@@ -144,11 +144,10 @@ fn truth_grows_monotonically_and_never_exceeds_k() {
                     ids.len() <= previous.len() + 1,
                     "one observation adds at most one object"
                 );
-                if let Some(i) = frame.observed {
-                    assert!(
-                        ids.contains(&(i as u32)),
-                        "the observed object is in the truth"
-                    );
+                assert_eq!(step.observed, frame.observed.map(|i| i as u32));
+                assert_eq!(step.observed.is_none(), step.obs.is_empty());
+                if let Some(i) = step.observed {
+                    assert!(ids.contains(&i), "the observed object is in the truth");
                 }
                 // The truth is the objects' current state.
                 for entry in &step.truth {

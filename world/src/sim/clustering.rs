@@ -198,6 +198,7 @@ pub fn generate(config: &ClusteringConfig, split: Split, seed: u64, index: u64) 
                 .collect();
             EpisodeStep {
                 obs: Observation::Vector { t: t as u64, value },
+                observed: Some(c as u32),
                 robot: None,
                 truth,
             }

@@ -220,6 +220,7 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
         let truth = truth_of(&objects, &seen);
         steps.push(EpisodeStep {
             obs,
+            observed: observed.map(|i| i as u32),
             robot: Some(RobotView {
                 room,
                 position: eye,

@@ -164,6 +164,7 @@ pub fn generate(config: &KitchenConfig, split: Split, seed: u64, index: u64) -> 
             let objects: Vec<ObjectState> = world.objects.iter().map(|o| o.state).collect();
             steps.push(EpisodeStep {
                 obs: Observation::Detection { t, detection },
+                observed: Some(i as u32),
                 robot: Some(robot),
                 truth: truth_of(&objects, &seen),
             });
@@ -172,6 +173,7 @@ pub fn generate(config: &KitchenConfig, split: Split, seed: u64, index: u64) -> 
             let objects: Vec<ObjectState> = world.objects.iter().map(|o| o.state).collect();
             steps.push(EpisodeStep {
                 obs: Observation::Empty { t },
+                observed: None,
                 robot: Some(robot),
                 truth: truth_of(&objects, &seen),
             });

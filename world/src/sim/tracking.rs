@@ -90,6 +90,7 @@ pub fn generate(config: &TrackingConfig, split: Split, seed: u64, index: u64) ->
             .collect();
         steps.push(EpisodeStep {
             obs: Observation::Vector { t: t as u64, value },
+            observed: Some(k as u32),
             robot: None,
             truth,
         });
