@@ -16,10 +16,13 @@ struct Cli {
 enum Command {
     /// Generate episodes of a task as JSON Lines (and optionally a Rerun recording of one).
     Simulate(commands::simulate::SimulateArgs),
+    /// Train OBM-Net on episodes generated on the fly; checkpoints under models/weights/.
+    Train(commands::train::TrainArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Simulate(args) => commands::simulate::run(&args),
+        Command::Train(args) => commands::train::run(&args),
     }
 }

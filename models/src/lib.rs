@@ -1,2 +1,13 @@
-//! Estimators of the object-based memory (OBM-Net, its learned and classical baselines), their
-//! training, metrics and evaluation. Built in the OBM-Net issue; empty until then.
+//! Estimators of the object-based memory, their training, metrics and evaluation.
+//!
+//! Every method implements [`Estimator`]: observations in, hypotheses (slots) out, with the
+//! introspection the debugger shows. [`obm`] is OBM-Net in candle; [`oracle`] the upper bound that knows
+//! identities and dynamics; [`metrics`] the paper's measures.
+
+pub mod estimator;
+pub mod features;
+pub mod metrics;
+pub mod obm;
+pub mod optim;
+
+pub use estimator::{Estimator, Hypothesis, Step};

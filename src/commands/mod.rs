@@ -2,3 +2,4 @@
 //! done by the library crates.
 
 pub mod simulate;
+pub mod train;

@@ -1,0 +1,56 @@
+//! The one seam between methods and everything that uses them (evaluation, server, viewer).
+
+use obm_world::{ObjectClass, Observation, TableId};
+
+/// One memory slot's belief: an object hypothesis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hypothesis {
+    pub slot: usize,
+    /// Share of the memory's confidence (confidences of all slots sum to 1).
+    pub confidence: f64,
+    /// Probability of each table, in the house's table order.
+    pub table_probs: Vec<f64>,
+    /// Offset on the most likely table (table frame).
+    pub offset: [f64; 2],
+    /// Probability of each class, in [`ObjectClass::ALL`] order (empty when the method has no classes).
+    pub class_probs: Vec<f64>,
+}
+
+impl Hypothesis {
+    /// The most likely table.
+    pub fn table(&self) -> TableId {
+        argmax(&self.table_probs) as TableId
+    }
+
+    /// The most likely class, if the method predicts classes.
+    pub fn class(&self) -> Option<ObjectClass> {
+        (!self.class_probs.is_empty()).then(|| ObjectClass::ALL[argmax(&self.class_probs)])
+    }
+}
+
+pub(crate) fn argmax(v: &[f64]) -> usize {
+    v.iter()
+        .enumerate()
+        .fold(0, |best, (i, &x)| if x > v[best] { i } else { best })
+}
+
+/// What one observation did to the memory: the hypotheses after it and why they changed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    pub hypotheses: Vec<Hypothesis>,
+    /// Attention over slots before top-M suppression (empty for methods without attention).
+    pub attention_raw: Vec<f64>,
+    /// Attention after suppression: the weights the update used.
+    pub attention: Vec<f64>,
+    /// How much the observation was allowed to change the memory (0 ignores it).
+    pub relevance: f64,
+}
+
+/// An online estimator of the objects of one household.
+pub trait Estimator {
+    /// Takes one observation (and lets time pass to the next) and returns the memory after it.
+    fn observe(&mut self, obs: &Observation) -> Step;
+
+    /// A short name for reports ("obm", "oracle", ...).
+    fn name(&self) -> &str;
+}

@@ -1,0 +1,196 @@
+//! From episodes to the fixed-size arrays the learned models consume.
+//!
+//! A household observation becomes: a table one-hot, the 2D offset, the point cloud relative to the
+//! offset (its shape, independent of where it stands), and a validity flag (0 for empty looks). The
+//! truth becomes per-object table and class one-hots and offsets, padded to K objects with a mask.
+
+use obm_world::episode::{Episode, TruthEntry};
+use obm_world::{ObjectClass, Observation};
+
+/// The shapes of a household problem's features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct FeatureDims {
+    pub tables: usize,
+    pub points: usize,
+    pub classes: usize,
+    /// Truth objects per step (K).
+    pub objects: usize,
+}
+
+impl Default for FeatureDims {
+    fn default() -> Self {
+        FeatureDims {
+            tables: 8,
+            points: 64,
+            classes: ObjectClass::ALL.len(),
+            objects: 10,
+        }
+    }
+}
+
+/// One observation as flat arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObsFeatures {
+    pub table: Vec<f32>,
+    pub offset: [f32; 2],
+    /// `points` x 3, relative to the offset.
+    pub points: Vec<f32>,
+    pub valid: f32,
+}
+
+/// Why an observation cannot be turned into features.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FeatureError {
+    #[error("table {0} is outside the model's {1} tables")]
+    UnknownTable(u32, usize),
+    #[error("the model needs point clouds and the detection has none")]
+    MissingPoints,
+    #[error("the model takes household detections, not vector observations")]
+    WrongKind,
+}
+
+/// Resamples a cloud to exactly `n` points (every point once while they last, then cycling), so that
+/// clouds of any size feed the model deterministically.
+pub fn resample(points: &[[f32; 3]], n: usize) -> Vec<[f32; 3]> {
+    if points.is_empty() {
+        return vec![[0.0; 3]; n];
+    }
+    if points.len() == n {
+        return points.to_vec();
+    }
+    // Evenly spaced picks: a deterministic stand-in for random sampling.
+    (0..n).map(|i| points[i * points.len() / n]).collect()
+}
+
+pub fn observation_features(
+    obs: &Observation,
+    dims: &FeatureDims,
+) -> Result<ObsFeatures, FeatureError> {
+    let mut f = ObsFeatures {
+        table: vec![0.0; dims.tables],
+        offset: [0.0; 2],
+        points: vec![0.0; dims.points * 3],
+        valid: 0.0,
+    };
+    match obs {
+        Observation::Empty { .. } => Ok(f),
+        Observation::Vector { .. } => Err(FeatureError::WrongKind),
+        Observation::Detection { detection, .. } => {
+            let t = detection.table as usize;
+            if t >= dims.tables {
+                return Err(FeatureError::UnknownTable(detection.table, dims.tables));
+            }
+            f.table[t] = 1.0;
+            f.offset = detection.offset.map(|v| v as f32);
+            let points = detection
+                .points
+                .as_ref()
+                .ok_or(FeatureError::MissingPoints)?;
+            for (i, p) in resample(points, dims.points).into_iter().enumerate() {
+                f.points[3 * i] = p[0] - f.offset[0];
+                f.points[3 * i + 1] = p[1] - f.offset[1];
+                f.points[3 * i + 2] = p[2];
+            }
+            f.valid = 1.0;
+            Ok(f)
+        }
+    }
+}
+
+/// The truth of one step as flat arrays, padded to `dims.objects`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruthFeatures {
+    /// objects x tables one-hot.
+    pub table: Vec<f32>,
+    /// objects x 2.
+    pub offset: Vec<f32>,
+    /// objects x classes one-hot.
+    pub class: Vec<f32>,
+    /// objects: 1 for a real object, 0 for padding.
+    pub mask: Vec<f32>,
+}
+
+pub fn truth_features(truth: &[TruthEntry], dims: &FeatureDims) -> TruthFeatures {
+    let mut f = TruthFeatures {
+        table: vec![0.0; dims.objects * dims.tables],
+        offset: vec![0.0; dims.objects * 2],
+        class: vec![0.0; dims.objects * dims.classes],
+        mask: vec![0.0; dims.objects],
+    };
+    for (j, entry) in truth.iter().take(dims.objects).enumerate() {
+        if let TruthEntry::Object {
+            table,
+            offset,
+            class,
+            ..
+        } = entry
+        {
+            f.table[j * dims.tables + (*table as usize).min(dims.tables - 1)] = 1.0;
+            f.offset[2 * j] = offset[0] as f32;
+            f.offset[2 * j + 1] = offset[1] as f32;
+            f.class[j * dims.classes + class.index().min(dims.classes - 1)] = 1.0;
+            f.mask[j] = 1.0;
+        }
+    }
+    f
+}
+
+/// A batch of episodes, flattened batch-major: index (b, t) is `b * steps + t`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeBatch {
+    pub batch: usize,
+    pub steps: usize,
+    pub dims: FeatureDims,
+    pub obs_table: Vec<f32>,
+    pub obs_offset: Vec<f32>,
+    /// Clouds of the non-empty observations only (empty looks have none to encode), in order.
+    pub obs_points: Vec<f32>,
+    pub obs_valid: Vec<f32>,
+    /// For each cloud in `obs_points`, the flat (b, t) index of its observation.
+    pub cloud_index: Vec<usize>,
+    pub truth_table: Vec<f32>,
+    pub truth_offset: Vec<f32>,
+    pub truth_class: Vec<f32>,
+    pub truth_mask: Vec<f32>,
+}
+
+impl EpisodeBatch {
+    pub fn from_episodes(
+        episodes: &[Episode],
+        dims: &FeatureDims,
+    ) -> Result<EpisodeBatch, FeatureError> {
+        let steps = episodes.iter().map(|e| e.steps.len()).min().unwrap_or(0);
+        let mut b = EpisodeBatch {
+            batch: episodes.len(),
+            steps,
+            dims: *dims,
+            obs_table: Vec::new(),
+            obs_offset: Vec::new(),
+            obs_points: Vec::new(),
+            obs_valid: Vec::new(),
+            cloud_index: Vec::new(),
+            truth_table: Vec::new(),
+            truth_offset: Vec::new(),
+            truth_class: Vec::new(),
+            truth_mask: Vec::new(),
+        };
+        for ep in episodes {
+            for step in &ep.steps[..steps] {
+                let o = observation_features(&step.obs, dims)?;
+                b.obs_table.extend(o.table);
+                b.obs_offset.extend(o.offset);
+                if o.valid > 0.0 {
+                    b.cloud_index.push(b.obs_valid.len());
+                    b.obs_points.extend(o.points);
+                }
+                b.obs_valid.push(o.valid);
+                let t = truth_features(&step.truth, dims);
+                b.truth_table.extend(t.table);
+                b.truth_offset.extend(t.offset);
+                b.truth_class.extend(t.class);
+                b.truth_mask.extend(t.mask);
+            }
+        }
+        Ok(b)
+    }
+}

@@ -1,0 +1,192 @@
+//! The paper's household metrics.
+//!
+//! Matching (SPEC.md): each true object i is matched to the slot k minimising
+//! `|y_i^o - m_k^o| + CE(y_i^t, m_k^t)`, among the slots used for evaluation: the J most confident,
+//! J being the number of true objects (the supplement evaluates the most confident slots). Table
+//! accuracy is the share of objects whose matched slot's most likely table is right; position error
+//! is the Euclidean offset error of the match, or 0.15 (half a table) when the table is wrong.
+
+use obm_world::episode::{Episode, TruthEntry};
+use serde::{Deserialize, Serialize};
+
+use crate::estimator::{Estimator, Hypothesis};
+
+/// The position error charged for a wrong table: half the 0.3 table.
+pub const WRONG_TABLE_PENALTY: f64 = 0.15;
+
+/// The observation counts the paper reports at.
+pub const REPORT_STEPS: [usize; 3] = [10, 25, 50];
+
+/// The score of one true object at one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectScore {
+    pub object: u32,
+    pub slot: usize,
+    pub correct_table: bool,
+    pub position_error: f64,
+}
+
+/// Matches every true object to a slot and scores it.
+pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore> {
+    let mut by_confidence: Vec<&Hypothesis> = hypotheses.iter().collect();
+    by_confidence.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+    let used = &by_confidence[..truth.len().min(by_confidence.len())];
+    truth
+        .iter()
+        .filter_map(|entry| {
+            let TruthEntry::Object {
+                object,
+                table,
+                offset,
+                ..
+            } = entry
+            else {
+                return None;
+            };
+            let cost = |h: &Hypothesis| {
+                let p = h
+                    .table_probs
+                    .get(*table as usize)
+                    .copied()
+                    .unwrap_or(0.0)
+                    .max(1e-12);
+                (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) - p.ln()
+            };
+            let best = used.iter().min_by(|a, b| cost(a).total_cmp(&cost(b)))?;
+            let correct_table = best.table() == *table;
+            let position_error = if correct_table {
+                (best.offset[0] - offset[0]).hypot(best.offset[1] - offset[1])
+            } else {
+                WRONG_TABLE_PENALTY
+            };
+            Some(ObjectScore {
+                object: *object,
+                slot: best.slot,
+                correct_table,
+                position_error,
+            })
+        })
+        .collect()
+}
+
+/// Running sums of table accuracy and position error at one report step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Tally {
+    pub objects: usize,
+    pub correct: usize,
+    pub position_error_sum: f64,
+}
+
+impl Tally {
+    pub fn add(&mut self, scores: &[ObjectScore]) {
+        for s in scores {
+            self.objects += 1;
+            self.correct += usize::from(s.correct_table);
+            self.position_error_sum += s.position_error;
+        }
+    }
+
+    pub fn table_accuracy(&self) -> f64 {
+        self.correct as f64 / self.objects.max(1) as f64
+    }
+
+    pub fn position_error(&self) -> f64 {
+        self.position_error_sum / self.objects.max(1) as f64
+    }
+}
+
+/// Table accuracy and position error at 10, 25 and 50 observations.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct HouseholdReport {
+    pub episodes: usize,
+    pub at: Vec<(usize, Tally)>,
+}
+
+impl HouseholdReport {
+    pub fn new() -> Self {
+        HouseholdReport {
+            episodes: 0,
+            at: REPORT_STEPS
+                .iter()
+                .map(|&s| (s, Tally::default()))
+                .collect(),
+        }
+    }
+
+    /// Adds the scores of the hypotheses after observation number `count` (1-based).
+    pub fn add(&mut self, count: usize, hypotheses: &[Hypothesis], truth: &[TruthEntry]) {
+        if let Some((_, tally)) = self.at.iter_mut().find(|(s, _)| *s == count) {
+            tally.add(&score(hypotheses, truth));
+        }
+    }
+
+    pub fn tally(&self, steps: usize) -> Option<&Tally> {
+        self.at.iter().find(|(s, _)| *s == steps).map(|(_, t)| t)
+    }
+}
+
+/// Runs `estimator` (fresh per episode, from `make`) over episodes and reports the paper's metrics.
+pub fn evaluate_household<E: Estimator>(
+    episodes: &[Episode],
+    mut make: impl FnMut(&Episode) -> E,
+) -> HouseholdReport {
+    let mut report = HouseholdReport::new();
+    for ep in episodes {
+        let mut est = make(ep);
+        for (i, step) in ep.steps.iter().enumerate() {
+            let out = est.observe(&step.obs);
+            report.add(i + 1, &out.hypotheses, &step.truth);
+        }
+        report.episodes += 1;
+    }
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use obm_world::object::{MeshId, ObjectClass};
+
+    fn hyp(slot: usize, confidence: f64, table: usize, offset: [f64; 2]) -> Hypothesis {
+        let mut table_probs = vec![0.01; 8];
+        table_probs[table] = 0.93;
+        Hypothesis {
+            slot,
+            confidence,
+            table_probs,
+            offset,
+            class_probs: vec![],
+        }
+    }
+
+    fn truth(object: u32, table: u32, offset: [f64; 2]) -> TruthEntry {
+        let class = ObjectClass::Plant;
+        TruthEntry::Object {
+            object,
+            class,
+            table,
+            offset,
+            mesh: MeshId { class, index: 0 },
+        }
+    }
+
+    #[test]
+    fn matching_uses_the_most_confident_slots_and_penalises_wrong_tables() {
+        let hs = vec![
+            hyp(0, 0.5, 2, [0.01, 0.0]),
+            hyp(1, 0.3, 5, [0.0, 0.05]),
+            // Perfect for object 9 but the least confident: not used with two true objects.
+            hyp(2, 0.2, 7, [0.1, 0.1]),
+        ];
+        let t = vec![truth(3, 2, [0.0, 0.0]), truth(9, 7, [0.1, 0.1])];
+        let s = score(&hs, &t);
+        assert_eq!(s[0].slot, 0);
+        assert!(s[0].correct_table && (s[0].position_error - 0.01).abs() < 1e-12);
+        assert!(!s[1].correct_table);
+        assert_eq!(s[1].position_error, WRONG_TABLE_PENALTY);
+        let mut tally = Tally::default();
+        tally.add(&s);
+        assert_eq!(tally.table_accuracy(), 0.5);
+        assert!((tally.position_error() - 0.08).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,92 @@
+//! Checkpoints: the weights as safetensors and, beside them, a JSON file with the architecture and how
+//! the weights were made (command, seed, iterations, validation figures).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use super::{ObmConfig, ObmNet};
+
+/// What is written beside the weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    pub model: String,
+    pub config: ObmConfig,
+    /// Free-form description of the training run (task, configuration, command, seed, progress).
+    pub training: serde_json::Value,
+}
+
+/// `weights.safetensors` -> `weights.json`.
+pub fn meta_path(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+pub fn save(varmap: &VarMap, meta: &CheckpointMeta, weights: &Path) -> Result<()> {
+    if let Some(dir) = weights.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    // Write to temporary names and rename, so that an interrupted save never leaves a torn checkpoint.
+    let tmp = weights.with_extension("safetensors.tmp");
+    varmap
+        .save(&tmp)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    let meta_tmp = weights.with_extension("json.tmp");
+    std::fs::write(&meta_tmp, serde_json::to_string_pretty(meta)?)?;
+    std::fs::rename(&tmp, weights)?;
+    std::fs::rename(&meta_tmp, meta_path(weights))?;
+    Ok(())
+}
+
+pub fn load_meta(weights: &Path) -> Result<CheckpointMeta> {
+    let path = meta_path(weights);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a checkpoint description", path.display()))
+}
+
+/// Loads a checkpoint: the architecture from the JSON, then the weights into a freshly built model.
+pub fn load(weights: &Path, device: &Device) -> Result<(ObmNet, VarMap, CheckpointMeta)> {
+    let meta = load_meta(weights)?;
+    let mut varmap = VarMap::new();
+    let net = ObmNet::new(
+        meta.config,
+        VarBuilder::from_varmap(&varmap, DType::F32, device),
+    )?;
+    varmap
+        .load(weights)
+        .with_context(|| format!("cannot load weights from {}", weights.display()))?;
+    Ok((net, varmap, meta))
+}
+
+/// Initialises every variable from `seed`, visiting them in name order (the VarMap is a HashMap):
+/// dense and GRU weights U(-1/sqrt(fan_in), 1/sqrt(fan_in)), biases 0, slot embeddings N(0, 0.1^2).
+pub fn seeded_init(varmap: &VarMap, seed: u64) -> candle_core::Result<()> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let data = varmap.data().lock().expect("varmap lock");
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let shape = var.shape().clone();
+        let n = shape.elem_count();
+        let values: Vec<f32> = if name.ends_with("slots.init") {
+            let normal = Normal::new(0.0f32, 0.1).expect("valid normal");
+            (0..n).map(|_| normal.sample(&mut rng)).collect()
+        } else if name.contains("bias") {
+            vec![0.0; n]
+        } else {
+            let fan_in = *shape.dims().last().unwrap_or(&1) as f32;
+            let bound = 1.0 / fan_in.sqrt();
+            (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+        };
+        var.set(&Tensor::from_vec(values, shape, var.device())?)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,127 @@
+//! OBM-Net as an [`Estimator`]: one session's memory, stepped one observation at a time with the same
+//! [`ObmNet::step`] training uses (batch of one, no exploration noise, no autograd graph kept).
+
+use std::path::Path;
+
+use anyhow::Result;
+use candle_core::{D, Device, Tensor};
+use obm_world::Observation;
+
+use super::{EncodedStep, ObmNet, SlotState, StepOutput, checkpoint};
+use crate::estimator::{Estimator, Hypothesis, Step};
+use crate::features::{FeatureError, observation_features};
+
+pub struct ObmEstimator {
+    net: ObmNet,
+    state: SlotState,
+    device: Device,
+    last: Option<Step>,
+}
+
+impl ObmEstimator {
+    pub fn new(net: ObmNet, device: Device) -> Result<Self> {
+        let state = net.initial_state(1)?;
+        Ok(ObmEstimator {
+            net,
+            state,
+            device,
+            last: None,
+        })
+    }
+
+    /// Loads a checkpoint written by `obm train`.
+    pub fn from_checkpoint(weights: &Path) -> Result<Self> {
+        let device = Device::Cpu;
+        let (net, _varmap, _meta) = checkpoint::load(weights, &device)?;
+        Self::new(net, device)
+    }
+
+    pub fn net(&self) -> &ObmNet {
+        &self.net
+    }
+
+    /// Checks an observation against the model without changing the memory.
+    pub fn check(&self, obs: &Observation) -> Result<(), FeatureError> {
+        observation_features(obs, &self.net.config.dims).map(|_| ())
+    }
+
+    /// One step; errors (bad input) leave the memory unchanged.
+    pub fn try_observe(&mut self, obs: &Observation) -> Result<Step> {
+        let dims = self.net.config.dims;
+        let f = observation_features(obs, &dims)?;
+        let table = Tensor::from_slice(&f.table, (1, dims.tables), &self.device)?;
+        let offset = Tensor::from_slice(&f.offset, (1, 2), &self.device)?;
+        let clouds = usize::from(f.valid > 0.0);
+        let points = Tensor::from_slice(
+            &f.points[..clouds * dims.points * 3],
+            (clouds * dims.points, 3),
+            &self.device,
+        )?;
+        let placement = Tensor::ones((1, clouds), candle_core::DType::F32, &self.device)?;
+        let e = self.net.encode(&table, &offset, &points, &placement)?;
+        let valid = Tensor::from_slice(&[f.valid], (1, 1), &self.device)?;
+        let (next, out) = self
+            .net
+            .step(&self.state, &EncodedStep { e, valid }, None)?;
+        // Keep no autograd history across steps.
+        self.state = SlotState {
+            s: next.s.detach(),
+            n: next.n.detach(),
+        };
+        let step = step_of(&out, 0)?;
+        self.last = Some(step.clone());
+        Ok(step)
+    }
+
+    /// The hypotheses after the last observation (none before the first).
+    pub fn hypotheses(&self) -> &[Hypothesis] {
+        self.last
+            .as_ref()
+            .map(|s| s.hypotheses.as_slice())
+            .unwrap_or(&[])
+    }
+}
+
+impl Estimator for ObmEstimator {
+    fn observe(&mut self, obs: &Observation) -> Step {
+        self.try_observe(obs)
+            .unwrap_or_else(|e| panic!("OBM-Net cannot take {obs:?}: {e}"))
+    }
+
+    fn name(&self) -> &str {
+        "obm"
+    }
+}
+
+/// Session `b` of a batched step output as hypotheses.
+pub fn step_of(out: &StepOutput, b: usize) -> candle_core::Result<Step> {
+    let rows = |t: &Tensor| -> candle_core::Result<Vec<Vec<f64>>> {
+        t.get(b)?
+            .to_dtype(candle_core::DType::F64)?
+            .to_vec2::<f64>()
+    };
+    let table = rows(&candle_nn::ops::softmax(&out.table_logits, D::Minus1)?)?;
+    let class = rows(&candle_nn::ops::softmax(&out.class_logits, D::Minus1)?)?;
+    let offset = rows(&out.offset)?;
+    let vec1 = |t: &Tensor| {
+        t.get(b)?
+            .to_dtype(candle_core::DType::F64)?
+            .to_vec1::<f64>()
+    };
+    let confidence = vec1(&out.confidence)?;
+    let hypotheses = (0..confidence.len())
+        .map(|k| Hypothesis {
+            slot: k,
+            confidence: confidence[k],
+            table_probs: table[k].clone(),
+            offset: [offset[k][0], offset[k][1]],
+            class_probs: class[k].clone(),
+        })
+        .collect();
+    Ok(Step {
+        hypotheses,
+        attention_raw: vec1(&out.attention_raw)?,
+        attention: vec1(&out.attention)?,
+        relevance: vec1(&out.relevance)?[0],
+    })
+}
