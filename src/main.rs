@@ -18,11 +18,14 @@ enum Command {
     Simulate(commands::simulate::SimulateArgs),
     /// Train OBM-Net on episodes generated on the fly; checkpoints under models/weights/.
     Train(commands::train::TrainArgs),
+    /// Evaluate an estimator with the paper's metrics on test episodes (unseen meshes).
+    Eval(commands::eval::EvalArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Train(args) => commands::train::run(&args),
+        Command::Eval(args) => commands::eval::run(&args),
     }
 }

@@ -9,5 +9,6 @@ pub mod features;
 pub mod metrics;
 pub mod obm;
 pub mod optim;
+pub mod oracle;
 
 pub use estimator::{Estimator, Hypothesis, Step};

@@ -86,6 +86,12 @@ impl Tally {
         }
     }
 
+    pub fn merge(&mut self, other: &Tally) {
+        self.objects += other.objects;
+        self.correct += other.correct;
+        self.position_error_sum += other.position_error_sum;
+    }
+
     pub fn table_accuracy(&self) -> f64 {
         self.correct as f64 / self.objects.max(1) as f64
     }
@@ -95,11 +101,15 @@ impl Tally {
     }
 }
 
-/// Table accuracy and position error at 10, 25 and 50 observations.
+/// Table accuracy and position error at 10, 25 and 50 observations, and object recovery: the share of
+/// objects whose matched slot has the right table, by steps since the object was last seen (every step
+/// of every episode counts).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct HouseholdReport {
     pub episodes: usize,
     pub at: Vec<(usize, Tally)>,
+    /// Index: steps since last seen (0 = seen at this step).
+    pub recovery: Vec<Tally>,
 }
 
 impl HouseholdReport {
@@ -110,18 +120,89 @@ impl HouseholdReport {
                 .iter()
                 .map(|&s| (s, Tally::default()))
                 .collect(),
+            recovery: Vec::new(),
         }
     }
 
-    /// Adds the scores of the hypotheses after observation number `count` (1-based).
-    pub fn add(&mut self, count: usize, hypotheses: &[Hypothesis], truth: &[TruthEntry]) {
+    /// Adds the scores of the hypotheses after observation number `count` (1-based);
+    /// `since_seen(object)` gives the steps since each object was last observed.
+    pub fn add(
+        &mut self,
+        count: usize,
+        hypotheses: &[Hypothesis],
+        truth: &[TruthEntry],
+        since_seen: impl Fn(u32) -> usize,
+    ) {
+        let scores = score(hypotheses, truth);
         if let Some((_, tally)) = self.at.iter_mut().find(|(s, _)| *s == count) {
-            tally.add(&score(hypotheses, truth));
+            tally.add(&scores);
         }
+        for s in &scores {
+            let since = since_seen(s.object);
+            if self.recovery.len() <= since {
+                self.recovery.resize(since + 1, Tally::default());
+            }
+            self.recovery[since].add(std::slice::from_ref(s));
+        }
+    }
+
+    /// Adds another report's counts (reports of disjoint episodes).
+    pub fn merge(mut self, other: &HouseholdReport) -> HouseholdReport {
+        self.episodes += other.episodes;
+        for ((_, a), (_, b)) in self.at.iter_mut().zip(&other.at) {
+            a.merge(b);
+        }
+        if self.recovery.len() < other.recovery.len() {
+            self.recovery.resize(other.recovery.len(), Tally::default());
+        }
+        for (a, b) in self.recovery.iter_mut().zip(&other.recovery) {
+            a.merge(b);
+        }
+        self
+    }
+
+    /// The paper's JSON shape: `{"table_accuracy":{"10":..},"position_error":{"10":..}}`.
+    pub fn to_json(&self) -> serde_json::Value {
+        let by_step = |f: &dyn Fn(&Tally) -> f64| {
+            serde_json::Value::Object(
+                self.at
+                    .iter()
+                    .map(|(s, t)| (s.to_string(), serde_json::json!(f(t))))
+                    .collect(),
+            )
+        };
+        serde_json::json!({
+            "episodes": self.episodes,
+            "table_accuracy": by_step(&|t| t.table_accuracy()),
+            "position_error": by_step(&|t| t.position_error()),
+            "objects": by_step(&|t| t.objects as f64),
+            "recovery": self.recovery.iter().enumerate().map(|(since, t)| serde_json::json!({
+                "steps_since_seen": since, "objects": t.objects, "table_accuracy": t.table_accuracy(),
+            })).collect::<Vec<_>>(),
+        })
     }
 
     pub fn tally(&self, steps: usize) -> Option<&Tally> {
         self.at.iter().find(|(s, _)| *s == steps).map(|(_, t)| t)
+    }
+}
+
+/// Steps since each object was last observed, step by step through an episode.
+#[derive(Debug, Clone, Default)]
+pub struct LastSeen {
+    seen_at: std::collections::HashMap<u32, usize>,
+}
+
+impl LastSeen {
+    /// Records step `t` (0-based) of `episode`.
+    pub fn record(&mut self, t: usize, observed: Option<u32>) {
+        if let Some(o) = observed {
+            self.seen_at.insert(o, t);
+        }
+    }
+
+    pub fn since(&self, t: usize, object: u32) -> usize {
+        self.seen_at.get(&object).map_or(t, |&s| t - s)
     }
 }
 
@@ -133,9 +214,13 @@ pub fn evaluate_household<E: Estimator>(
     let mut report = HouseholdReport::new();
     for ep in episodes {
         let mut est = make(ep);
-        for (i, step) in ep.steps.iter().enumerate() {
+        let mut last_seen = LastSeen::default();
+        for (t, step) in ep.steps.iter().enumerate() {
             let out = est.observe(&step.obs);
-            report.add(i + 1, &out.hypotheses, &step.truth);
+            last_seen.record(t, step.observed);
+            report.add(t + 1, &out.hypotheses, &step.truth, |o| {
+                last_seen.since(t, o)
+            });
         }
         report.episodes += 1;
     }

@@ -79,8 +79,9 @@ impl AdamW {
             let decayed = (var.as_tensor() * (1.0 - self.lr * self.weight_decay))?;
             let update = (m_hat / (v_hat.sqrt()? + self.eps)?)?;
             var.set(&(decayed - (update * self.lr)?)?)?;
-            self.m[i] = m;
-            self.v[i] = v;
+            // Detach: the moments must not keep the autograd graph of past iterations alive.
+            self.m[i] = m.detach();
+            self.v[i] = v.detach();
         }
         Ok(())
     }

@@ -25,7 +25,7 @@ use super::estimator::step_of;
 use super::loss::{LossWeights, StepTruth, step_loss};
 use super::{BatchTensors, ObmConfig, ObmNet, build, parameter_count};
 use crate::features::EpisodeBatch;
-use crate::metrics::HouseholdReport;
+use crate::metrics::{HouseholdReport, LastSeen};
 use crate::optim::AdamW;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -160,13 +160,14 @@ pub fn validate(net: &ObmNet, episodes: &[Episode], device: &Device) -> Result<H
         let batch = EpisodeBatch::from_episodes(chunk, &net.config.dims)?;
         let tensors = BatchTensors::new(&batch, device)?;
         let outputs = net.unroll(&tensors, |_| None)?;
+        let mut last_seen = vec![LastSeen::default(); chunk.len()];
         for (t, out) in outputs.iter().enumerate() {
-            if !crate::metrics::REPORT_STEPS.contains(&(t + 1)) {
-                continue;
-            }
             for (b, ep) in chunk.iter().enumerate() {
+                last_seen[b].record(t, ep.steps[t].observed);
                 let step = step_of(out, b)?;
-                report.add(t + 1, &step.hypotheses, &ep.steps[t].truth);
+                report.add(t + 1, &step.hypotheses, &ep.steps[t].truth, |o| {
+                    last_seen[b].since(t, o)
+                });
             }
         }
         report.episodes += chunk.len();

@@ -77,6 +77,8 @@ impl HouseholdConfig {
 pub struct Frame {
     /// Every object in the world when the observation was made (seen or not).
     pub objects: Vec<ObjectState>,
+    /// Each object's signed velocity in its table's frame at that time (units/s).
+    pub velocities: Vec<[f64; 2]>,
     /// The index (= object id) of the observed object, if any.
     pub observed: Option<usize>,
     pub view: View,
@@ -217,6 +219,7 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
         }
 
         let objects: Vec<ObjectState> = world.objects.iter().map(|o| o.state).collect();
+        let velocities = world.objects.iter().map(|o| o.velocity).collect();
         let truth = truth_of(&objects, &seen);
         steps.push(EpisodeStep {
             obs,
@@ -231,6 +234,7 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
         let events = world.advance(&config.dynamics, &mut rng);
         frames.push(Frame {
             objects,
+            velocities,
             observed,
             view,
             events,

@@ -1,0 +1,134 @@
+//! `obm eval`: the paper's household metrics for one estimator, printed as the paper's table and
+//! optionally written as JSON.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use obm_models::metrics::{HouseholdReport, evaluate_household};
+use obm_models::obm::ObmEstimator;
+use obm_models::oracle::Oracle;
+use obm_world::episode::{Split, Task};
+use obm_world::sim::{Configuration, HouseholdConfig, household};
+use rayon::prelude::*;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ModelName {
+    Obm,
+    Oracle,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[arg(long, default_value = "household")]
+    pub task: Task,
+    #[arg(long, default_value = "A")]
+    pub config: Configuration,
+    #[arg(long, value_enum, default_value = "obm")]
+    pub model: ModelName,
+    /// OBM-Net checkpoint (default: the shipped weights of the task and configuration).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    #[arg(long, default_value_t = 1000)]
+    pub episodes: u64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Teleport probability per step of the teleporting class (default: the simulator's 0.05); for
+    /// calibrating the simulator.
+    #[arg(long)]
+    pub teleport_probability: Option<f64>,
+    /// Also write the results as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Where `obm train` puts, and `obm eval` finds, the shipped household weights.
+pub fn shipped_weights(config: Configuration) -> PathBuf {
+    let file = format!(
+        "household-{}.safetensors",
+        config.to_string().to_lowercase()
+    );
+    // The repository's copy, wherever the command runs from inside the checkout.
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("models/weights")
+        .join(&file);
+    if root.exists() {
+        root
+    } else {
+        PathBuf::from("models/weights").join(file)
+    }
+}
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    if args.task != Task::Household {
+        bail!(
+            "evaluation covers the household task so far (got --task {})",
+            args.task
+        );
+    }
+    let mut sim_config = HouseholdConfig::new(args.config);
+    if let Some(p) = args.teleport_probability {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("--teleport-probability must be in [0, 1] (got {p})");
+        }
+        sim_config.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability: p };
+    }
+    let weights = args
+        .weights
+        .clone()
+        .unwrap_or_else(|| shipped_weights(args.config));
+    if args.model == ModelName::Obm {
+        // Fail early and clearly rather than once per thread.
+        ObmEstimator::from_checkpoint(&weights)
+            .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?;
+    }
+    let started = std::time::Instant::now();
+    let report = (0..args.episodes)
+        .into_par_iter()
+        .map(|i| {
+            let sim = household::generate(&sim_config, Split::Test, args.seed, i);
+            let episodes = std::slice::from_ref(&sim.episode);
+            match args.model {
+                ModelName::Oracle => evaluate_household(episodes, |ep| {
+                    Oracle::new(ep, &sim.frames, sim_config.dynamics, 10)
+                }),
+                ModelName::Obm => evaluate_household(episodes, |_| {
+                    ObmEstimator::from_checkpoint(&weights).expect("loaded once already")
+                }),
+            }
+        })
+        .reduce(HouseholdReport::new, |a, b| a.merge(&b));
+    let model = format!("{:?}", args.model).to_lowercase();
+    println!(
+        "household, configuration {}, {} test episodes (seed {}, unseen meshes), {:.1} s",
+        args.config,
+        report.episodes,
+        args.seed,
+        started.elapsed().as_secs_f64()
+    );
+    println!("| method | table accuracy 10 / 25 / 50 | position error 10 / 25 / 50 |");
+    println!("|---|---|---|");
+    let t = |s| report.tally(s).copied().unwrap_or_default();
+    println!(
+        "| {model} | {:.3} {:.3} {:.3} | {:.3} {:.3} {:.3} |",
+        t(10).table_accuracy(),
+        t(25).table_accuracy(),
+        t(50).table_accuracy(),
+        t(10).position_error(),
+        t(25).position_error(),
+        t(50).position_error()
+    );
+    if let Some(path) = &args.json {
+        let mut json = report.to_json();
+        json["model"] = serde_json::json!(model);
+        json["config"] = serde_json::json!(args.config.to_string());
+        json["seed"] = serde_json::json!(args.seed);
+        if args.model == ModelName::Obm {
+            json["weights"] = serde_json::json!(weights.display().to_string());
+        }
+        std::fs::write(path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,134 @@
+//! End-to-end: `obm train` writes a resumable checkpoint that `obm eval` reads; the oracle evaluates.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn obm(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(args)
+        .output()
+        .expect("the obm binary runs");
+    assert!(
+        out.status.success(),
+        "obm {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("obm-train-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn train_resume_and_evaluate_a_checkpoint() {
+    let weights = scratch("tiny.safetensors");
+    let w = weights.to_str().unwrap();
+    let base = [
+        "train",
+        "--task",
+        "household",
+        "--config",
+        "B",
+        "--batch",
+        "2",
+        "--validate-every",
+        "2",
+        "--out",
+        w,
+    ];
+    let mut first = base.to_vec();
+    first.extend(["--iterations", "2"]);
+    obm(&first);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["training"]["iteration"], 2);
+    assert!(
+        meta["training"]["command"]
+            .as_str()
+            .unwrap()
+            .contains("train")
+    );
+
+    let mut resumed = base.to_vec();
+    resumed.extend(["--iterations", "3", "--resume"]);
+    obm(&resumed);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        meta["training"]["iteration"], 3,
+        "the resumed run continues from iteration 2"
+    );
+
+    let json = scratch("eval.json");
+    let out = obm(&[
+        "eval",
+        "--config",
+        "B",
+        "--model",
+        "obm",
+        "--weights",
+        w,
+        "--episodes",
+        "4",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| obm |"), "{table}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in ["10", "25", "50"] {
+        let acc = report["table_accuracy"][key].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&acc));
+        assert!(report["position_error"][key].as_f64().unwrap() <= 0.15 + 1e-9);
+    }
+    assert_eq!(report["model"], "obm");
+    assert_eq!(report["episodes"], 4);
+}
+
+#[test]
+fn the_oracle_evaluates_near_its_bound() {
+    let json = scratch("oracle.json");
+    obm(&[
+        "eval",
+        "--model",
+        "oracle",
+        "--episodes",
+        "50",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        report["table_accuracy"]["25"].as_f64().unwrap() > 0.9,
+        "{report}"
+    );
+}
+
+#[test]
+fn a_missing_checkpoint_is_a_clear_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args([
+            "eval",
+            "--model",
+            "obm",
+            "--weights",
+            "/nonexistent/w.safetensors",
+            "--episodes",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr)
+            .contains("cannot load OBM-Net from /nonexistent/w.safetensors")
+    );
+}
