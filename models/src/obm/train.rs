@@ -229,11 +229,6 @@ pub fn train(
         }
     });
 
-    let mut noise_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x6A09_E667_F3BC_C908);
-    // Skip the noise already drawn before a resume, so a resumed run continues the same stream.
-    for _ in 0..start {
-        noise_rng.random::<u64>();
-    }
     let mut last_report = HouseholdReport::new();
     let started = Instant::now();
     let mut done = 0u64;
@@ -241,6 +236,9 @@ pub fn train(
         let (scale, weights_now, lr) = config.schedule(it);
         opt.lr = lr;
         let tensors = BatchTensors::new(&batch, &device)?;
+        // Exploration noise from a stream per iteration, so a resumed run draws what the original would.
+        let mut noise_rng =
+            ChaCha8Rng::seed_from_u64(config.seed ^ it.wrapping_mul(0x6A09_E667_F3BC_C909));
         let k = config.model.slots;
         let outputs = net.unroll(&tensors, |_| {
             (scale > 0.0)
