@@ -77,11 +77,16 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .weights
         .clone()
         .unwrap_or_else(|| shipped_weights(args.config));
-    if args.model == ModelName::Obm {
-        // Fail early and clearly rather than once per thread.
-        ObmEstimator::from_checkpoint(&weights)
-            .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?;
-    }
+    // Loaded once; every episode gets a fresh memory over the same (shared) weights.
+    let net = match args.model {
+        ModelName::Obm => Some(
+            ObmEstimator::from_checkpoint(&weights)
+                .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?
+                .net()
+                .clone(),
+        ),
+        ModelName::Oracle => None,
+    };
     let started = std::time::Instant::now();
     let report = (0..args.episodes)
         .into_par_iter()
@@ -93,7 +98,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                     Oracle::new(ep, &sim.frames, sim_config.dynamics, 10)
                 }),
                 ModelName::Obm => evaluate_household(episodes, |_| {
-                    ObmEstimator::from_checkpoint(&weights).expect("loaded once already")
+                    let net = net.clone().expect("loaded above");
+                    ObmEstimator::on_cpu(net).expect("a fresh memory")
                 }),
             }
         })

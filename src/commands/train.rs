@@ -34,6 +34,12 @@ pub struct TrainArgs {
     pub resume: bool,
     #[arg(long, default_value_t = 250)]
     pub validate_every: u64,
+    /// Weight of the table cross-entropy in the loss distance (default: TrainConfig's).
+    #[arg(long)]
+    pub table_weight: Option<f64>,
+    /// Weight of the class cross-entropy in the loss distance.
+    #[arg(long)]
+    pub class_weight: Option<f64>,
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
@@ -49,6 +55,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     config.lr = args.lr;
     config.seed = args.seed;
     config.validate_every = args.validate_every.max(1);
+    config.table_weight = args.table_weight.unwrap_or(config.table_weight);
+    config.class_weight = args.class_weight.unwrap_or(config.class_weight);
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
             "models/weights/household-{}.safetensors",

@@ -29,6 +29,11 @@ impl ObmEstimator {
         })
     }
 
+    /// A fresh memory over `net` on the CPU.
+    pub fn on_cpu(net: ObmNet) -> Result<Self> {
+        Self::new(net, Device::Cpu)
+    }
+
     /// Loads a checkpoint written by `obm train`.
     pub fn from_checkpoint(weights: &Path) -> Result<Self> {
         let device = Device::Cpu;
