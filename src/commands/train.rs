@@ -40,6 +40,9 @@ pub struct TrainArgs {
     /// Weight of the class cross-entropy in the loss distance.
     #[arg(long)]
     pub class_weight: Option<f64>,
+    /// Use the paper's L_obj weighting 1/(c + eps) instead of the share-capped one.
+    #[arg(long)]
+    pub paper_obj_weighting: bool,
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
@@ -57,6 +60,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     config.validate_every = args.validate_every.max(1);
     config.table_weight = args.table_weight.unwrap_or(config.table_weight);
     config.class_weight = args.class_weight.unwrap_or(config.class_weight);
+    config.share_cap = !args.paper_obj_weighting;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
             "models/weights/household-{}.safetensors",

@@ -1,5 +1,6 @@
 //! The losses of SPEC.md, per step:
-//! - `L_obj = sum_j min_k d(y_k, m_j) / (c_k + eps)`: every true object is found by a confident slot;
+//! - `L_obj = sum_j min_k d(y_k, m_j) / (c_k + eps)`: every true object is found by a confident slot
+//!   (optionally with the confidence capped at one object's share, see [`LossWeights::share_cap`]);
 //! - `L_slot = sum_k min_j c_k d(y_k, m_j)`: every confident slot is a true object;
 //! - `L_sparse = -log ||c||_2`: one slot per object.
 //!
@@ -19,6 +20,12 @@ pub struct LossWeights {
     pub sparsity: f64,
     pub table_weight: f64,
     pub class_weight: f64,
+    /// Counts a slot as fully confident in L_obj once it holds 1/J of the confidence (J: objects seen so
+    /// far), i.e. weights by `1 / (min(J c_k, 1) + eps)`. With the paper's `1 / (c_k + eps)`, K = 10
+    /// slots and up to 10 objects, one slot holding all the confidence earns up to 10x the credit of a
+    /// slot per object, and training collapses into one slot (measured: docs/training.md).
+    #[serde(default)]
+    pub share_cap: bool,
 }
 
 /// The truth of one step: [B, J, tables], [B, J, 2], [B, J, classes], [B, J].
@@ -64,7 +71,13 @@ pub fn step_loss(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result
     let mask = &truth.mask; // [B, J]
 
     // L_obj: for each object the best slot, weighting distance by 1 / (c + eps).
-    let weighted = d.broadcast_div(&(c + w.eps)?.unsqueeze(2)?)?; // [B, K, J]
+    let credit = if w.share_cap {
+        let objects = mask.sum_keepdim(D::Minus1)?; // [B, 1]
+        c.broadcast_mul(&objects)?.clamp(0.0, 1.0)?
+    } else {
+        c.clone()
+    };
+    let weighted = d.broadcast_div(&(credit + w.eps)?.unsqueeze(2)?)?; // [B, K, J]
     let best_slot = weighted.transpose(1, 2)?.contiguous()?.min(D::Minus1)?; // [B, J]
     let obj = (best_slot * mask)?.sum(D::Minus1)?; // [B]
 

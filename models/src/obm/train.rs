@@ -48,6 +48,9 @@ pub struct TrainConfig {
     pub sparsity_until: f64,
     pub table_weight: f64,
     pub class_weight: f64,
+    /// See [`LossWeights::share_cap`].
+    #[serde(default)]
+    pub share_cap: bool,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -75,6 +78,7 @@ impl TrainConfig {
             sparsity_until: 0.5,
             table_weight: 0.1,
             class_weight: 0.05,
+            share_cap: true,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -101,6 +105,7 @@ impl TrainConfig {
             sparsity: self.sparsity * ramp,
             table_weight: self.table_weight,
             class_weight: self.class_weight,
+            share_cap: self.share_cap,
         };
         (gumbel, weights, lr)
     }

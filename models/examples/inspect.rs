@@ -1,0 +1,48 @@
+//! Prints what OBM-Net does on one test episode, step by step: relevance, confidences, the matched
+//! truth. `cargo run --release -p obm-models --example inspect -- WEIGHTS [EPISODE]`.
+
+use obm_models::Estimator;
+use obm_models::metrics::score;
+use obm_models::obm::ObmEstimator;
+use obm_world::episode::Split;
+use obm_world::sim::{Configuration, HouseholdConfig, household};
+
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let weights = args
+        .next()
+        .unwrap_or_else(|| "models/weights/household-a.safetensors".into());
+    let index: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(0);
+    let mut est = ObmEstimator::from_checkpoint(std::path::Path::new(&weights))?;
+    let sim = household::generate(
+        &HouseholdConfig::new(Configuration::A),
+        Split::Test,
+        1,
+        index,
+    );
+    for (t, step) in sim.episode.steps.iter().enumerate() {
+        let out = est.observe(&step.obs);
+        let conf: Vec<String> = out
+            .hypotheses
+            .iter()
+            .map(|h| format!("{:.2}", h.confidence))
+            .collect();
+        let scores = score(&out.hypotheses, &step.truth);
+        let right = scores.iter().filter(|s| s.correct_table).count();
+        let what = match (&step.obs, step.observed) {
+            (obm_world::Observation::Detection { detection, .. }, Some(o)) => {
+                format!("obj {o:>2} on table {}", detection.table)
+            }
+            _ => "empty".into(),
+        };
+        let att: Vec<String> = out.attention.iter().map(|a| format!("{a:.2}")).collect();
+        println!(
+            "t={t:>2} {what:<18} r={:.2} tables right {right}/{} conf [{}] att [{}]",
+            out.relevance,
+            scores.len(),
+            conf.join(" "),
+            att.join(" ")
+        );
+    }
+    Ok(())
+}
