@@ -40,9 +40,17 @@ fn train_resume_and_evaluate_a_checkpoint() {
         "--out",
         w,
     ];
+    let rrd = scratch("tiny.rrd");
     let mut first = base.to_vec();
-    first.extend(["--iterations", "2"]);
+    first.extend(["--iterations", "2", "--record", rrd.to_str().unwrap()]);
     obm(&first);
+    let mut file = std::fs::File::open(&rrd).unwrap();
+    let stores = rerun::ChunkStore::from_rrd_reader(&rerun::ChunkStoreConfig::default(), &mut file).unwrap();
+    let store = stores.values().find(|s| s.id().kind() == rerun::StoreKind::Recording).unwrap();
+    let entities: Vec<String> = store.all_entities_sorted().iter().map(|e| e.to_string()).collect();
+    for e in ["/train/loss/total", "/train/grad_norm", "/train/validation/table_accuracy_25"] {
+        assert!(entities.iter().any(|x| x == e), "{e} in {entities:?}");
+    }
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
             .unwrap();

@@ -40,6 +40,9 @@ pub struct TrainArgs {
     /// Weight of the class cross-entropy in the loss distance.
     #[arg(long)]
     pub class_weight: Option<f64>,
+    /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
+    #[arg(long, value_name = "FILE.rrd")]
+    pub record: Option<PathBuf>,
     /// Use the paper's L_obj weighting 1/(c + eps) instead of the share-capped one.
     #[arg(long)]
     pub paper_obj_weighting: bool,
@@ -74,8 +77,39 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             .expect("valid template")
             .progress_chars("=> "),
     );
+    let recorder = args
+        .record
+        .as_ref()
+        .map(|path| {
+            obm_viewer::TrainingRecorder::create(
+                path,
+                &format!("household-{}-{}", args.config, args.seed),
+            )
+        })
+        .transpose()?;
     let mut last_validation = String::new();
     let report = train(&config, &out, args.resume, &command, |p| {
+        if let Some(r) = &recorder {
+            let mut scalars = vec![
+                ("loss/total", p.loss),
+                ("loss/obj", p.obj),
+                ("loss/slot", p.slot),
+                ("loss/sparse", p.sparse),
+                ("grad_norm", p.grad_norm),
+                ("sequences_per_second", p.sequences_per_second),
+            ];
+            if let Some([a, b, c]) = p.validation {
+                scalars.extend([
+                    ("validation/table_accuracy_10", a),
+                    ("validation/table_accuracy_25", b),
+                    ("validation/table_accuracy_50", c),
+                ]);
+            }
+            // A recording that cannot be written must not stop training.
+            if let Err(e) = r.log(p.iteration, &scalars) {
+                eprintln!("warning: training recording: {e:#}");
+            }
+        }
         bar.set_position(p.iteration);
         if let Some([a, b, c]) = p.validation {
             last_validation = format!(" val acc {a:.3}/{b:.3}/{c:.3}");
@@ -96,6 +130,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         ));
     })?;
     bar.finish_and_clear();
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
     for (steps, tally) in &report.at {
         println!(
             "after {steps:>2} observations: table accuracy {:.3}, position error {:.3} ({} objects)",

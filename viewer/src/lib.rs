@@ -6,5 +6,7 @@
 //! relevance, fetch plans) joins it with the estimators.
 
 pub mod simulation;
+pub mod training;
 
 pub use simulation::record_household_episode;
+pub use training::TrainingRecorder;
