@@ -4,10 +4,7 @@ use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn obm(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(args)
-        .output()
-        .expect("the obm binary runs");
+    let out = Command::new(env!("CARGO_BIN_EXE_obm")).args(args).output().expect("the obm binary runs");
     assert!(
         out.status.success(),
         "obm {args:?} failed:\n{}\n{}",
@@ -27,19 +24,7 @@ fn scratch(name: &str) -> PathBuf {
 fn train_resume_and_evaluate_a_checkpoint() {
     let weights = scratch("tiny.safetensors");
     let w = weights.to_str().unwrap();
-    let base = [
-        "train",
-        "--task",
-        "household",
-        "--config",
-        "B",
-        "--batch",
-        "2",
-        "--validate-every",
-        "2",
-        "--out",
-        w,
-    ];
+    let base = ["train", "--task", "household", "--config", "B", "--batch", "2", "--validate-every", "2", "--out", w];
     let rrd = scratch("tiny.rrd");
     let mut first = base.to_vec();
     first.extend(["--iterations", "2", "--record", rrd.to_str().unwrap()]);
@@ -52,26 +37,16 @@ fn train_resume_and_evaluate_a_checkpoint() {
         assert!(entities.iter().any(|x| x == e), "{e} in {entities:?}");
     }
     let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap();
     assert_eq!(meta["training"]["iteration"], 2);
-    assert!(
-        meta["training"]["command"]
-            .as_str()
-            .unwrap()
-            .contains("train")
-    );
+    assert!(meta["training"]["command"].as_str().unwrap().contains("train"));
 
     let mut resumed = base.to_vec();
     resumed.extend(["--iterations", "3", "--resume"]);
     obm(&resumed);
     let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
-            .unwrap();
-    assert_eq!(
-        meta["training"]["iteration"], 3,
-        "the resumed run continues from iteration 2"
-    );
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(meta["training"]["iteration"], 3, "the resumed run continues from iteration 2");
 
     let json = scratch("eval.json");
     let out = obm(&[
@@ -89,8 +64,7 @@ fn train_resume_and_evaluate_a_checkpoint() {
     ]);
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("| obm |"), "{table}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for key in ["10", "25", "50"] {
         let acc = report["table_accuracy"][key].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&acc));
@@ -103,40 +77,17 @@ fn train_resume_and_evaluate_a_checkpoint() {
 #[test]
 fn the_oracle_evaluates_near_its_bound() {
     let json = scratch("oracle.json");
-    obm(&[
-        "eval",
-        "--model",
-        "oracle",
-        "--episodes",
-        "50",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert!(
-        report["table_accuracy"]["25"].as_f64().unwrap() > 0.9,
-        "{report}"
-    );
+    obm(&["eval", "--model", "oracle", "--episodes", "50", "--json", json.to_str().unwrap()]);
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(report["table_accuracy"]["25"].as_f64().unwrap() > 0.9, "{report}");
 }
 
 #[test]
 fn a_missing_checkpoint_is_a_clear_error() {
     let out = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args([
-            "eval",
-            "--model",
-            "obm",
-            "--weights",
-            "/nonexistent/w.safetensors",
-            "--episodes",
-            "1",
-        ])
+        .args(["eval", "--model", "obm", "--weights", "/nonexistent/w.safetensors", "--episodes", "1"])
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(
-        String::from_utf8_lossy(&out.stderr)
-            .contains("cannot load OBM-Net from /nonexistent/w.safetensors")
-    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot load OBM-Net from /nonexistent/w.safetensors"));
 }

@@ -9,24 +9,13 @@ use obm_world::sim::{Configuration, HouseholdConfig, household};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
-    let weights = args
-        .next()
-        .unwrap_or_else(|| "models/weights/household-a.safetensors".into());
+    let weights = args.next().unwrap_or_else(|| "models/weights/household-a.safetensors".into());
     let index: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(0);
     let mut est = ObmEstimator::from_checkpoint(std::path::Path::new(&weights))?;
-    let sim = household::generate(
-        &HouseholdConfig::new(Configuration::A),
-        Split::Test,
-        1,
-        index,
-    );
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 1, index);
     for (t, step) in sim.episode.steps.iter().enumerate() {
         let out = est.observe(&step.obs);
-        let conf: Vec<String> = out
-            .hypotheses
-            .iter()
-            .map(|h| format!("{:.2}", h.confidence))
-            .collect();
+        let conf: Vec<String> = out.hypotheses.iter().map(|h| format!("{:.2}", h.confidence)).collect();
         let scores = score(&out.hypotheses, &step.truth);
         let right = scores.iter().filter(|s| s.correct_table).count();
         let what = match (&step.obs, step.observed) {

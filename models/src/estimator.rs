@@ -29,9 +29,7 @@ impl Hypothesis {
 }
 
 pub(crate) fn argmax(v: &[f64]) -> usize {
-    v.iter()
-        .enumerate()
-        .fold(0, |best, (i, &x)| if x > v[best] { i } else { best })
+    v.iter().enumerate().fold(0, |best, (i, &x)| if x > v[best] { i } else { best })
 }
 
 /// What one observation did to the memory: the hypotheses after it and why they changed.

@@ -3,6 +3,8 @@
 //! A household observation becomes: a table one-hot, the 2D offset, the point cloud relative to the
 //! offset (its shape, independent of where it stands), and a validity flag (0 for empty looks). The
 //! truth becomes per-object table and class one-hots and offsets, padded to K objects with a mask.
+//! A vector observation (clustering, tracking) becomes its value; its truth, the 2-D latent point in
+//! place of the offset, with no tables and no classes.
 
 use obm_world::episode::{Episode, TruthEntry};
 use obm_world::{ObjectClass, Observation};
@@ -15,16 +17,25 @@ pub struct FeatureDims {
     pub classes: usize,
     /// Truth objects per step (K).
     pub objects: usize,
+    /// Dimension of vector observations (0: household observations).
+    #[serde(default)]
+    pub vector: usize,
 }
 
 impl Default for FeatureDims {
     fn default() -> Self {
-        FeatureDims {
-            tables: 8,
-            points: 64,
-            classes: ObjectClass::ALL.len(),
-            objects: 10,
-        }
+        FeatureDims { tables: 8, points: 64, classes: ObjectClass::ALL.len(), objects: 10, vector: 0 }
+    }
+}
+
+impl FeatureDims {
+    /// The dimensions of a vector task with `input`-dimensional observations.
+    pub fn vector(input: usize, objects: usize) -> Self {
+        FeatureDims { tables: 0, points: 0, classes: 0, objects, vector: input }
+    }
+
+    pub fn is_vector(&self) -> bool {
+        self.vector > 0
     }
 }
 
@@ -35,6 +46,8 @@ pub struct ObsFeatures {
     pub offset: [f32; 2],
     /// `points` x 3, relative to the offset.
     pub points: Vec<f32>,
+    /// The value of a vector observation (`dims.vector` numbers).
+    pub value: Vec<f32>,
     pub valid: f32,
 }
 
@@ -47,6 +60,8 @@ pub enum FeatureError {
     MissingPoints,
     #[error("the model takes household detections, not vector observations")]
     WrongKind,
+    #[error("the model takes {expected}-dimensional vector observations (got {got})")]
+    VectorSize { expected: usize, got: usize },
 }
 
 /// Resamples a cloud to exactly `n` points (every point once while they last, then cycling), so that
@@ -62,19 +77,26 @@ pub fn resample(points: &[[f32; 3]], n: usize) -> Vec<[f32; 3]> {
     (0..n).map(|i| points[i * points.len() / n]).collect()
 }
 
-pub fn observation_features(
-    obs: &Observation,
-    dims: &FeatureDims,
-) -> Result<ObsFeatures, FeatureError> {
+pub fn observation_features(obs: &Observation, dims: &FeatureDims) -> Result<ObsFeatures, FeatureError> {
     let mut f = ObsFeatures {
         table: vec![0.0; dims.tables],
         offset: [0.0; 2],
         points: vec![0.0; dims.points * 3],
+        value: vec![0.0; dims.vector],
         valid: 0.0,
     };
     match obs {
         Observation::Empty { .. } => Ok(f),
+        Observation::Vector { value, .. } if dims.is_vector() => {
+            if value.len() != dims.vector {
+                return Err(FeatureError::VectorSize { expected: dims.vector, got: value.len() });
+            }
+            f.value = value.iter().map(|&v| v as f32).collect();
+            f.valid = 1.0;
+            Ok(f)
+        }
         Observation::Vector { .. } => Err(FeatureError::WrongKind),
+        Observation::Detection { .. } if dims.is_vector() => Err(FeatureError::WrongKind),
         Observation::Detection { detection, .. } => {
             let t = detection.table as usize;
             if t >= dims.tables {
@@ -82,10 +104,7 @@ pub fn observation_features(
             }
             f.table[t] = 1.0;
             f.offset = detection.offset.map(|v| v as f32);
-            let points = detection
-                .points
-                .as_ref()
-                .ok_or(FeatureError::MissingPoints)?;
+            let points = detection.points.as_ref().ok_or(FeatureError::MissingPoints)?;
             for (i, p) in resample(points, dims.points).into_iter().enumerate() {
                 f.points[3 * i] = p[0] - f.offset[0];
                 f.points[3 * i + 1] = p[1] - f.offset[1];
@@ -118,18 +137,21 @@ pub fn truth_features(truth: &[TruthEntry], dims: &FeatureDims) -> TruthFeatures
         mask: vec![0.0; dims.objects],
     };
     for (j, entry) in truth.iter().take(dims.objects).enumerate() {
-        if let TruthEntry::Object {
-            table,
-            offset,
-            class,
-            ..
-        } = entry
-        {
-            f.table[j * dims.tables + (*table as usize).min(dims.tables - 1)] = 1.0;
-            f.offset[2 * j] = offset[0] as f32;
-            f.offset[2 * j + 1] = offset[1] as f32;
-            f.class[j * dims.classes + class.index().min(dims.classes - 1)] = 1.0;
-            f.mask[j] = 1.0;
+        match entry {
+            TruthEntry::Object { table, offset, class, .. } if !dims.is_vector() => {
+                f.table[j * dims.tables + (*table as usize).min(dims.tables - 1)] = 1.0;
+                f.offset[2 * j] = offset[0] as f32;
+                f.offset[2 * j + 1] = offset[1] as f32;
+                f.class[j * dims.classes + class.index().min(dims.classes - 1)] = 1.0;
+                f.mask[j] = 1.0;
+            }
+            // Vector tasks: the latent point takes the offset's place.
+            TruthEntry::Vector { value, .. } if dims.is_vector() && value.len() >= 2 => {
+                f.offset[2 * j] = value[0] as f32;
+                f.offset[2 * j + 1] = value[1] as f32;
+                f.mask[j] = 1.0;
+            }
+            _ => {}
         }
     }
     f
@@ -146,6 +168,8 @@ pub struct EpisodeBatch {
     /// Clouds of the non-empty observations only (empty looks have none to encode), in order.
     pub obs_points: Vec<f32>,
     pub obs_valid: Vec<f32>,
+    /// Values of vector observations, `dims.vector` per step.
+    pub obs_value: Vec<f32>,
     /// For each cloud in `obs_points`, the flat (b, t) index of its observation.
     pub cloud_index: Vec<usize>,
     pub truth_table: Vec<f32>,
@@ -155,10 +179,7 @@ pub struct EpisodeBatch {
 }
 
 impl EpisodeBatch {
-    pub fn from_episodes(
-        episodes: &[Episode],
-        dims: &FeatureDims,
-    ) -> Result<EpisodeBatch, FeatureError> {
+    pub fn from_episodes(episodes: &[Episode], dims: &FeatureDims) -> Result<EpisodeBatch, FeatureError> {
         let steps = episodes.iter().map(|e| e.steps.len()).min().unwrap_or(0);
         let mut b = EpisodeBatch {
             batch: episodes.len(),
@@ -168,6 +189,7 @@ impl EpisodeBatch {
             obs_offset: Vec::new(),
             obs_points: Vec::new(),
             obs_valid: Vec::new(),
+            obs_value: Vec::new(),
             cloud_index: Vec::new(),
             truth_table: Vec::new(),
             truth_offset: Vec::new(),
@@ -184,6 +206,7 @@ impl EpisodeBatch {
                     b.obs_points.extend(o.points);
                 }
                 b.obs_valid.push(o.valid);
+                b.obs_value.extend(o.value);
                 let t = truth_features(&step.truth, dims);
                 b.truth_table.extend(t.table);
                 b.truth_offset.extend(t.offset);

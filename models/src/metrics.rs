@@ -34,22 +34,11 @@ pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore
     truth
         .iter()
         .filter_map(|entry| {
-            let TruthEntry::Object {
-                object,
-                table,
-                offset,
-                ..
-            } = entry
-            else {
+            let TruthEntry::Object { object, table, offset, .. } = entry else {
                 return None;
             };
             let cost = |h: &Hypothesis| {
-                let p = h
-                    .table_probs
-                    .get(*table as usize)
-                    .copied()
-                    .unwrap_or(0.0)
-                    .max(1e-12);
+                let p = h.table_probs.get(*table as usize).copied().unwrap_or(0.0).max(1e-12);
                 (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) - p.ln()
             };
             let best = used.iter().min_by(|a, b| cost(a).total_cmp(&cost(b)))?;
@@ -59,12 +48,7 @@ pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore
             } else {
                 WRONG_TABLE_PENALTY
             };
-            Some(ObjectScore {
-                object: *object,
-                slot: best.slot,
-                correct_table,
-                position_error,
-            })
+            Some(ObjectScore { object: *object, slot: best.slot, correct_table, position_error })
         })
         .collect()
 }
@@ -116,10 +100,7 @@ impl HouseholdReport {
     pub fn new() -> Self {
         HouseholdReport {
             episodes: 0,
-            at: REPORT_STEPS
-                .iter()
-                .map(|&s| (s, Tally::default()))
-                .collect(),
+            at: REPORT_STEPS.iter().map(|&s| (s, Tally::default())).collect(),
             recovery: Vec::new(),
         }
     }
@@ -164,12 +145,7 @@ impl HouseholdReport {
     /// The paper's JSON shape: `{"table_accuracy":{"10":..},"position_error":{"10":..}}`.
     pub fn to_json(&self) -> serde_json::Value {
         let by_step = |f: &dyn Fn(&Tally) -> f64| {
-            serde_json::Value::Object(
-                self.at
-                    .iter()
-                    .map(|(s, t)| (s.to_string(), serde_json::json!(f(t))))
-                    .collect(),
-            )
+            serde_json::Value::Object(self.at.iter().map(|(s, t)| (s.to_string(), serde_json::json!(f(t)))).collect())
         };
         serde_json::json!({
             "episodes": self.episodes,
@@ -207,10 +183,7 @@ impl LastSeen {
 }
 
 /// Runs `estimator` (fresh per episode, from `make`) over episodes and reports the paper's metrics.
-pub fn evaluate_household<E: Estimator>(
-    episodes: &[Episode],
-    mut make: impl FnMut(&Episode) -> E,
-) -> HouseholdReport {
+pub fn evaluate_household<E: Estimator>(episodes: &[Episode], mut make: impl FnMut(&Episode) -> E) -> HouseholdReport {
     let mut report = HouseholdReport::new();
     for ep in episodes {
         let mut est = make(ep);
@@ -218,13 +191,98 @@ pub fn evaluate_household<E: Estimator>(
         for (t, step) in ep.steps.iter().enumerate() {
             let out = est.observe(&step.obs);
             last_seen.record(t, step.observed);
-            report.add(t + 1, &out.hypotheses, &step.truth, |o| {
-                last_seen.since(t, o)
-            });
+            report.add(t + 1, &out.hypotheses, &step.truth, |o| last_seen.since(t, o));
         }
         report.episodes += 1;
     }
     report
+}
+
+/// The errors of one step of a vector task (clustering, tracking), over the J most confident slots
+/// (J = the number of true points so far).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VectorScore {
+    pub points: usize,
+    /// Sum over true points of the distance to the nearest used slot (the paper's clustering error).
+    pub nearest_sum: f64,
+    /// Sum of distances under the best one-to-one assignment (Hungarian).
+    pub matched_sum: f64,
+    /// Sum of squared distances under the same assignment (tracking MSE).
+    pub matched_sq_sum: f64,
+}
+
+pub fn vector_score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> VectorScore {
+    let points: Vec<[f64; 2]> = truth
+        .iter()
+        .filter_map(|t| match t {
+            TruthEntry::Vector { value, .. } if value.len() >= 2 => Some([value[0], value[1]]),
+            _ => None,
+        })
+        .collect();
+    let mut by_confidence: Vec<&Hypothesis> = hypotheses.iter().collect();
+    by_confidence.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+    let used = &by_confidence[..points.len().min(by_confidence.len())];
+    let dist = |p: &[f64; 2], h: &Hypothesis| (p[0] - h.offset[0]).hypot(p[1] - h.offset[1]);
+    let mut score = VectorScore { points: points.len(), nearest_sum: 0.0, matched_sum: 0.0, matched_sq_sum: 0.0 };
+    if points.is_empty() || used.is_empty() {
+        return score;
+    }
+    for p in &points {
+        score.nearest_sum += used.iter().map(|h| dist(p, h)).fold(f64::INFINITY, f64::min);
+    }
+    // Hungarian assignment on integer costs (micrometres): kuhn_munkres needs an Ord weight.
+    let costs: Vec<i64> =
+        points.iter().flat_map(|p| used.iter().map(move |h| (dist(p, h) * 1e6).round() as i64)).collect();
+    let matrix = pathfinding::matrix::Matrix::from_vec(points.len(), used.len(), costs).expect("a full matrix");
+    let (_, assignment) = pathfinding::kuhn_munkres::kuhn_munkres_min(&matrix);
+    for (i, &k) in assignment.iter().enumerate() {
+        let d = dist(&points[i], used[k]);
+        score.matched_sum += d;
+        score.matched_sq_sum += d * d;
+    }
+    score
+}
+
+/// Vector-task errors at chosen observation counts.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct VectorReport {
+    pub episodes: usize,
+    /// (observations, points, nearest sum, matched sum, matched squared sum)
+    pub at: Vec<(usize, usize, f64, f64, f64)>,
+}
+
+impl VectorReport {
+    pub fn new(steps: &[usize]) -> Self {
+        VectorReport { episodes: 0, at: steps.iter().map(|&s| (s, 0, 0.0, 0.0, 0.0)).collect() }
+    }
+
+    pub fn add(&mut self, count: usize, hypotheses: &[Hypothesis], truth: &[TruthEntry]) {
+        if let Some(row) = self.at.iter_mut().find(|r| r.0 == count) {
+            let s = vector_score(hypotheses, truth);
+            row.1 += s.points;
+            row.2 += s.nearest_sum;
+            row.3 += s.matched_sum;
+            row.4 += s.matched_sq_sum;
+        }
+    }
+
+    pub fn merge(mut self, other: &VectorReport) -> VectorReport {
+        self.episodes += other.episodes;
+        for (a, b) in self.at.iter_mut().zip(&other.at) {
+            a.1 += b.1;
+            a.2 += b.2;
+            a.3 += b.3;
+            a.4 += b.4;
+        }
+        self
+    }
+
+    /// (nearest-slot error, Hungarian-matched error, matched MSE) at `steps` observations.
+    pub fn errors(&self, steps: usize) -> Option<(f64, f64, f64)> {
+        let r = self.at.iter().find(|r| r.0 == steps)?;
+        let n = r.1.max(1) as f64;
+        Some((r.2 / n, r.3 / n, r.4 / n))
+    }
 }
 
 #[cfg(test)]
@@ -235,24 +293,32 @@ mod tests {
     fn hyp(slot: usize, confidence: f64, table: usize, offset: [f64; 2]) -> Hypothesis {
         let mut table_probs = vec![0.01; 8];
         table_probs[table] = 0.93;
-        Hypothesis {
-            slot,
-            confidence,
-            table_probs,
-            offset,
-            class_probs: vec![],
-        }
+        Hypothesis { slot, confidence, table_probs, offset, class_probs: vec![] }
     }
 
     fn truth(object: u32, table: u32, offset: [f64; 2]) -> TruthEntry {
         let class = ObjectClass::Plant;
-        TruthEntry::Object {
-            object,
-            class,
-            table,
-            offset,
-            mesh: MeshId { class, index: 0 },
-        }
+        TruthEntry::Object { object, class, table, offset, mesh: MeshId { class, index: 0 } }
+    }
+
+    #[test]
+    fn vector_errors_use_the_most_confident_slots() {
+        let h = |slot, confidence, x: f64, y: f64| Hypothesis {
+            slot,
+            confidence,
+            table_probs: vec![],
+            offset: [x, y],
+            class_probs: vec![],
+        };
+        let hs = vec![h(0, 0.5, 0.0, 0.0), h(1, 0.4, 0.1, 0.0), h(2, 0.1, 5.0, 5.0)];
+        let truth = vec![
+            TruthEntry::Vector { object: 0, value: vec![0.0, 0.0] },
+            TruthEntry::Vector { object: 1, value: vec![0.0, 0.3] },
+        ];
+        let s = vector_score(&hs, &truth);
+        // Nearest: 0 and 0.3 (both to slot 0); one-to-one: slot 0 -> point 0, slot 1 -> point 1.
+        assert!((s.nearest_sum - 0.3).abs() < 1e-9);
+        assert!((s.matched_sum - 0.1f64.hypot(0.3)).abs() < 1e-6);
     }
 
     #[test]

@@ -23,23 +23,12 @@ pub struct AdamW {
 impl AdamW {
     pub fn new(varmap: &candle_nn::VarMap, lr: f64, weight_decay: f64) -> Result<Self> {
         let data = varmap.data().lock().expect("varmap lock");
-        let mut vars: Vec<(String, Var)> =
-            data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        let mut vars: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         vars.sort_by(|a, b| a.0.cmp(&b.0));
         let zeros = |v: &Var| v.as_tensor().zeros_like();
         let m = vars.iter().map(|(_, v)| zeros(v)).collect::<Result<_>>()?;
         let v = vars.iter().map(|(_, v)| zeros(v)).collect::<Result<_>>()?;
-        Ok(AdamW {
-            vars,
-            m,
-            v,
-            step: 0,
-            lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay,
-        })
+        Ok(AdamW { vars, m, v, step: 0, lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay })
     }
 
     /// Rescales the gradients to a global norm of at most `max_norm`; returns the norm before.
@@ -93,27 +82,16 @@ impl AdamW {
             tensors.insert(format!("m.{name}"), self.m[i].clone());
             tensors.insert(format!("v.{name}"), self.v[i].clone());
         }
-        let device = self
-            .m
-            .first()
-            .map(|t| t.device().clone())
-            .unwrap_or(candle_core::Device::Cpu);
+        let device = self.m.first().map(|t| t.device().clone()).unwrap_or(candle_core::Device::Cpu);
         tensors.insert("step".into(), Tensor::new(&[self.step as f32], &device)?);
         candle_core::safetensors::save(&tensors, path)
     }
 
     pub fn load(&mut self, path: &Path) -> Result<()> {
-        let device = self
-            .m
-            .first()
-            .map(|t| t.device().clone())
-            .unwrap_or(candle_core::Device::Cpu);
+        let device = self.m.first().map(|t| t.device().clone()).unwrap_or(candle_core::Device::Cpu);
         let tensors = candle_core::safetensors::load(path, &device)?;
         for (i, (name, _)) in self.vars.iter().enumerate() {
-            if let (Some(m), Some(v)) = (
-                tensors.get(&format!("m.{name}")),
-                tensors.get(&format!("v.{name}")),
-            ) {
+            if let (Some(m), Some(v)) = (tensors.get(&format!("m.{name}")), tensors.get(&format!("v.{name}"))) {
                 self.m[i] = m.clone();
                 self.v[i] = v.clone();
             }

@@ -41,16 +41,9 @@ pub struct Oracle {
 
 impl Oracle {
     /// The oracle of a simulated episode: identities and dynamics come from its simulation trace.
-    pub fn new(
-        episode: &Episode,
-        frames: &[Frame],
-        dynamics: DynamicsParams,
-        slots: usize,
-    ) -> Oracle {
+    pub fn new(episode: &Episode, frames: &[Frame], dynamics: DynamicsParams, slots: usize) -> Oracle {
         let lib = obm_world::sim::shapes::ShapeLibrary::standard();
-        let config = episode
-            .config
-            .expect("household episodes name their configuration");
+        let config = episode.config.expect("household episodes name their configuration");
         let identities = episode
             .steps
             .iter()
@@ -59,20 +52,12 @@ impl Oracle {
                 step.observed.map(|id| {
                     let o = &frame.objects[id as usize];
                     let teleports = config.dynamics_of(o.class).is_some_and(|d| d.teleports);
-                    (
-                        id,
-                        frame.velocities[id as usize],
-                        f64::from(lib.get(o.mesh).footprint_radius),
-                        teleports,
-                    )
+                    (id, frame.velocities[id as usize], f64::from(lib.get(o.mesh).footprint_radius), teleports)
                 })
             })
             .collect();
         Oracle {
-            house: episode
-                .house
-                .clone()
-                .expect("household episodes have a house"),
+            house: episode.house.clone().expect("household episodes have a house"),
             dynamics,
             identities,
             beliefs: Vec::new(),
@@ -93,9 +78,7 @@ impl Oracle {
         }
         let jumps = if b.teleports {
             match self.dynamics.teleport {
-                TeleportSchedule::Random { probability } => {
-                    ((n + 1) as f64 * probability).floor() as u64
-                }
+                TeleportSchedule::Random { probability } => ((n + 1) as f64 * probability).floor() as u64,
                 TeleportSchedule::Every { period } if period > 0 => {
                     let start = b.seen_at * u64::from(self.dynamics.substeps);
                     (start + n) / period - start / period
@@ -106,16 +89,8 @@ impl Oracle {
             0
         };
         let tables = self.house.tables.len() as u64;
-        let index = self
-            .house
-            .tables
-            .iter()
-            .position(|t| t.id == b.table)
-            .expect("known table") as u64;
-        (
-            self.house.tables[((index + jumps) % tables) as usize].id,
-            offset,
-        )
+        let index = self.house.tables.iter().position(|t| t.id == b.table).expect("known table") as u64;
+        (self.house.tables[((index + jumps) % tables) as usize].id, offset)
     }
 }
 
@@ -129,11 +104,7 @@ fn reflect(x: f64, lim: f64) -> f64 {
     }
     let period = 4.0 * lim;
     let y = (x + lim).rem_euclid(period);
-    if y <= 2.0 * lim {
-        y - lim
-    } else {
-        3.0 * lim - y
-    }
+    if y <= 2.0 * lim { y - lim } else { 3.0 * lim - y }
 }
 
 impl Estimator for Oracle {
@@ -142,15 +113,8 @@ impl Estimator for Oracle {
         if let (Some(d), Some(Some((id, velocity, radius, teleports)))) =
             (obs.detection(), self.identities.get(t as usize).copied())
         {
-            let belief = Belief {
-                object: id,
-                table: d.table,
-                offset: d.offset,
-                velocity,
-                radius,
-                teleports,
-                seen_at: t,
-            };
+            let belief =
+                Belief { object: id, table: d.table, offset: d.offset, velocity, radius, teleports, seen_at: t };
             match self.beliefs.iter_mut().find(|b| b.object == id) {
                 Some(b) => *b = belief,
                 None => self.beliefs.push(belief),
@@ -167,19 +131,8 @@ impl Estimator for Oracle {
             .map(|(slot, b)| {
                 let (table, offset) = self.predict(b, t - b.seen_at);
                 let mut table_probs = vec![0.0; tables];
-                table_probs[self
-                    .house
-                    .tables
-                    .iter()
-                    .position(|x| x.id == table)
-                    .expect("known table")] = 1.0;
-                Hypothesis {
-                    slot,
-                    confidence: 1.0 / known,
-                    table_probs,
-                    offset,
-                    class_probs: vec![],
-                }
+                table_probs[self.house.tables.iter().position(|x| x.id == table).expect("known table")] = 1.0;
+                Hypothesis { slot, confidence: 1.0 / known, table_probs, offset, class_probs: vec![] }
             })
             .collect();
         for slot in hypotheses.len()..self.slots {
@@ -191,12 +144,7 @@ impl Estimator for Oracle {
                 class_probs: vec![],
             });
         }
-        Step {
-            hypotheses,
-            attention_raw: vec![],
-            attention: vec![],
-            relevance: 1.0,
-        }
+        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 
     fn name(&self) -> &str {

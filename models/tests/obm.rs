@@ -6,8 +6,7 @@ use obm_models::Estimator;
 use obm_models::features::EpisodeBatch;
 use obm_models::obm::loss::{LossWeights, StepTruth, step_loss};
 use obm_models::obm::{
-    BatchTensors, EncodedStep, ObmConfig, ObmEstimator, build, checkpoint, parameter_count,
-    suppress,
+    BatchTensors, EncodedStep, ObmConfig, ObmEstimator, build, checkpoint, parameter_count, suppress,
 };
 use obm_models::optim::AdamW;
 use obm_world::Episode;
@@ -17,9 +16,7 @@ use obm_world::sim::{Configuration, HouseholdConfig, household};
 fn episodes(n: u64, steps: usize) -> Vec<Episode> {
     let mut c = HouseholdConfig::new(Configuration::A);
     c.steps = steps;
-    (0..n)
-        .map(|i| household::generate(&c, Split::Train, 42, i).episode)
-        .collect()
+    (0..n).map(|i| household::generate(&c, Split::Train, 42, i).episode).collect()
 }
 
 fn small_config() -> ObmConfig {
@@ -29,23 +26,11 @@ fn small_config() -> ObmConfig {
 }
 
 fn weights() -> LossWeights {
-    LossWeights {
-        eps: 0.1,
-        sparsity: 0.1,
-        table_weight: 0.1,
-        class_weight: 0.05,
-    }
+    LossWeights { eps: 0.1, sparsity: 0.1, table_weight: 0.1, class_weight: 0.05, share_cap: true }
 }
 
 fn truth_at(b: &BatchTensors, t: usize) -> StepTruth {
-    let at = |x: &Tensor| {
-        x.narrow(1, t, 1)
-            .unwrap()
-            .squeeze(1)
-            .unwrap()
-            .contiguous()
-            .unwrap()
-    };
+    let at = |x: &Tensor| x.narrow(1, t, 1).unwrap().squeeze(1).unwrap().contiguous().unwrap();
     StepTruth {
         table: at(&b.truth_table),
         offset: at(&b.truth_offset),
@@ -73,11 +58,7 @@ fn the_default_model_has_about_fifty_thousand_parameters() {
 
 #[test]
 fn suppress_keeps_exactly_m_weights_summing_to_one() {
-    let w = candle_nn::ops::softmax(
-        &Tensor::randn(0f32, 1.0, (16, 10), &Device::Cpu).unwrap(),
-        D::Minus1,
-    )
-    .unwrap();
+    let w = candle_nn::ops::softmax(&Tensor::randn(0f32, 1.0, (16, 10), &Device::Cpu).unwrap(), D::Minus1).unwrap();
     for m in [1, 3, 5] {
         let a = suppress(&w, m).unwrap().to_vec2::<f32>().unwrap();
         let raw = w.to_vec2::<f32>().unwrap();
@@ -98,11 +79,7 @@ fn suppress_keeps_exactly_m_weights_summing_to_one() {
 fn confidences_sum_to_one_and_outputs_have_their_shapes() {
     let c = small_config();
     let (net, _) = build(c, 1, &Device::Cpu).unwrap();
-    let b = BatchTensors::new(
-        &EpisodeBatch::from_episodes(&episodes(3, 8), &c.dims).unwrap(),
-        &Device::Cpu,
-    )
-    .unwrap();
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(3, 8), &c.dims).unwrap(), &Device::Cpu).unwrap();
     let outputs = net.unroll(&b, |_| None).unwrap();
     assert_eq!(outputs.len(), 8);
     for out in &outputs {
@@ -123,66 +100,31 @@ fn an_empty_look_leaves_the_memory_unchanged_but_for_time() {
     let invalid = Tensor::zeros((1, 1), DType::F32, &Device::Cpu).unwrap();
     let run = |seed: f64| {
         let e = (Tensor::ones((1, c.hidden), DType::F32, &Device::Cpu).unwrap() * seed).unwrap();
-        net.step(
-            &state,
-            &EncodedStep {
-                e,
-                valid: invalid.clone(),
-            },
-            None,
-        )
-        .unwrap()
+        net.step(&state, &EncodedStep { e, valid: invalid.clone() }, None).unwrap()
     };
     let (next_a, out_a) = run(0.3);
     let (next_b, out_b) = run(-2.0);
     assert_eq!(out_a.relevance.to_vec2::<f32>().unwrap(), vec![vec![0.0]]);
     // Relevance 0: whatever the encoding, slots, counts and outputs are the same.
-    assert_eq!(
-        next_a.s.to_vec3::<f32>().unwrap(),
-        next_b.s.to_vec3::<f32>().unwrap()
-    );
-    assert_eq!(
-        next_a.n.to_vec2::<f32>().unwrap(),
-        state.n.to_vec2::<f32>().unwrap()
-    );
-    assert_eq!(
-        out_a.offset.to_vec3::<f32>().unwrap(),
-        out_b.offset.to_vec3::<f32>().unwrap()
-    );
-    assert_eq!(
-        out_a.confidence.to_vec2::<f32>().unwrap(),
-        out_b.confidence.to_vec2::<f32>().unwrap()
-    );
+    assert_eq!(next_a.s.to_vec3::<f32>().unwrap(), next_b.s.to_vec3::<f32>().unwrap());
+    assert_eq!(next_a.n.to_vec2::<f32>().unwrap(), state.n.to_vec2::<f32>().unwrap());
+    assert_eq!(out_a.offset.to_vec3::<f32>().unwrap(), out_b.offset.to_vec3::<f32>().unwrap());
+    assert_eq!(out_a.confidence.to_vec2::<f32>().unwrap(), out_b.confidence.to_vec2::<f32>().unwrap());
 }
 
 #[test]
 fn gradients_reach_every_module() {
     let c = small_config();
     let (net, varmap) = build(c, 3, &Device::Cpu).unwrap();
-    let b = BatchTensors::new(
-        &EpisodeBatch::from_episodes(&episodes(4, 10), &c.dims).unwrap(),
-        &Device::Cpu,
-    )
-    .unwrap();
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(4, 10), &c.dims).unwrap(), &Device::Cpu).unwrap();
     let grads = mean_loss(&net, &b).backward().unwrap();
     let data = varmap.data().lock().unwrap();
     let mut names: Vec<_> = data.keys().cloned().collect();
     names.sort();
     for name in names {
-        let g = grads
-            .get(data[&name].as_tensor())
-            .unwrap_or_else(|| panic!("{name} gets no gradient"));
-        let norm = g
-            .sqr()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        assert!(
-            norm > 0.0 && norm.is_finite(),
-            "{name}: gradient norm {norm}"
-        );
+        let g = grads.get(data[&name].as_tensor()).unwrap_or_else(|| panic!("{name} gets no gradient"));
+        let norm = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(norm > 0.0 && norm.is_finite(), "{name}: gradient norm {norm}");
     }
 }
 
@@ -190,11 +132,7 @@ fn gradients_reach_every_module() {
 fn a_tiny_training_run_lowers_the_loss() {
     let c = small_config();
     let (net, varmap) = build(c, 4, &Device::Cpu).unwrap();
-    let b = BatchTensors::new(
-        &EpisodeBatch::from_episodes(&episodes(6, 12), &c.dims).unwrap(),
-        &Device::Cpu,
-    )
-    .unwrap();
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(6, 12), &c.dims).unwrap(), &Device::Cpu).unwrap();
     let mut opt = AdamW::new(&varmap, 3e-3, 0.0).unwrap();
     let before = mean_loss(&net, &b).to_scalar::<f32>().unwrap();
     for _ in 0..40 {
@@ -212,32 +150,15 @@ fn a_checkpoint_round_trip_gives_identical_outputs() {
     let (net, varmap) = build(c, 5, &Device::Cpu).unwrap();
     let dir = std::env::temp_dir().join(format!("obm-ckpt-{}", std::process::id()));
     let path = dir.join("m.safetensors");
-    let meta = checkpoint::CheckpointMeta {
-        model: "obm".into(),
-        config: c,
-        training: serde_json::json!({"seed": 5}),
-    };
+    let meta = checkpoint::CheckpointMeta { model: "obm".into(), config: c, training: serde_json::json!({"seed": 5}) };
     checkpoint::save(&varmap, &meta, &path).unwrap();
     let (loaded, _, loaded_meta) = checkpoint::load(&path, &Device::Cpu).unwrap();
     assert_eq!(loaded_meta, meta);
-    let b = BatchTensors::new(
-        &EpisodeBatch::from_episodes(&episodes(2, 6), &c.dims).unwrap(),
-        &Device::Cpu,
-    )
-    .unwrap();
-    let (x, y) = (
-        net.unroll(&b, |_| None).unwrap(),
-        loaded.unroll(&b, |_| None).unwrap(),
-    );
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(2, 6), &c.dims).unwrap(), &Device::Cpu).unwrap();
+    let (x, y) = (net.unroll(&b, |_| None).unwrap(), loaded.unroll(&b, |_| None).unwrap());
     for (x, y) in x.iter().zip(&y) {
-        assert_eq!(
-            x.offset.to_vec3::<f32>().unwrap(),
-            y.offset.to_vec3::<f32>().unwrap()
-        );
-        assert_eq!(
-            x.confidence.to_vec2::<f32>().unwrap(),
-            y.confidence.to_vec2::<f32>().unwrap()
-        );
+        assert_eq!(x.offset.to_vec3::<f32>().unwrap(), y.offset.to_vec3::<f32>().unwrap());
+        assert_eq!(x.confidence.to_vec2::<f32>().unwrap(), y.confidence.to_vec2::<f32>().unwrap());
     }
 }
 
@@ -246,11 +167,7 @@ fn batched_training_step_and_single_session_inference_agree() {
     let c = small_config();
     let (net, _) = build(c, 6, &Device::Cpu).unwrap();
     let eps = episodes(3, 10);
-    let b = BatchTensors::new(
-        &EpisodeBatch::from_episodes(&eps, &c.dims).unwrap(),
-        &Device::Cpu,
-    )
-    .unwrap();
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&eps, &c.dims).unwrap(), &Device::Cpu).unwrap();
     let batched = net.unroll(&b, |_| None).unwrap();
     for (i, ep) in eps.iter().enumerate() {
         let mut single = ObmEstimator::new(net.clone(), Device::Cpu).unwrap();
@@ -259,18 +176,39 @@ fn batched_training_step_and_single_session_inference_agree() {
             let expected = obm_models::obm::estimator::step_of(&batched[t], i).unwrap();
             assert!((s.relevance - expected.relevance).abs() < 1e-5);
             for (h, e) in s.hypotheses.iter().zip(&expected.hypotheses) {
-                assert!(
-                    (h.confidence - e.confidence).abs() < 1e-5,
-                    "episode {i} step {t}"
-                );
-                assert!(
-                    (h.offset[0] - e.offset[0]).abs() < 1e-5
-                        && (h.offset[1] - e.offset[1]).abs() < 1e-5
-                );
+                assert!((h.confidence - e.confidence).abs() < 1e-5, "episode {i} step {t}");
+                assert!((h.offset[0] - e.offset[0]).abs() < 1e-5 && (h.offset[1] - e.offset[1]).abs() < 1e-5);
                 for (p, q) in h.table_probs.iter().zip(&e.table_probs) {
                     assert!((p - q).abs() < 1e-5);
                 }
             }
         }
     }
+}
+
+#[test]
+fn vector_tasks_train_through_the_same_step() {
+    use obm_models::features::FeatureDims;
+    use obm_world::sim::{ClusteringConfig, ClusteringVariant, TaskSpec};
+    let mut c = ObmConfig::default();
+    c.dims = FeatureDims::vector(2, 10);
+    let (net, varmap) = build(c, 7, &Device::Cpu).unwrap();
+    let spec = TaskSpec::Clustering(ClusteringConfig::new(ClusteringVariant::Normal));
+    let eps = spec.generate_range(Split::Train, 3, 0..16);
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&eps, &c.dims).unwrap(), &Device::Cpu).unwrap();
+    let outputs = net.unroll(&b, |_| None).unwrap();
+    assert_eq!(outputs[0].table_logits.dims(), [16, 10, 0], "vector tasks have no tables");
+    let mut opt = AdamW::new(&varmap, 3e-3, 0.0).unwrap();
+    let before = mean_loss(&net, &b).to_scalar::<f32>().unwrap();
+    for _ in 0..40 {
+        let mut grads = mean_loss(&net, &b).backward().unwrap();
+        opt.clip(&mut grads, 1.0).unwrap();
+        opt.apply(&grads).unwrap();
+    }
+    let after = mean_loss(&net, &b).to_scalar::<f32>().unwrap();
+    assert!(after < 0.8 * before, "loss {before} -> {after}");
+    // And the single-session estimator takes vector observations.
+    let mut est = ObmEstimator::new(net, Device::Cpu).unwrap();
+    let step = est.observe(&eps[0].steps[0].obs);
+    assert!(step.hypotheses.iter().all(|h| h.table_probs.is_empty()));
 }

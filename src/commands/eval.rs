@@ -44,27 +44,15 @@ pub struct EvalArgs {
 
 /// Where `obm train` puts, and `obm eval` finds, the shipped household weights.
 pub fn shipped_weights(config: Configuration) -> PathBuf {
-    let file = format!(
-        "household-{}.safetensors",
-        config.to_string().to_lowercase()
-    );
+    let file = format!("household-{}.safetensors", config.to_string().to_lowercase());
     // The repository's copy, wherever the command runs from inside the checkout.
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("models/weights")
-        .join(&file);
-    if root.exists() {
-        root
-    } else {
-        PathBuf::from("models/weights").join(file)
-    }
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/weights").join(&file);
+    if root.exists() { root } else { PathBuf::from("models/weights").join(file) }
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
     if args.task != Task::Household {
-        bail!(
-            "evaluation covers the household task so far (got --task {})",
-            args.task
-        );
+        bail!("evaluation covers the household task so far (got --task {})", args.task);
     }
     let mut sim_config = HouseholdConfig::new(args.config);
     if let Some(p) = args.teleport_probability {
@@ -73,10 +61,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         sim_config.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability: p };
     }
-    let weights = args
-        .weights
-        .clone()
-        .unwrap_or_else(|| shipped_weights(args.config));
+    let weights = args.weights.clone().unwrap_or_else(|| shipped_weights(args.config));
     // Loaded once; every episode gets a fresh memory over the same (shared) weights.
     let net = match args.model {
         ModelName::Obm => Some(
@@ -94,9 +79,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             let sim = household::generate(&sim_config, Split::Test, args.seed, i);
             let episodes = std::slice::from_ref(&sim.episode);
             match args.model {
-                ModelName::Oracle => evaluate_household(episodes, |ep| {
-                    Oracle::new(ep, &sim.frames, sim_config.dynamics, 10)
-                }),
+                ModelName::Oracle => {
+                    evaluate_household(episodes, |ep| Oracle::new(ep, &sim.frames, sim_config.dynamics, 10))
+                }
                 ModelName::Obm => evaluate_household(episodes, |_| {
                     let net = net.clone().expect("loaded above");
                     ObmEstimator::on_cpu(net).expect("a fresh memory")

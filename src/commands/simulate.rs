@@ -10,8 +10,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use obm_world::episode::{Split, Task};
 use obm_world::sim::{
-    ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, KitchenConfig, TaskSpec,
-    TrackingConfig, household,
+    ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, KitchenConfig, TaskSpec, TrackingConfig,
+    household,
 };
 use rayon::prelude::*;
 
@@ -72,26 +72,15 @@ fn spec_of(args: &SimulateArgs) -> TaskSpec {
             TaskSpec::Tracking(c)
         }
     };
-    if args.no_points {
-        spec.without_points()
-    } else {
-        spec
-    }
+    if args.no_points { spec.without_points() } else { spec }
 }
 
 pub fn run(args: &SimulateArgs) -> Result<()> {
     if args.record.is_some() && args.task != Task::Household {
-        bail!(
-            "--record records household episodes only (got --task {})",
-            args.task
-        );
+        bail!("--record records household episodes only (got --task {})", args.task);
     }
     if args.record.is_some() && args.record_episode >= args.episodes {
-        bail!(
-            "--record-episode {} is out of range: there are {} episodes",
-            args.record_episode,
-            args.episodes
-        );
+        bail!("--record-episode {} is out of range: there are {} episodes", args.record_episode, args.episodes);
     }
     if args.task == Task::Kitchen && args.steps.is_some() {
         bail!("the kitchen scenario has a fixed 5 time steps; leave out --steps");
@@ -101,18 +90,15 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let mut out: Box<dyn Write> = if args.out.as_os_str() == "-" {
         Box::new(BufWriter::new(std::io::stdout().lock()))
     } else {
-        let file = File::create(&args.out)
-            .with_context(|| format!("cannot create {}", args.out.display()))?;
+        let file = File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
         Box::new(BufWriter::with_capacity(1 << 20, file))
     };
 
     let started = Instant::now();
     let progress = ProgressBar::new(args.episodes).with_style(
-        ProgressStyle::with_template(
-            "{spinner} simulate [{bar:30}] {pos}/{len} episodes {per_sec} eta {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{spinner} simulate [{bar:30}] {pos}/{len} episodes {per_sec} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
     );
     let (mut steps, mut empty, mut bytes) = (0usize, 0usize, 0usize);
     let mut start = 0;

@@ -31,16 +31,9 @@ use rerun::{RecordingStream, RecordingStreamBuilder};
 pub const APPLICATION_ID: &str = "obm";
 
 /// Writes a recording of `sim` to `path` (finalised when this returns).
-pub fn record_household_episode(
-    sim: &SimulatedEpisode,
-    dynamics: &DynamicsParams,
-    path: &Path,
-) -> Result<()> {
+pub fn record_household_episode(sim: &SimulatedEpisode, dynamics: &DynamicsParams, path: &Path) -> Result<()> {
     let rec = RecordingStreamBuilder::new(APPLICATION_ID)
-        .recording_id(format!(
-            "simulate-{}-{}-{}",
-            sim.episode.split, sim.episode.seed, sim.episode.episode
-        ))
+        .recording_id(format!("simulate-{}-{}-{}", sim.episode.split, sim.episode.seed, sim.episode.episode))
         .send_properties(true)
         .save(path)
         .with_context(|| format!("cannot write the recording {}", path.display()))?;
@@ -65,15 +58,9 @@ pub fn log_house(rec: &RecordingStream, house: &House) -> Result<()> {
         let [x1, y1] = room.max.map(|v| v as f32);
         rec.log_static(
             format!("world/house/rooms/{}", room.id),
-            &rerun::LineStrips3D::new([[
-                [x0, y0, 0.0],
-                [x1, y0, 0.0],
-                [x1, y1, 0.0],
-                [x0, y1, 0.0],
-                [x0, y0, 0.0],
-            ]])
-            .with_colors([rerun::Color::from_rgb(150, 150, 150)])
-            .with_labels([room.name.as_str()]),
+            &rerun::LineStrips3D::new([[[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0], [x0, y0, 0.0]]])
+                .with_colors([rerun::Color::from_rgb(150, 150, 150)])
+                .with_labels([room.name.as_str()]),
         )?;
     }
     for table in &house.tables {
@@ -83,11 +70,7 @@ pub fn log_house(rec: &RecordingStream, house: &House) -> Result<()> {
             format!("world/house/tables/{}", table.id),
             &rerun::Boxes3D::from_centers_and_half_sizes(
                 [v3(center)],
-                [[
-                    table.size[0] as f32 / 2.0,
-                    table.size[1] as f32 / 2.0,
-                    thickness as f32 / 2.0,
-                ]],
+                [[table.size[0] as f32 / 2.0, table.size[1] as f32 / 2.0, thickness as f32 / 2.0]],
             )
             .with_quaternions([Quat::from_rotation_z(table.pose.yaw as f32)])
             .with_colors([rerun::Color::from_rgb(141, 110, 99)])
@@ -99,17 +82,8 @@ pub fn log_house(rec: &RecordingStream, house: &House) -> Result<()> {
 }
 
 /// Logs a whole simulated episode into `rec`.
-pub fn log_household_episode(
-    rec: &RecordingStream,
-    sim: &SimulatedEpisode,
-    dynamics: &DynamicsParams,
-) -> Result<()> {
-    let Episode {
-        house: Some(house),
-        steps,
-        ..
-    } = &sim.episode
-    else {
+pub fn log_household_episode(rec: &RecordingStream, sim: &SimulatedEpisode, dynamics: &DynamicsParams) -> Result<()> {
+    let Episode { house: Some(house), steps, .. } = &sim.episode else {
         anyhow::bail!("only episodes with a house can be recorded");
     };
     log_house(rec, house)?;
@@ -161,14 +135,11 @@ pub fn log_household_episode(
         path.push(eye);
         rec.log(
             "world/robot",
-            &rerun::Points3D::new([eye])
-                .with_radii([0.05])
-                .with_colors([rerun::Color::from_rgb(30, 30, 30)]),
+            &rerun::Points3D::new([eye]).with_radii([0.05]).with_colors([rerun::Color::from_rgb(30, 30, 30)]),
         )?;
         rec.log(
             "world/robot/path",
-            &rerun::LineStrips3D::new([path.clone()])
-                .with_colors([rerun::Color::from_rgb(90, 90, 90)]),
+            &rerun::LineStrips3D::new([path.clone()]).with_colors([rerun::Color::from_rgb(90, 90, 90)]),
         )?;
         rec.log(
             "world/robot/view",
@@ -180,31 +151,18 @@ pub fn log_household_episode(
         match (&ep_step.obs, frame.observed) {
             (Observation::Detection { detection, .. }, Some(i)) => {
                 let o = &frame.objects[i];
-                let table = house
-                    .table(detection.table)
-                    .context("detection on an unknown table")?;
-                line += &format!(
-                    "table {} object {} ({}, {})",
-                    detection.table, o.id, o.class, o.mesh
-                );
+                let table = house.table(detection.table).context("detection on an unknown table")?;
+                line += &format!("table {} object {} ({}, {})", detection.table, o.id, o.class, o.mesh);
                 match &detection.points {
                     Some(points) => {
                         let world: Vec<[f32; 3]> = points
                             .iter()
-                            .map(|p| {
-                                v3(table.to_world([
-                                    f64::from(p[0]),
-                                    f64::from(p[1]),
-                                    f64::from(p[2]),
-                                ]))
-                            })
+                            .map(|p| v3(table.to_world([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])))
                             .collect();
                         line += &format!(", {} points", world.len());
                         rec.log(
                             "world/observations",
-                            &rerun::Points3D::new(world)
-                                .with_radii([0.002])
-                                .with_colors([rgba(o.class.color())]),
+                            &rerun::Points3D::new(world).with_radii([0.002]).with_colors([rgba(o.class.color())]),
                         )?;
                     }
                     None => rec.log("world/observations", &rerun::Clear::flat())?,

@@ -26,17 +26,14 @@ impl TrainingRecorder {
     pub fn log(&self, iteration: u64, scalars: &[(&str, f64)]) -> Result<()> {
         self.rec.set_time_sequence("iteration", iteration as i64);
         for (name, value) in scalars {
-            self.rec
-                .log(format!("train/{name}"), &rerun::Scalars::single(*value))?;
+            self.rec.log(format!("train/{name}"), &rerun::Scalars::single(*value))?;
         }
         Ok(())
     }
 
     /// Flushes and finalises the file.
     pub fn finish(self) -> Result<()> {
-        self.rec
-            .flush_blocking()
-            .context("flushing the training recording")?;
+        self.rec.flush_blocking().context("flushing the training recording")?;
         Ok(())
     }
 }

@@ -8,9 +8,7 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use obm_world::episode::Split;
 use obm_world::sim::shapes::ShapeLibrary;
-use obm_world::sim::{
-    ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, TaskSpec,
-};
+use obm_world::sim::{ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, TaskSpec};
 
 fn household(c: &mut Criterion) {
     ShapeLibrary::standard(); // built once per process, outside the measurement

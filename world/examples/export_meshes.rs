@@ -9,11 +9,7 @@ fn main() -> std::io::Result<()> {
     let dir = std::env::args().nth(1).unwrap_or_else(|| "meshes".into());
     std::fs::create_dir_all(&dir)?;
     for shape in ShapeLibrary::standard().all() {
-        let mut obj = format!(
-            "# {} ({} triangles)\n",
-            shape.id,
-            shape.surface.triangles.len()
-        );
+        let mut obj = format!("# {} ({} triangles)\n", shape.id, shape.surface.triangles.len());
         for v in &shape.surface.vertices {
             writeln!(obj, "v {} {} {}", v.x, v.y, v.z).unwrap();
         }
@@ -22,9 +18,6 @@ fn main() -> std::io::Result<()> {
         }
         std::fs::write(format!("{dir}/{}.obj", shape.id), obj)?;
     }
-    println!(
-        "wrote {} meshes to {dir}",
-        ShapeLibrary::standard().all().len()
-    );
+    println!("wrote {} meshes to {dir}", ShapeLibrary::standard().all().len());
     Ok(())
 }

@@ -26,12 +26,7 @@ pub enum Task {
 }
 
 impl Task {
-    pub const ALL: [Task; 4] = [
-        Task::Household,
-        Task::Kitchen,
-        Task::Clustering,
-        Task::Tracking,
-    ];
+    pub const ALL: [Task; 4] = [Task::Household, Task::Kitchen, Task::Clustering, Task::Tracking];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -56,9 +51,7 @@ impl FromStr for Task {
         Task::ALL
             .into_iter()
             .find(|t| t.name() == s)
-            .ok_or_else(|| {
-                format!("unknown task {s:?} (known: household, kitchen, clustering, tracking)")
-            })
+            .ok_or_else(|| format!("unknown task {s:?} (known: household, kitchen, clustering, tracking)"))
     }
 }
 
@@ -112,13 +105,7 @@ pub struct RobotView {
 #[serde(untagged)]
 pub enum TruthEntry {
     /// An object on a table (household and kitchen).
-    Object {
-        object: ObjectId,
-        class: ObjectClass,
-        table: TableId,
-        offset: [f64; 2],
-        mesh: MeshId,
-    },
+    Object { object: ObjectId, class: ObjectClass, table: TableId, offset: [f64; 2], mesh: MeshId },
     /// A latent point (illustrative tasks: a cluster mean, a tracked position).
     Vector { object: ObjectId, value: Vec<f64> },
 }

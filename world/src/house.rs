@@ -21,10 +21,7 @@ impl Pose2 {
     /// Maps a point given in this pose's frame into the parent (world) frame.
     pub fn transform_point(&self, local: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.yaw.sin_cos();
-        [
-            self.x + c * local[0] - s * local[1],
-            self.y + s * local[0] + c * local[1],
-        ]
+        [self.x + c * local[0] - s * local[1], self.y + s * local[0] + c * local[1]]
     }
 
     /// Maps a world point into this pose's frame (the inverse of [`Pose2::transform_point`]).
@@ -91,10 +88,7 @@ pub struct Room {
 
 impl Room {
     pub fn center(&self) -> [f64; 2] {
-        [
-            (self.min[0] + self.max[0]) / 2.0,
-            (self.min[1] + self.max[1]) / 2.0,
-        ]
+        [(self.min[0] + self.max[0]) / 2.0, (self.min[1] + self.max[1]) / 2.0]
     }
 
     pub fn contains(&self, p: [f64; 2]) -> bool {
@@ -143,9 +137,7 @@ mod tests {
             location: None,
         };
         let w = t.to_world([0.1, 0.0, 0.02]);
-        assert!(
-            (w[0] - 0.5).abs() < 1e-12 && (w[1] - 0.6).abs() < 1e-12 && (w[2] - 0.52).abs() < 1e-12
-        );
+        assert!((w[0] - 0.5).abs() < 1e-12 && (w[1] - 0.6).abs() < 1e-12 && (w[2] - 0.52).abs() < 1e-12);
         let l = t.to_local(w);
         assert!((l[0] - 0.1).abs() < 1e-12 && l[1].abs() < 1e-12);
     }

@@ -50,10 +50,7 @@ impl ObjectClass {
 
     /// Position of the class in [`ObjectClass::ALL`].
     pub fn index(self) -> usize {
-        ObjectClass::ALL
-            .iter()
-            .position(|&c| c == self)
-            .expect("every class is in ALL")
+        ObjectClass::ALL.iter().position(|&c| c == self).expect("every class is in ALL")
     }
 
     /// A display colour (sRGB), shared by every view of the class.
@@ -80,14 +77,10 @@ impl FromStr for ObjectClass {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        ObjectClass::ALL
-            .iter()
-            .copied()
-            .find(|c| c.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<_> = ObjectClass::ALL.iter().map(|c| c.name()).collect();
-                format!("unknown object class {s:?} (known: {})", names.join(", "))
-            })
+        ObjectClass::ALL.iter().copied().find(|c| c.name() == s).ok_or_else(|| {
+            let names: Vec<_> = ObjectClass::ALL.iter().map(|c| c.name()).collect();
+            format!("unknown object class {s:?} (known: {})", names.join(", "))
+        })
     }
 }
 
@@ -108,16 +101,9 @@ impl FromStr for MeshId {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let (class, index) = s
-            .rsplit_once('-')
-            .ok_or_else(|| format!("mesh id {s:?} is not CLASS-INDEX"))?;
-        let index = index
-            .parse()
-            .map_err(|_| format!("mesh id {s:?} has no numeric index"))?;
-        Ok(MeshId {
-            class: class.parse()?,
-            index,
-        })
+        let (class, index) = s.rsplit_once('-').ok_or_else(|| format!("mesh id {s:?} is not CLASS-INDEX"))?;
+        let index = index.parse().map_err(|_| format!("mesh id {s:?} has no numeric index"))?;
+        Ok(MeshId { class: class.parse()?, index })
     }
 }
 
@@ -155,25 +141,14 @@ mod tests {
     fn class_names_round_trip() {
         for c in ObjectClass::ALL {
             assert_eq!(c.name().parse::<ObjectClass>().unwrap(), c);
-            assert_eq!(
-                serde_json::to_string(&c).unwrap(),
-                format!("\"{}\"", c.name())
-            );
+            assert_eq!(serde_json::to_string(&c).unwrap(), format!("\"{}\"", c.name()));
         }
-        assert!(
-            "sofa"
-                .parse::<ObjectClass>()
-                .unwrap_err()
-                .contains("known: plant")
-        );
+        assert!("sofa".parse::<ObjectClass>().unwrap_err().contains("known: plant"));
     }
 
     #[test]
     fn mesh_id_round_trip() {
-        let m = MeshId {
-            class: ObjectClass::TableLamp,
-            index: 13,
-        };
+        let m = MeshId { class: ObjectClass::TableLamp, index: 13 };
         let json = serde_json::to_string(&m).unwrap();
         assert_eq!(json, "\"table_lamp-13\"");
         assert_eq!(serde_json::from_str::<MeshId>(&json).unwrap(), m);

@@ -47,9 +47,7 @@ impl Observation {
     /// The observation's time, in simulation steps (must not decrease within a session).
     pub fn t(&self) -> u64 {
         match self {
-            Observation::Empty { t }
-            | Observation::Detection { t, .. }
-            | Observation::Vector { t, .. } => *t,
+            Observation::Empty { t } | Observation::Detection { t, .. } | Observation::Vector { t, .. } => *t,
         }
     }
 
@@ -100,9 +98,7 @@ impl Observation {
 /// Why an observation was refused.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ObservationError {
-    #[error(
-        "an observation needs one of: \"empty\": true; \"table\" with \"offset\"; or \"value\" (got {0})"
-    )]
+    #[error("an observation needs one of: \"empty\": true; \"table\" with \"offset\"; or \"value\" (got {0})")]
     Shape(String),
     #[error("\"empty\" may only be true; leave it out for a detection")]
     EmptyFalse,
@@ -150,25 +146,14 @@ impl TryFrom<ObservationWire> for Observation {
         .flatten()
         .collect();
         let describe = || {
-            if fields.is_empty() {
-                "only \"t\"".to_string()
-            } else {
-                format!("fields {}", fields.join(", "))
-            }
+            if fields.is_empty() { "only \"t\"".to_string() } else { format!("fields {}", fields.join(", ")) }
         };
         let obs = match (w.empty, w.table, w.offset, w.value) {
             (Some(false), ..) => return Err(ObservationError::EmptyFalse),
-            (Some(true), None, None, None) if w.class.is_none() && w.points.is_none() => {
-                Observation::Empty { t: w.t }
-            }
+            (Some(true), None, None, None) if w.class.is_none() && w.points.is_none() => Observation::Empty { t: w.t },
             (None, Some(table), Some(offset), None) => Observation::Detection {
                 t: w.t,
-                detection: Detection {
-                    table,
-                    offset,
-                    class: w.class,
-                    points: w.points,
-                },
+                detection: Detection { table, offset, class: w.class, points: w.points },
             },
             (None, None, None, Some(value)) if w.class.is_none() && w.points.is_none() => {
                 Observation::Vector { t: w.t, value }
@@ -183,11 +168,7 @@ impl TryFrom<ObservationWire> for Observation {
 impl From<Observation> for ObservationWire {
     fn from(obs: Observation) -> Self {
         match obs {
-            Observation::Empty { t } => ObservationWire {
-                t,
-                empty: Some(true),
-                ..Default::default()
-            },
+            Observation::Empty { t } => ObservationWire { t, empty: Some(true), ..Default::default() },
             Observation::Detection { t, detection } => ObservationWire {
                 t,
                 table: Some(detection.table),
@@ -196,11 +177,7 @@ impl From<Observation> for ObservationWire {
                 points: detection.points,
                 ..Default::default()
             },
-            Observation::Vector { t, value } => ObservationWire {
-                t,
-                value: Some(value),
-                ..Default::default()
-            },
+            Observation::Vector { t, value } => ObservationWire { t, value: Some(value), ..Default::default() },
         }
     }
 }
@@ -218,10 +195,7 @@ mod tests {
 
     #[test]
     fn every_kind_round_trips() {
-        assert_eq!(
-            round_trip(&Observation::Empty { t: 4 }),
-            r#"{"t":4,"empty":true}"#
-        );
+        assert_eq!(round_trip(&Observation::Empty { t: 4 }), r#"{"t":4,"empty":true}"#);
         let household = Observation::Detection {
             t: 7,
             detection: Detection {
@@ -237,58 +211,31 @@ mod tests {
         );
         let kitchen = Observation::Detection {
             t: 2,
-            detection: Detection {
-                table: 1,
-                offset: [0.1, 0.2],
-                class: Some(ObjectClass::Mug),
-                points: None,
-            },
+            detection: Detection { table: 1, offset: [0.1, 0.2], class: Some(ObjectClass::Mug), points: None },
         };
+        assert_eq!(round_trip(&kitchen), r#"{"t":2,"table":1,"offset":[0.1,0.2],"class":"mug"}"#);
         assert_eq!(
-            round_trip(&kitchen),
-            r#"{"t":2,"table":1,"offset":[0.1,0.2],"class":"mug"}"#
-        );
-        assert_eq!(
-            round_trip(&Observation::Vector {
-                t: 0,
-                value: vec![0.5, -1.25]
-            }),
+            round_trip(&Observation::Vector { t: 0, value: vec![0.5, -1.25] }),
             r#"{"t":0,"value":[0.5,-1.25]}"#
         );
     }
 
     #[test]
     fn malformed_observations_are_refused_with_a_reason() {
-        let err = |json: &str| {
-            serde_json::from_str::<Observation>(json)
-                .unwrap_err()
-                .to_string()
-        };
+        let err = |json: &str| serde_json::from_str::<Observation>(json).unwrap_err().to_string();
         assert!(err(r#"{"t":1}"#).contains("only \"t\""));
         assert!(err(r#"{"t":1,"table":2}"#).contains("fields table"));
         assert!(err(r#"{"t":1,"empty":true,"table":2,"offset":[0,0]}"#).contains("needs one of"));
         assert!(err(r#"{"t":1,"empty":false}"#).contains("may only be true"));
-        assert!(
-            err(r#"{"t":1,"table":2,"offset":[0,0],"points":[]}"#).contains("at least one point")
-        );
-        assert!(
-            err(r#"{"t":1,"table":2,"offset":[0,0],"colour":"red"}"#).contains("unknown field")
-        );
+        assert!(err(r#"{"t":1,"table":2,"offset":[0,0],"points":[]}"#).contains("at least one point"));
+        assert!(err(r#"{"t":1,"table":2,"offset":[0,0],"colour":"red"}"#).contains("unknown field"));
         assert!(err(r#"{"t":-1,"empty":true}"#).contains("invalid value"));
-        assert!(
-            err(r#"{"t":1,"table":2,"offset":[0,0],"class":"sofa"}"#).contains("unknown variant")
-        );
+        assert!(err(r#"{"t":1,"table":2,"offset":[0,0],"class":"sofa"}"#).contains("unknown variant"));
     }
 
     #[test]
     fn non_finite_numbers_are_refused() {
-        let obs = Observation::Vector {
-            t: 0,
-            value: vec![1.0, f64::NAN],
-        };
-        assert_eq!(
-            obs.validate(),
-            Err(ObservationError::NotFinite("value[1]".into()))
-        );
+        let obs = Observation::Vector { t: 0, value: vec![1.0, f64::NAN] };
+        assert_eq!(obs.validate(), Err(ObservationError::NotFinite("value[1]".into())));
     }
 }

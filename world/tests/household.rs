@@ -11,9 +11,7 @@ use obm_world::{Episode, MAX_OBJECTS_SEEN};
 
 fn episodes(config: Configuration, split: Split, n: u64) -> Vec<SimulatedEpisode> {
     let c = HouseholdConfig::new(config);
-    (0..n)
-        .map(|i| household::generate(&c, split, 7, i))
-        .collect()
+    (0..n).map(|i| household::generate(&c, split, 7, i)).collect()
 }
 
 #[test]
@@ -66,11 +64,7 @@ fn train_and_test_meshes_are_disjoint() {
             for b in test {
                 assert!(b.is_test());
                 assert_ne!(a.id, b.id);
-                assert_ne!(
-                    a.surface.vertices, b.surface.vertices,
-                    "{} and {} are the same shape",
-                    a.id, b.id
-                );
+                assert_ne!(a.surface.vertices, b.surface.vertices, "{} and {} are the same shape", a.id, b.id);
             }
         }
     }
@@ -110,19 +104,11 @@ fn about_half_the_looks_are_empty() {
     for config in Configuration::ALL {
         let (mut empty, mut total) = (0, 0);
         for sim in episodes(config, Split::Train, 100) {
-            empty += sim
-                .episode
-                .steps
-                .iter()
-                .filter(|s| s.obs.is_empty())
-                .count();
+            empty += sim.episode.steps.iter().filter(|s| s.obs.is_empty()).count();
             total += sim.episode.steps.len();
         }
         let share = empty as f64 / total as f64;
-        assert!(
-            (0.35..=0.65).contains(&share),
-            "config {config}: empty share {share}"
-        );
+        assert!((0.35..=0.65).contains(&share), "config {config}: empty share {share}");
     }
 }
 
@@ -134,16 +120,10 @@ fn truth_grows_monotonically_and_never_exceeds_k() {
             let mut previous: Vec<u32> = Vec::new();
             for (step, frame) in sim.episode.steps.iter().zip(&sim.frames) {
                 let ids: Vec<u32> = step.truth.iter().map(TruthEntry::object).collect();
-                assert!(
-                    ids.windows(2).all(|w| w[0] < w[1]),
-                    "truth is sorted by object id"
-                );
+                assert!(ids.windows(2).all(|w| w[0] < w[1]), "truth is sorted by object id");
                 assert!(previous.iter().all(|p| ids.contains(p)), "truth only grows");
                 assert!(ids.len() <= MAX_OBJECTS_SEEN);
-                assert!(
-                    ids.len() <= previous.len() + 1,
-                    "one observation adds at most one object"
-                );
+                assert!(ids.len() <= previous.len() + 1, "one observation adds at most one object");
                 assert_eq!(step.observed, frame.observed.map(|i| i as u32));
                 assert_eq!(step.observed.is_none(), step.obs.is_empty());
                 if let Some(i) = step.observed {
@@ -151,32 +131,17 @@ fn truth_grows_monotonically_and_never_exceeds_k() {
                 }
                 // The truth is the objects' current state.
                 for entry in &step.truth {
-                    let TruthEntry::Object {
-                        object,
-                        table,
-                        offset,
-                        class,
-                        mesh,
-                    } = entry
-                    else {
-                        panic!()
-                    };
+                    let TruthEntry::Object { object, table, offset, class, mesh } = entry else { panic!() };
                     let o = &frame.objects[*object as usize];
                     assert_eq!((o.table, o.class, o.mesh), (*table, *class, *mesh));
-                    assert!(
-                        (o.offset[0] - offset[0]).abs() < 1e-6
-                            && (o.offset[1] - offset[1]).abs() < 1e-6
-                    );
+                    assert!((o.offset[0] - offset[0]).abs() < 1e-6 && (o.offset[1] - offset[1]).abs() < 1e-6);
                 }
                 saw_the_cap |= ids.len() == MAX_OBJECTS_SEEN;
                 previous = ids;
             }
         }
     }
-    assert!(
-        saw_the_cap,
-        "the cap of K objects is reached in some episodes, so the test tests it"
-    );
+    assert!(saw_the_cap, "the cap of K objects is reached in some episodes, so the test tests it");
 }
 
 #[test]
@@ -188,18 +153,12 @@ fn classes_move_only_along_their_axis_and_teleports_follow_the_table_order() {
             for pair in sim.frames.windows(2) {
                 let (now, next) = (&pair[0], &pair[1]);
                 for (i, (a, b)) in now.objects.iter().zip(&next.objects).enumerate() {
-                    let habit = config
-                        .dynamics_of(a.class)
-                        .expect("class of the configuration");
+                    let habit = config.dynamics_of(a.class).expect("class of the configuration");
                     match now.events[i] {
                         StepEvent::Teleported { from, to } => {
                             assert!(habit.teleports, "{} does not teleport in {config}", a.class);
                             assert_eq!((from, to), (a.table, b.table));
-                            assert_eq!(
-                                to,
-                                (from + 1) % house.tables.len() as u32,
-                                "teleports go to the next table"
-                            );
+                            assert_eq!(to, (from + 1) % house.tables.len() as u32, "teleports go to the next table");
                             teleports += 1;
                             continue;
                         }
@@ -208,10 +167,7 @@ fn classes_move_only_along_their_axis_and_teleports_follow_the_table_order() {
                         }
                         StepEvent::Moved => {}
                     }
-                    assert_eq!(
-                        a.table, b.table,
-                        "objects only change tables by teleporting"
-                    );
+                    assert_eq!(a.table, b.table, "objects only change tables by teleporting");
                     let (dx, dy) = (b.offset[0] - a.offset[0], b.offset[1] - a.offset[1]);
                     let step = 0.6 / 60.0;
                     match habit.motion {
@@ -222,9 +178,7 @@ fn classes_move_only_along_their_axis_and_teleports_follow_the_table_order() {
                             assert!(dx == 0.0 && dy.abs() <= step + 1e-12, "{dx} {dy}")
                         }
                         Motion::Diagonal => {
-                            assert!(
-                                dx.abs() <= step / 2.0 + 1e-12 && dy.abs() <= step / 2.0 + 1e-12
-                            );
+                            assert!(dx.abs() <= step / 2.0 + 1e-12 && dy.abs() <= step / 2.0 + 1e-12);
                             // Away from the edges (no bounce this step) the motion is exactly diagonal.
                             let lim = 0.15 - 0.075 - 0.006;
                             if a.offset.iter().chain(&b.offset).all(|v| v.abs() < lim) {
@@ -233,10 +187,7 @@ fn classes_move_only_along_their_axis_and_teleports_follow_the_table_order() {
                         }
                     }
                     let table = house.table(b.table).unwrap();
-                    assert!(
-                        table.contains_offset(b.offset, 0.0),
-                        "objects stay on their table"
-                    );
+                    assert!(table.contains_offset(b.offset, 0.0), "objects stay on their table");
                 }
             }
         }
@@ -253,10 +204,7 @@ fn deterministic_teleports_happen_on_schedule() {
         for (i, e) in frame.events.iter().enumerate() {
             let teleporter = frame.objects[i].class == ObjectClass::Basket;
             if !teleporter || (t + 1) % 10 != 0 {
-                assert!(
-                    !matches!(e, StepEvent::Teleported { .. }),
-                    "step {t}: {e:?}"
-                );
+                assert!(!matches!(e, StepEvent::Teleported { .. }), "step {t}: {e:?}");
             }
         }
     }
@@ -276,28 +224,16 @@ fn point_clouds_lie_on_the_observed_objects_surface() {
                 };
                 let o = &frame.objects[frame.observed.unwrap()];
                 assert_eq!(detection.table, o.table);
-                assert!(
-                    (detection.offset[0] - o.offset[0]).hypot(detection.offset[1] - o.offset[1])
-                        < 0.03
-                );
+                assert!((detection.offset[0] - o.offset[0]).hypot(detection.offset[1] - o.offset[1]) < 0.03);
                 let table = house.table(o.table).unwrap();
                 let shape = lib.get(o.mesh);
                 let (s, c) = o.yaw.sin_cos();
                 for p in detection.points.as_ref().unwrap() {
                     // Table frame -> object frame.
                     let (dx, dy) = (f64::from(p[0]) - o.offset[0], f64::from(p[1]) - o.offset[1]);
-                    let local = parry3d::math::Vector::new(
-                        (c * dx + s * dy) as f32,
-                        (-s * dx + c * dy) as f32,
-                        p[2],
-                    );
+                    let local = parry3d::math::Vector::new((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32, p[2]);
                     let d = f64::from(shape.distance_to_surface(local));
-                    assert!(
-                        d < 6.0 * sigma + 1e-3,
-                        "{} point {p:?} is {d} m off the surface ({})",
-                        o.mesh,
-                        table.id
-                    );
+                    assert!(d < 6.0 * sigma + 1e-3, "{} point {p:?} is {d} m off the surface ({})", o.mesh, table.id);
                     within += usize::from(d < 3.0 * sigma);
                     total += 1;
                 }
@@ -305,8 +241,5 @@ fn point_clouds_lie_on_the_observed_objects_surface() {
         }
     }
     assert!(total > 10_000);
-    assert!(
-        within as f64 / total as f64 > 0.99,
-        "{within} of {total} within 3 sigma"
-    );
+    assert!(within as f64 / total as f64 > 0.99, "{within} of {total} within 3 sigma");
 }

@@ -35,11 +35,7 @@ struct Moments {
 
 impl Moments {
     fn new() -> Self {
-        Moments {
-            n: 0.0,
-            sum: 0.0,
-            sum_sq: 0.0,
-        }
+        Moments { n: 0.0, sum: 0.0, sum_sq: 0.0 }
     }
     fn push(&mut self, x: f64) {
         self.n += 1.0;
@@ -58,9 +54,7 @@ impl Moments {
 /// when the truth grows, else found by elimination: we use the nearest mean for the check).
 fn clustering_episodes(variant: ClusteringVariant, n: u64) -> Vec<Episode> {
     let c = ClusteringConfig::new(variant);
-    (0..n)
-        .map(|i| clustering::generate(&c, Split::Train, 11, i))
-        .collect()
+    (0..n).map(|i| clustering::generate(&c, Split::Train, 11, i)).collect()
 }
 
 #[test]
@@ -73,9 +67,7 @@ fn clustering_normal_matches_the_spec() {
         let last = &ep.steps.last().unwrap().truth;
         assert!(last.len() <= 3);
         for t in last {
-            let TruthEntry::Vector { value, .. } = t else {
-                panic!()
-            };
+            let TruthEntry::Vector { value, .. } = t else { panic!() };
             assert!(value.iter().all(|v| v.abs() <= 1.0));
             value.iter().for_each(|&v| means.push(v));
         }
@@ -92,18 +84,10 @@ fn clustering_normal_matches_the_spec() {
             known = ids;
         }
     }
-    assert!(
-        (residual.std() - 0.2).abs() < 0.02,
-        "sigma {}",
-        residual.std()
-    );
+    assert!((residual.std() - 0.2).abs() < 0.02, "sigma {}", residual.std());
     assert!(residual.mean().abs() < 0.02);
     // U(-1, 1): mean 0, std 1/sqrt(3).
-    assert!(
-        means.mean().abs() < 0.05 && (means.std() - 1.0 / 3f64.sqrt()).abs() < 0.03,
-        "{}",
-        means.std()
-    );
+    assert!(means.mean().abs() < 0.05 && (means.std() - 1.0 / 3f64.sqrt()).abs() < 0.03, "{}", means.std());
 }
 
 #[test]
@@ -114,10 +98,7 @@ fn clustering_variants_match_the_spec() {
     let mut elongated_ratio = Moments::new();
     for _ in 0..2000 {
         for comp in clustering::draw_components(&c, &mut rng) {
-            assert_eq!(
-                comp.sigma[0], comp.sigma[1],
-                "mixed components are isotropic"
-            );
+            assert_eq!(comp.sigma[0], comp.sigma[1], "mixed components are isotropic");
             mixed.push(comp.sigma[0]);
         }
         let e = ClusteringConfig::new(ClusteringVariant::Elongated);
@@ -128,30 +109,15 @@ fn clustering_variants_match_the_spec() {
     }
     assert!(mixed.iter().all(|s| (0.04..0.4).contains(s)));
     let mean = mixed.iter().sum::<f64>() / mixed.len() as f64;
-    assert!(
-        (mean - 0.22).abs() < 0.01,
-        "U(0.04, 0.4) has mean 0.22, got {mean}"
-    );
-    assert!(
-        elongated_ratio.std() > 0.5,
-        "elongated components differ per dimension"
-    );
+    assert!((mean - 0.22).abs() < 0.01, "U(0.04, 0.4) has mean 0.22, got {mean}");
+    assert!(elongated_ratio.std() > 0.5, "elongated components differ per dimension");
 
     for ep in clustering_episodes(ClusteringVariant::Angular, 50) {
         for s in &ep.steps {
-            assert!(
-                value(&s.obs).iter().all(|v| *v > -PI && *v <= PI),
-                "wrapped angles"
-            );
+            assert!(value(&s.obs).iter().all(|v| *v > -PI && *v <= PI), "wrapped angles");
             for t in &s.truth {
-                let TruthEntry::Vector { value, .. } = t else {
-                    panic!()
-                };
-                assert!(
-                    value
-                        .iter()
-                        .all(|v| v.abs() > 2.0 * PI / 3.0 && v.abs() < PI)
-                );
+                let TruthEntry::Vector { value, .. } = t else { panic!() };
+                assert!(value.iter().all(|v| v.abs() > 2.0 * PI / 3.0 && v.abs() < PI));
             }
         }
     }
@@ -162,11 +128,7 @@ fn clustering_variants_match_the_spec() {
             let v = value(&s.obs);
             assert_eq!(v.len(), 32);
             v[2..].iter().for_each(|&x| distractor.push(x));
-            assert!(
-                s.truth
-                    .iter()
-                    .all(|t| matches!(t, TruthEntry::Vector { value, .. } if value.len() == 2))
-            );
+            assert!(s.truth.iter().all(|t| matches!(t, TruthEntry::Vector { value, .. } if value.len() == 2)));
         }
     }
     assert!(distractor.mean().abs() < 0.02 && (distractor.std() - 1.0 / 3f64.sqrt()).abs() < 0.01);
@@ -176,10 +138,7 @@ fn clustering_variants_match_the_spec() {
 fn wrapping_stays_in_range() {
     for a in [-7.0, -PI, -0.1, 0.0, PI, 3.5, 10.0] {
         let w = clustering::wrap_angle(a);
-        assert!(
-            w > -PI && w <= PI && ((w - a) / (2.0 * PI)).fract().abs() < 1e-9,
-            "{a} -> {w}"
-        );
+        assert!(w > -PI && w <= PI && ((w - a) / (2.0 * PI)).fract().abs() < 1e-9, "{a} -> {w}");
     }
 }
 
@@ -192,9 +151,7 @@ fn tracking_matches_the_spec() {
         assert_eq!(ep.steps.len(), 40);
         let first = &ep.steps[0];
         let o = first.truth[0].object();
-        truth_value(&first.truth, o)
-            .iter()
-            .for_each(|&p| position.push(p));
+        truth_value(&first.truth, o).iter().for_each(|&p| position.push(p));
         noise.push(value(&first.obs)[0] - truth_value(&first.truth, o)[0]);
         // The first step's displacement: the initial velocity plus a little process noise (sd 0.0058).
         let p1 = truth_value(&ep.steps[1].truth, o);
@@ -203,21 +160,13 @@ fn tracking_matches_the_spec() {
             assert!(s.truth.len() <= 3);
         }
     }
-    assert!(
-        (position.std() - 1.5).abs() < 0.1,
-        "initial position sigma {}",
-        position.std()
-    );
+    assert!((position.std() - 1.5).abs() < 0.1, "initial position sigma {}", position.std());
     assert!(
         (velocity.std() - (0.02f64.powi(2) + 1e-4 / 3.0).sqrt()).abs() < 0.002,
         "velocity sigma {}",
         velocity.std()
     );
-    assert!(
-        (noise.std() - 0.5).abs() < 0.05,
-        "observation sigma {}",
-        noise.std()
-    );
+    assert!((noise.std() - 0.5).abs() < 0.05, "observation sigma {}", noise.std());
 }
 
 #[test]
@@ -234,13 +183,8 @@ fn kitchen_follows_the_papers_protocol() {
                 looked.push(t);
             }
             if let Observation::Detection { detection, .. } = &s.obs {
-                assert_eq!(
-                    detection.table, c.look_order[t],
-                    "time step {t} looks at its table"
-                );
-                let class = detection
-                    .class
-                    .expect("kitchen detections carry their class");
+                assert_eq!(detection.table, c.look_order[t], "time step {t} looks at its table");
+                let class = detection.class.expect("kitchen detections carry their class");
                 assert!(matches!(class, ObjectClass::Bowl | ObjectClass::Mug));
                 assert_eq!(detection.points.as_ref().map(Vec::len), Some(128));
             }
@@ -250,18 +194,8 @@ fn kitchen_follows_the_papers_protocol() {
         // Mugs only ever hop between adjacent tables; bowls stay on theirs.
         for w in ep.steps.windows(2) {
             for a in &w[0].truth {
-                let TruthEntry::Object {
-                    object,
-                    class,
-                    table,
-                    ..
-                } = a
-                else {
-                    panic!()
-                };
-                if let Some(TruthEntry::Object { table: t2, .. }) =
-                    w[1].truth.iter().find(|b| b.object() == *object)
-                {
+                let TruthEntry::Object { object, class, table, .. } = a else { panic!() };
+                if let Some(TruthEntry::Object { table: t2, .. }) = w[1].truth.iter().find(|b| b.object() == *object) {
                     match class {
                         ObjectClass::Bowl => assert_eq!(table, t2),
                         _ => assert!(table.abs_diff(*t2) <= 1),

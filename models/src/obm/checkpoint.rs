@@ -33,9 +33,7 @@ pub fn save(varmap: &VarMap, meta: &CheckpointMeta, weights: &Path) -> Result<()
     }
     // Write to temporary names and rename, so that an interrupted save never leaves a torn checkpoint.
     let tmp = weights.with_extension("safetensors.tmp");
-    varmap
-        .save(&tmp)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    varmap.save(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
     let meta_tmp = weights.with_extension("json.tmp");
     std::fs::write(&meta_tmp, serde_json::to_string_pretty(meta)?)?;
     std::fs::rename(&tmp, weights)?;
@@ -45,23 +43,16 @@ pub fn save(varmap: &VarMap, meta: &CheckpointMeta, weights: &Path) -> Result<()
 
 pub fn load_meta(weights: &Path) -> Result<CheckpointMeta> {
     let path = meta_path(weights);
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a checkpoint description", path.display()))
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not a checkpoint description", path.display()))
 }
 
 /// Loads a checkpoint: the architecture from the JSON, then the weights into a freshly built model.
 pub fn load(weights: &Path, device: &Device) -> Result<(ObmNet, VarMap, CheckpointMeta)> {
     let meta = load_meta(weights)?;
     let mut varmap = VarMap::new();
-    let net = ObmNet::new(
-        meta.config,
-        VarBuilder::from_varmap(&varmap, DType::F32, device),
-    )?;
-    varmap
-        .load(weights)
-        .with_context(|| format!("cannot load weights from {}", weights.display()))?;
+    let net = ObmNet::new(meta.config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+    varmap.load(weights).with_context(|| format!("cannot load weights from {}", weights.display()))?;
     Ok((net, varmap, meta))
 }
 

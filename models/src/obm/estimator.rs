@@ -21,12 +21,7 @@ pub struct ObmEstimator {
 impl ObmEstimator {
     pub fn new(net: ObmNet, device: Device) -> Result<Self> {
         let state = net.initial_state(1)?;
-        Ok(ObmEstimator {
-            net,
-            state,
-            device,
-            last: None,
-        })
+        Ok(ObmEstimator { net, state, device, last: None })
     }
 
     /// A fresh memory over `net` on the CPU.
@@ -54,25 +49,21 @@ impl ObmEstimator {
     pub fn try_observe(&mut self, obs: &Observation) -> Result<Step> {
         let dims = self.net.config.dims;
         let f = observation_features(obs, &dims)?;
-        let table = Tensor::from_slice(&f.table, (1, dims.tables), &self.device)?;
-        let offset = Tensor::from_slice(&f.offset, (1, 2), &self.device)?;
-        let clouds = usize::from(f.valid > 0.0);
-        let points = Tensor::from_slice(
-            &f.points[..clouds * dims.points * 3],
-            (clouds * dims.points, 3),
-            &self.device,
-        )?;
-        let placement = Tensor::ones((1, clouds), candle_core::DType::F32, &self.device)?;
-        let e = self.net.encode(&table, &offset, &points, &placement)?;
-        let valid = Tensor::from_slice(&[f.valid], (1, 1), &self.device)?;
-        let (next, out) = self
-            .net
-            .step(&self.state, &EncodedStep { e, valid }, None)?;
-        // Keep no autograd history across steps.
-        self.state = SlotState {
-            s: next.s.detach(),
-            n: next.n.detach(),
+        let e = if dims.is_vector() {
+            self.net.encode_vectors(&Tensor::from_slice(&f.value, (1, dims.vector), &self.device)?)?
+        } else {
+            let table = Tensor::from_slice(&f.table, (1, dims.tables), &self.device)?;
+            let offset = Tensor::from_slice(&f.offset, (1, 2), &self.device)?;
+            let clouds = usize::from(f.valid > 0.0);
+            let cloud = &f.points[..clouds * dims.points * 3];
+            let points = Tensor::from_slice(cloud, (clouds * dims.points, 3), &self.device)?;
+            let placement = Tensor::ones((1, clouds), candle_core::DType::F32, &self.device)?;
+            self.net.encode(&table, &offset, &points, &placement)?
         };
+        let valid = Tensor::from_slice(&[f.valid], (1, 1), &self.device)?;
+        let (next, out) = self.net.step(&self.state, &EncodedStep { e, valid }, None)?;
+        // Keep no autograd history across steps.
+        self.state = SlotState { s: next.s.detach(), n: next.n.detach() };
         let step = step_of(&out, 0)?;
         self.last = Some(step.clone());
         Ok(step)
@@ -80,17 +71,13 @@ impl ObmEstimator {
 
     /// The hypotheses after the last observation (none before the first).
     pub fn hypotheses(&self) -> &[Hypothesis] {
-        self.last
-            .as_ref()
-            .map(|s| s.hypotheses.as_slice())
-            .unwrap_or(&[])
+        self.last.as_ref().map(|s| s.hypotheses.as_slice()).unwrap_or(&[])
     }
 }
 
 impl Estimator for ObmEstimator {
     fn observe(&mut self, obs: &Observation) -> Step {
-        self.try_observe(obs)
-            .unwrap_or_else(|e| panic!("OBM-Net cannot take {obs:?}: {e}"))
+        self.try_observe(obs).unwrap_or_else(|e| panic!("OBM-Net cannot take {obs:?}: {e}"))
     }
 
     fn name(&self) -> &str {
@@ -101,18 +88,18 @@ impl Estimator for ObmEstimator {
 /// Session `b` of a batched step output as hypotheses.
 pub fn step_of(out: &StepOutput, b: usize) -> candle_core::Result<Step> {
     let rows = |t: &Tensor| -> candle_core::Result<Vec<Vec<f64>>> {
-        t.get(b)?
-            .to_dtype(candle_core::DType::F64)?
-            .to_vec2::<f64>()
+        t.get(b)?.to_dtype(candle_core::DType::F64)?.to_vec2::<f64>()
     };
-    let table = rows(&candle_nn::ops::softmax(&out.table_logits, D::Minus1)?)?;
-    let class = rows(&candle_nn::ops::softmax(&out.class_logits, D::Minus1)?)?;
+    let probs = |logits: &Tensor| -> candle_core::Result<Vec<Vec<f64>>> {
+        if logits.dim(D::Minus1)? == 0 {
+            return Ok(vec![Vec::new(); logits.dim(1)?]);
+        }
+        rows(&candle_nn::ops::softmax(logits, D::Minus1)?)
+    };
+    let table = probs(&out.table_logits)?;
+    let class = probs(&out.class_logits)?;
     let offset = rows(&out.offset)?;
-    let vec1 = |t: &Tensor| {
-        t.get(b)?
-            .to_dtype(candle_core::DType::F64)?
-            .to_vec1::<f64>()
-    };
+    let vec1 = |t: &Tensor| t.get(b)?.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>();
     let confidence = vec1(&out.confidence)?;
     let hypotheses = (0..confidence.len())
         .map(|k| Hypothesis {

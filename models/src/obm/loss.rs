@@ -49,20 +49,24 @@ const FAR: f64 = 1e4;
 
 /// d(y_k, m_j) for every slot k and object j: [B, K, J].
 pub fn distances(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result<Tensor> {
-    let diff = out
-        .offset
-        .unsqueeze(2)?
-        .broadcast_sub(&truth.offset.unsqueeze(1)?)?; // [B, K, J, 2]
+    let diff = out.offset.unsqueeze(2)?.broadcast_sub(&truth.offset.unsqueeze(1)?)?; // [B, K, J, 2]
     let offset = (diff.sqr()?.sum(D::Minus1)? + 1e-9)?.sqrt()?;
-    let log_table = candle_nn::ops::log_softmax(&out.table_logits, D::Minus1)?; // [B, K, T]
-    let ce_table = log_table
-        .matmul(&truth.table.transpose(1, 2)?.contiguous()?)?
-        .neg()?; // [B, K, J]
-    let log_class = candle_nn::ops::log_softmax(&out.class_logits, D::Minus1)?;
-    let ce_class = log_class
-        .matmul(&truth.class.transpose(1, 2)?.contiguous()?)?
-        .neg()?;
-    offset + (ce_table * w.table_weight)? + (ce_class * w.class_weight)?
+    // -log p_k(category of j) for every slot and object: [B, K, J] (nothing for vector tasks).
+    let cross_entropy = |logits: &Tensor, onehot: &Tensor| -> Result<Option<Tensor>> {
+        if logits.dim(D::Minus1)? == 0 {
+            return Ok(None);
+        }
+        let log_p = candle_nn::ops::log_softmax(logits, D::Minus1)?;
+        Ok(Some(log_p.matmul(&onehot.transpose(1, 2)?.contiguous()?)?.neg()?))
+    };
+    let mut d = offset;
+    if let Some(ce) = cross_entropy(&out.table_logits, &truth.table)? {
+        d = (d + (ce * w.table_weight)?)?;
+    }
+    if let Some(ce) = cross_entropy(&out.class_logits, &truth.class)? {
+        d = (d + (ce * w.class_weight)?)?;
+    }
+    Ok(d)
 }
 
 pub fn step_loss(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result<StepLoss> {
@@ -85,18 +89,9 @@ pub fn step_loss(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result
     let far = (mask.affine(-FAR, FAR)?).unsqueeze(1)?; // [B, 1, J]: FAR where there is no object
     let nearest = d.broadcast_add(&far)?.min(D::Minus1)?; // [B, K]
     let any_object = mask.max_keepdim(D::Minus1)?; // [B, 1]
-    let slot = (c * nearest)?
-        .sum(D::Minus1)?
-        .unsqueeze(1)?
-        .mul(&any_object)?
-        .squeeze(1)?;
+    let slot = (c * nearest)?.sum(D::Minus1)?.unsqueeze(1)?.mul(&any_object)?.squeeze(1)?;
 
     let sparse = c.sqr()?.sum(D::Minus1)?.sqrt()?.log()?.neg()?; // [B]
     let total = ((&obj + &slot)? + (&sparse * w.sparsity)?)?.mean_all()?;
-    Ok(StepLoss {
-        total,
-        obj: obj.mean_all()?,
-        slot: slot.mean_all()?,
-        sparse: sparse.mean_all()?,
-    })
+    Ok(StepLoss { total, obj: obj.mean_all()?, slot: slot.mean_all()?, sparse: sparse.mean_all()? })
 }

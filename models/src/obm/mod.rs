@@ -76,13 +76,7 @@ struct Mlp2 {
 }
 
 impl Mlp2 {
-    fn new(
-        input: usize,
-        hidden: usize,
-        out: usize,
-        relu_out: bool,
-        vb: VarBuilder,
-    ) -> Result<Self> {
+    fn new(input: usize, hidden: usize, out: usize, relu_out: bool, vb: VarBuilder) -> Result<Self> {
         Ok(Mlp2 {
             l1: candle_nn::linear(input, hidden, vb.pp("l1"))?,
             l2: candle_nn::linear(hidden, out, vb.pp("l2"))?,
@@ -132,7 +126,8 @@ pub struct EncodedStep {
 #[derive(Debug, Clone)]
 pub struct ObmNet {
     pub config: ObmConfig,
-    point_mlp: Mlp2,
+    /// The per-point MLP of household clouds (vector tasks have none).
+    point_mlp: Option<Mlp2>,
     encoder: Mlp2,
     attend: Mlp2,
     update: Mlp2,
@@ -148,107 +143,59 @@ impl ObmNet {
         let c = &config;
         let d = c.dims;
         let slot_in = c.slot_dim + 1 + c.hidden;
+        let (point_mlp, encoder_in) = if d.is_vector() {
+            (None, d.vector)
+        } else {
+            let mlp = Mlp2::new(3, c.point_hidden[0], c.point_hidden[1], true, vb.pp("point_mlp"))?;
+            (Some(mlp), c.point_hidden[1] + d.tables + 2)
+        };
         Ok(ObmNet {
-            point_mlp: Mlp2::new(
-                3,
-                c.point_hidden[0],
-                c.point_hidden[1],
-                true,
-                vb.pp("point_mlp"),
-            )?,
-            encoder: Mlp2::new(
-                c.point_hidden[1] + d.tables + 2,
-                c.hidden,
-                c.hidden,
-                true,
-                vb.pp("encoder"),
-            )?,
+            point_mlp,
+            encoder: Mlp2::new(encoder_in, c.hidden, c.hidden, true, vb.pp("encoder"))?,
             attend: Mlp2::new(slot_in, c.slot_dim, 1, false, vb.pp("attend"))?,
             update: Mlp2::new(slot_in, c.slot_dim, c.slot_dim, false, vb.pp("update"))?,
-            relevance_in: Mlp2::new(
-                slot_in,
-                c.relevance_hidden,
-                c.relevance_hidden,
-                true,
-                vb.pp("relevance_in"),
-            )?,
-            relevance_out: Mlp2::new(
-                c.relevance_hidden,
-                c.relevance_hidden,
-                1,
-                false,
-                vb.pp("relevance_out"),
-            )?,
-            decoder: Mlp2::new(
-                c.slot_dim,
-                c.slot_dim,
-                d.tables + 2 + d.classes,
-                false,
-                vb.pp("decoder"),
-            )?,
-            transition: candle_nn::rnn::gru(
-                c.slot_dim,
-                c.slot_dim,
-                GRUConfig::default(),
-                vb.pp("transition"),
-            )?,
+            relevance_in: Mlp2::new(slot_in, c.relevance_hidden, c.relevance_hidden, true, vb.pp("relevance_in"))?,
+            relevance_out: Mlp2::new(c.relevance_hidden, c.relevance_hidden, 1, false, vb.pp("relevance_out"))?,
+            decoder: Mlp2::new(c.slot_dim, c.slot_dim, d.tables + 2 + d.classes, false, vb.pp("decoder"))?,
+            transition: candle_nn::rnn::gru(c.slot_dim, c.slot_dim, GRUConfig::default(), vb.pp("transition"))?,
             init_slots: vb.get_with_hints(
                 (c.slots, c.slot_dim),
                 "slots.init",
-                candle_nn::Init::Randn {
-                    mean: 0.0,
-                    stdev: 0.1,
-                },
+                candle_nn::Init::Randn { mean: 0.0, stdev: 0.1 },
             )?,
             config,
         })
     }
 
-    /// Encodes `n` observations: table one-hots [n, tables], offsets [n, 2], and the clouds of the
-    /// `m` non-empty ones [m * points, 3] with `placement` [n, m] (row i has a 1 at its cloud, empty
+    /// Encodes `n` household observations: table one-hots [n, tables], offsets [n, 2], and the clouds of
+    /// the `m` non-empty ones [m * points, 3] with `placement` [n, m] (row i has a 1 at its cloud, empty
     /// looks have none). Returns [n, H].
-    pub fn encode(
-        &self,
-        table: &Tensor,
-        offset: &Tensor,
-        points: &Tensor,
-        placement: &Tensor,
-    ) -> Result<Tensor> {
+    pub fn encode(&self, table: &Tensor, offset: &Tensor, points: &Tensor, placement: &Tensor) -> Result<Tensor> {
+        let point_mlp = self.point_mlp.as_ref().expect("a household model encodes clouds");
         let n = table.dim(0)?;
-        let (m, p, f) = (
-            placement.dim(1)?,
-            self.config.dims.points,
-            self.config.point_hidden[1],
-        );
+        let (m, p, f) = (placement.dim(1)?, self.config.dims.points, self.config.point_hidden[1]);
         let pooled = if m == 0 {
             Tensor::zeros((n, f), table.dtype(), table.device())?
         } else {
-            let per_point = self.point_mlp.forward(&(points * INPUT_SCALE)?)?; // [m * P, F]
+            let per_point = point_mlp.forward(&(points * INPUT_SCALE)?)?; // [m * P, F]
             // Max-pool over each cloud; the reduction runs over the last dimension (fast in candle).
-            let pooled = per_point
-                .reshape((m, p, f))?
-                .transpose(1, 2)?
-                .contiguous()?
-                .max(D::Minus1)?;
+            let pooled = per_point.reshape((m, p, f))?.transpose(1, 2)?.contiguous()?.max(D::Minus1)?;
             placement.matmul(&pooled)?
         };
         let x = Tensor::cat(&[pooled, table.clone(), (offset * INPUT_SCALE)?], 1)?.contiguous()?;
         self.encoder.forward(&x)
     }
 
+    /// Encodes `n` vector observations [n, vector] (clustering, tracking). Returns [n, H].
+    pub fn encode_vectors(&self, value: &Tensor) -> Result<Tensor> {
+        self.encoder.forward(&value.contiguous()?)
+    }
+
     /// The memory before any observation, for `batch` sessions.
     pub fn initial_state(&self, batch: usize) -> Result<SlotState> {
         let (k, d) = (self.config.slots, self.config.slot_dim);
-        let s = self
-            .init_slots
-            .unsqueeze(0)?
-            .broadcast_as((batch, k, d))?
-            .contiguous()?;
-        let n = Tensor::full(
-            self.config.initial_count as f32,
-            (batch, k),
-            self.init_slots.device(),
-        )?;
+        let s = self.init_slots.unsqueeze(0)?.broadcast_as((batch, k, d))?.contiguous()?;
+        let n = Tensor::full(self.config.initial_count as f32, (batch, k), self.init_slots.device())?;
         Ok(SlotState { s, n })
     }
 
@@ -266,8 +213,7 @@ impl ObmNet {
         let h = obs.e.dim(1)?;
         let inv_n = (state.n.affine(1.0, 1.0)?.recip()?).unsqueeze(2)?; // [B, K, 1]
         let e = obs.e.unsqueeze(1)?.broadcast_as((b, k, h))?;
-        let x = Tensor::cat(&[state.s.clone(), inv_n, e.contiguous()?], 2)?
-            .reshape((b * k, d + 1 + h))?;
+        let x = Tensor::cat(&[state.s.clone(), inv_n, e.contiguous()?], 2)?.reshape((b * k, d + 1 + h))?;
 
         let mut logits = self.attend.forward(&x)?.reshape((b, k))?;
         if let Some(g) = gumbel {
@@ -277,13 +223,8 @@ impl ObmNet {
         let attention = suppress(&attention_raw, c.top_m.min(k))?;
 
         let u = self.update.forward(&x)?.reshape((b, k, d))?;
-        let rel_hidden = self
-            .relevance_in
-            .forward(&x)?
-            .reshape((b, k, c.relevance_hidden))?
-            .mean(1)?;
-        let relevance =
-            (candle_nn::ops::sigmoid(&self.relevance_out.forward(&rel_hidden)?)? * &obs.valid)?; // [B, 1]
+        let rel_hidden = self.relevance_in.forward(&x)?.reshape((b, k, c.relevance_hidden))?.mean(1)?;
+        let relevance = (candle_nn::ops::sigmoid(&self.relevance_out.forward(&rel_hidden)?)? * &obs.valid)?; // [B, 1]
 
         let ra = attention.broadcast_mul(&relevance)?.unsqueeze(2)?; // [B, K, 1]
         let s = (&state.s + ra.broadcast_mul(&(u - &state.s)?)?)?;
@@ -294,39 +235,25 @@ impl ObmNet {
         let y = self.decoder.forward(&flat)?;
         let dims = c.dims;
         let table_logits = y.narrow(1, 0, dims.tables)?.reshape((b, k, dims.tables))?;
-        let offset = (y.narrow(1, dims.tables, 2)? / INPUT_SCALE)?.reshape((b, k, 2))?;
-        let class_logits =
-            y.narrow(1, dims.tables + 2, dims.classes)?
-                .reshape((b, k, dims.classes))?;
+        // Household offsets are centimetres (scaled like the inputs); vector tasks' points are ~1.
+        let position_scale = if dims.is_vector() { 1.0 } else { INPUT_SCALE };
+        let offset = (y.narrow(1, dims.tables, 2)? / position_scale)?.reshape((b, k, 2))?;
+        let class_logits = y.narrow(1, dims.tables + 2, dims.classes)?.reshape((b, k, dims.classes))?;
 
-        let next = self
-            .transition
-            .step(&flat, &GRUState { h: flat.clone() })?
-            .h
-            .reshape((b, k, d))?;
-        let out = StepOutput {
-            table_logits,
-            offset,
-            class_logits,
-            confidence,
-            attention_raw,
-            attention,
-            relevance,
-        };
+        let next = self.transition.step(&flat, &GRUState { h: flat.clone() })?.h.reshape((b, k, d))?;
+        let out = StepOutput { table_logits, offset, class_logits, confidence, attention_raw, attention, relevance };
         Ok((SlotState { s: next, n }, out))
     }
 
     /// Encodes every observation of a batch at once: [B, T] steps of [B, H] encodings.
     pub fn encode_batch(&self, batch: &BatchTensors) -> Result<Vec<EncodedStep>> {
         let (b, t) = (batch.batch, batch.steps);
-        let e = self
-            .encode(
-                &batch.obs_table,
-                &batch.obs_offset,
-                &batch.obs_points,
-                &batch.placement,
-            )?
-            .reshape((b, t, ()))?;
+        let e = if self.config.dims.is_vector() {
+            self.encode_vectors(&batch.obs_value)?
+        } else {
+            self.encode(&batch.obs_table, &batch.obs_offset, &batch.obs_points, &batch.placement)?
+        }
+        .reshape((b, t, ()))?;
         (0..t)
             .map(|i| {
                 Ok(EncodedStep {
@@ -359,9 +286,7 @@ impl ObmNet {
 pub fn suppress(w: &Tensor, m: usize) -> Result<Tensor> {
     // No top-k in candle: sort, read the m-th largest value, mask everything below it.
     let order = w.arg_sort_last_dim(false)?;
-    let threshold = w
-        .gather(&order.narrow(D::Minus1, m - 1, 1)?.contiguous()?, D::Minus1)?
-        .detach();
+    let threshold = w.gather(&order.narrow(D::Minus1, m - 1, 1)?.contiguous()?, D::Minus1)?.detach();
     let mask = w.broadcast_ge(&threshold)?.to_dtype(w.dtype())?;
     let kept = (w * mask)?;
     kept.broadcast_div(&kept.sum_keepdim(D::Minus1)?)
@@ -378,6 +303,8 @@ pub struct BatchTensors {
     pub obs_valid: Tensor,
     /// [B*T, clouds]: which cloud belongs to which observation.
     pub placement: Tensor,
+    /// [B*T, vector]: values of vector observations.
+    pub obs_value: Tensor,
     /// [B, T, J, tables], [B, T, J, 2], [B, T, J, classes], [B, T, J]
     pub truth_table: Tensor,
     pub truth_offset: Tensor,
@@ -403,6 +330,7 @@ impl BatchTensors {
             obs_points: v(&b.obs_points, &[clouds * d.points, 3])?,
             obs_valid: v(&b.obs_valid, &[n, t])?,
             placement: v(&placement, &[n * t, clouds])?,
+            obs_value: v(&b.obs_value, &[n * t, d.vector])?,
             truth_table: v(&b.truth_table, &[n, t, j, d.tables])?,
             truth_offset: v(&b.truth_offset, &[n, t, j, 2])?,
             truth_class: v(&b.truth_class, &[n, t, j, d.classes])?,

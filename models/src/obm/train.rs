@@ -15,7 +15,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use obm_world::episode::{Episode, Split};
-use obm_world::sim::{Configuration, HouseholdConfig, household};
+use obm_world::sim::{ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, TaskSpec, TrackingConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -24,13 +24,60 @@ use super::checkpoint::{self, CheckpointMeta};
 use super::estimator::step_of;
 use super::loss::{LossWeights, StepTruth, step_loss};
 use super::{BatchTensors, ObmConfig, ObmNet, build, parameter_count};
-use crate::features::EpisodeBatch;
-use crate::metrics::{HouseholdReport, LastSeen};
+use crate::features::{EpisodeBatch, FeatureDims};
+use crate::metrics::{HouseholdReport, LastSeen, VectorReport};
 use crate::optim::AdamW;
+
+/// What to train on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrainTask {
+    Household(Configuration),
+    Clustering(ClusteringVariant),
+    Tracking,
+}
+
+impl TrainTask {
+    /// The generator of the task's episodes.
+    pub fn spec(&self) -> TaskSpec {
+        match *self {
+            TrainTask::Household(c) => TaskSpec::Household(HouseholdConfig::new(c)),
+            TrainTask::Clustering(v) => TaskSpec::Clustering(ClusteringConfig::new(v)),
+            TrainTask::Tracking => TaskSpec::Tracking(TrackingConfig::default()),
+        }
+    }
+
+    /// The model's input and output shapes for the task.
+    pub fn dims(&self) -> FeatureDims {
+        match *self {
+            TrainTask::Household(_) => FeatureDims::default(),
+            TrainTask::Clustering(v) => FeatureDims::vector(v.observation_dim(), 10),
+            TrainTask::Tracking => FeatureDims::vector(2, 10),
+        }
+    }
+
+    /// The name of the task's shipped weights: `household-a`, `clustering-normal`, `tracking`.
+    pub fn weights_name(&self) -> String {
+        match self {
+            TrainTask::Household(c) => format!("household-{}", c.to_string().to_lowercase()),
+            TrainTask::Clustering(v) => format!("clustering-{v}"),
+            TrainTask::Tracking => "tracking".into(),
+        }
+    }
+
+    /// The observation counts validation reports at.
+    pub fn report_steps(&self) -> Vec<usize> {
+        match self {
+            TrainTask::Household(_) => crate::metrics::REPORT_STEPS.to_vec(),
+            TrainTask::Clustering(_) => vec![10, 30],
+            TrainTask::Tracking => vec![10, 20, 30, 40],
+        }
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
-    pub configuration: Configuration,
+    pub task: TrainTask,
     pub iterations: u64,
     pub batch: usize,
     pub lr: f64,
@@ -59,9 +106,10 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// The household recipe (see docs/training.md).
     pub fn household(configuration: Configuration) -> Self {
         TrainConfig {
-            configuration,
+            task: TrainTask::Household(configuration),
             iterations: 3000,
             batch: 32,
             lr: 1e-3,
@@ -87,6 +135,18 @@ impl TrainConfig {
         }
     }
 
+    /// The illustrative tasks: TRAINING-NOTES' measured recipe (batch 64, the paper's L_obj weighting).
+    pub fn vector(task: TrainTask) -> Self {
+        let mut c = TrainConfig::household(Configuration::A);
+        c.task = task;
+        c.batch = 64;
+        c.iterations = 1500;
+        c.share_cap = false;
+        c.validation_episodes = 256;
+        c.model.dims = task.dims();
+        c
+    }
+
     /// The schedule at `iteration`: (Gumbel scale, loss weights, learning rate).
     pub fn schedule(&self, iteration: u64) -> (f64, LossWeights, f64) {
         let p = iteration as f64 / self.iterations.max(1) as f64;
@@ -96,10 +156,8 @@ impl TrainConfig {
         } else {
             self.eps_start * (self.eps_end / self.eps_start).powf(p / self.eps_until)
         };
-        let ramp =
-            ((p - self.sparsity_from) / (self.sparsity_until - self.sparsity_from)).clamp(0.0, 1.0);
-        let lr =
-            self.lr_min + 0.5 * (self.lr - self.lr_min) * (1.0 + (std::f64::consts::PI * p).cos());
+        let ramp = ((p - self.sparsity_from) / (self.sparsity_until - self.sparsity_from)).clamp(0.0, 1.0);
+        let lr = self.lr_min + 0.5 * (self.lr - self.lr_min) * (1.0 + (std::f64::consts::PI * p).cos());
         let weights = LossWeights {
             eps,
             sparsity: self.sparsity * ramp,
@@ -122,17 +180,14 @@ pub struct Progress {
     pub sparse: f64,
     pub grad_norm: f64,
     pub sequences_per_second: f64,
-    /// Table accuracy at 10 / 25 / 50 observations on held-out test meshes (when validated).
-    pub validation: Option<[f64; 3]>,
+    /// Validation figures when validated: table accuracy at 10 / 25 / 50 observations on held-out test
+    /// meshes (household), or errors per observation count (clustering, tracking).
+    pub validation: Option<Vec<(String, f64)>>,
 }
 
 /// The truth of step `t` of a batch.
 fn step_truth(b: &BatchTensors, t: usize) -> candle_core::Result<StepTruth> {
-    let at = |x: &Tensor| {
-        x.narrow(1, t, 1)
-            .and_then(|x| x.squeeze(1))
-            .and_then(|x| x.contiguous())
-    };
+    let at = |x: &Tensor| x.narrow(1, t, 1).and_then(|x| x.squeeze(1)).and_then(|x| x.contiguous());
     Ok(StepTruth {
         table: at(&b.truth_table)?,
         offset: at(&b.truth_offset)?,
@@ -142,13 +197,7 @@ fn step_truth(b: &BatchTensors, t: usize) -> candle_core::Result<StepTruth> {
 }
 
 /// Gumbel(0, 1) noise [B, K] from our own seeded stream.
-fn gumbel(
-    rng: &mut ChaCha8Rng,
-    b: usize,
-    k: usize,
-    scale: f64,
-    device: &Device,
-) -> candle_core::Result<Tensor> {
+fn gumbel(rng: &mut ChaCha8Rng, b: usize, k: usize, scale: f64, device: &Device) -> candle_core::Result<Tensor> {
     let v: Vec<f32> = (0..b * k)
         .map(|_| {
             let u: f64 = rng.random_range(1e-9..1.0);
@@ -158,9 +207,40 @@ fn gumbel(
     Tensor::from_vec(v, (b, k), device)
 }
 
-/// Household metrics of a model on episodes, batched inference without noise.
-pub fn validate(net: &ObmNet, episodes: &[Episode], device: &Device) -> Result<HouseholdReport> {
-    let mut report = HouseholdReport::new();
+/// What validation measured.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Validation {
+    Household(HouseholdReport),
+    Vector(VectorReport),
+}
+
+impl Validation {
+    /// The figures to show and log, by name.
+    pub fn figures(&self) -> Vec<(String, f64)> {
+        match self {
+            Validation::Household(r) => {
+                r.at.iter().map(|(s, t)| (format!("table_accuracy_{s}"), t.table_accuracy())).collect()
+            }
+            Validation::Vector(r) => {
+                r.at.iter()
+                    .flat_map(|row| {
+                        let (nearest, matched, mse) = r.errors(row.0).unwrap_or_default();
+                        [
+                            (format!("error_{}", row.0), nearest),
+                            (format!("matched_error_{}", row.0), matched),
+                            (format!("matched_mse_{}", row.0), mse),
+                        ]
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// Metrics of a model on episodes, batched inference without noise.
+pub fn validate(net: &ObmNet, task: &TrainTask, episodes: &[Episode], device: &Device) -> Result<Validation> {
+    let mut household = HouseholdReport::new();
+    let mut vector = VectorReport::new(&task.report_steps());
     for chunk in episodes.chunks(64) {
         let batch = EpisodeBatch::from_episodes(chunk, &net.config.dims)?;
         let tensors = BatchTensors::new(&batch, device)?;
@@ -168,24 +248,33 @@ pub fn validate(net: &ObmNet, episodes: &[Episode], device: &Device) -> Result<H
         let mut last_seen = vec![LastSeen::default(); chunk.len()];
         for (t, out) in outputs.iter().enumerate() {
             for (b, ep) in chunk.iter().enumerate() {
-                last_seen[b].record(t, ep.steps[t].observed);
                 let step = step_of(out, b)?;
-                report.add(t + 1, &step.hypotheses, &ep.steps[t].truth, |o| {
-                    last_seen[b].since(t, o)
-                });
+                let truth = &ep.steps[t].truth;
+                if net.config.dims.is_vector() {
+                    vector.add(t + 1, &step.hypotheses, truth);
+                } else {
+                    last_seen[b].record(t, ep.steps[t].observed);
+                    household.add(t + 1, &step.hypotheses, truth, |o| last_seen[b].since(t, o));
+                }
             }
         }
-        report.episodes += chunk.len();
+        household.episodes += chunk.len();
+        vector.episodes += chunk.len();
     }
-    Ok(report)
+    Ok(if net.config.dims.is_vector() { Validation::Vector(vector) } else { Validation::Household(household) })
 }
 
-/// The held-out episodes validation uses (test meshes, a seed of their own).
+/// The held-out episodes validation uses (test split: unseen meshes; a seed of its own). Vector tasks
+/// validate on episodes as long as their longest report step.
 pub fn validation_episodes(config: &TrainConfig) -> Vec<Episode> {
-    let c = HouseholdConfig::new(config.configuration);
-    (0..config.validation_episodes)
-        .map(|i| household::generate(&c, Split::Test, 0x5EED_0BAD, i).episode)
-        .collect()
+    let mut spec = config.task.spec();
+    let longest = config.task.report_steps().into_iter().max().unwrap_or(1);
+    match &mut spec {
+        TaskSpec::Clustering(c) => c.steps = c.steps.max(longest),
+        TaskSpec::Tracking(c) => c.steps = c.steps.max(longest),
+        _ => {}
+    }
+    spec.generate_range(Split::Test, 0x5EED_0BAD, 0..config.validation_episodes)
 }
 
 /// Trains (or resumes) and writes checkpoints to `weights`. `command` is recorded beside them.
@@ -195,20 +284,17 @@ pub fn train(
     resume: bool,
     command: &str,
     mut on_progress: impl FnMut(&Progress),
-) -> Result<HouseholdReport> {
+) -> Result<Validation> {
     let device = Device::Cpu;
+    anyhow::ensure!(config.model.dims == config.task.dims(), "the model's dimensions do not fit the task");
     let (net, varmap) = build(config.model, config.seed, &device)?;
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
     let mut start = 0;
     if resume && weights.exists() {
         let meta = checkpoint::load_meta(weights)?;
-        anyhow::ensure!(
-            meta.config == config.model,
-            "the checkpoint's architecture differs from this run's"
-        );
+        anyhow::ensure!(meta.config == config.model, "the checkpoint's architecture differs from this run's");
         let mut vm = varmap.clone();
-        vm.load(weights)
-            .with_context(|| format!("cannot resume from {}", weights.display()))?;
+        vm.load(weights).with_context(|| format!("cannot resume from {}", weights.display()))?;
         opt.load(&weights.with_extension("optimizer.safetensors"))?;
         start = opt.step;
     }
@@ -220,21 +306,19 @@ pub fn train(
     let producer_config = config.clone();
     let dims = config.model.dims;
     std::thread::spawn(move || {
-        let c = HouseholdConfig::new(producer_config.configuration);
+        let spec = producer_config.task.spec();
         for it in start..producer_config.iterations {
             let b = producer_config.batch as u64;
-            let episodes: Vec<Episode> = (it * b..(it + 1) * b)
-                .map(|i| household::generate(&c, Split::Train, producer_config.seed, i).episode)
-                .collect();
-            let batch = EpisodeBatch::from_episodes(&episodes, &dims)
-                .expect("simulated episodes fit the model");
+            let episodes: Vec<Episode> =
+                (it * b..(it + 1) * b).map(|i| spec.generate(Split::Train, producer_config.seed, i)).collect();
+            let batch = EpisodeBatch::from_episodes(&episodes, &dims).expect("simulated episodes fit the model");
             if tx.send((it, batch)).is_err() {
                 return;
             }
         }
     });
 
-    let mut last_report = HouseholdReport::new();
+    let mut last_report = None;
     let started = Instant::now();
     let mut done = 0u64;
     for (it, batch) in rx.iter() {
@@ -242,15 +326,10 @@ pub fn train(
         opt.lr = lr;
         let tensors = BatchTensors::new(&batch, &device)?;
         // Exploration noise from a stream per iteration, so a resumed run draws what the original would.
-        let mut noise_rng =
-            ChaCha8Rng::seed_from_u64(config.seed ^ it.wrapping_mul(0x6A09_E667_F3BC_C909));
+        let mut noise_rng = ChaCha8Rng::seed_from_u64(config.seed ^ it.wrapping_mul(0x6A09_E667_F3BC_C909));
         let k = config.model.slots;
         let outputs = net.unroll(&tensors, |_| {
-            (scale > 0.0)
-                .then(|| gumbel(&mut noise_rng, batch.batch, k, scale, &device))
-                .transpose()
-                .ok()
-                .flatten()
+            (scale > 0.0).then(|| gumbel(&mut noise_rng, batch.batch, k, scale, &device)).transpose().ok().flatten()
         })?;
         let mut total = Tensor::zeros((), candle_core::DType::F32, &device)?;
         let (mut obj, mut slot, mut sparse) = (0.0, 0.0, 0.0);
@@ -277,32 +356,22 @@ pub fn train(
             slot: slot / steps,
             sparse: sparse / steps,
             grad_norm,
-            sequences_per_second: (done * config.batch as u64) as f64
-                / started.elapsed().as_secs_f64(),
+            sequences_per_second: (done * config.batch as u64) as f64 / started.elapsed().as_secs_f64(),
             validation: None,
         };
-        anyhow::ensure!(
-            progress.loss.is_finite(),
-            "the loss diverged at iteration {iteration}"
-        );
+        anyhow::ensure!(progress.loss.is_finite(), "the loss diverged at iteration {iteration}");
         let last = iteration == config.iterations;
         if iteration % config.validate_every == 0 || last {
-            last_report = validate(&net, &validation, &device)?;
-            let acc = |s| {
-                last_report
-                    .tally(s)
-                    .map(|t| t.table_accuracy())
-                    .unwrap_or(0.0)
-            };
-            progress.validation = Some([acc(10), acc(25), acc(50)]);
+            let report = validate(&net, &config.task, &validation, &device)?;
+            progress.validation = Some(report.figures());
+            last_report = Some(report);
         }
         if iteration % config.checkpoint_every == 0 || last {
             let meta = CheckpointMeta {
                 model: "obm".into(),
                 config: config.model,
                 training: serde_json::json!({
-                    "task": "household",
-                    "configuration": config.configuration,
+                    "task": config.task,
                     "command": command,
                     "seed": config.seed,
                     "iteration": iteration,
@@ -316,5 +385,7 @@ pub fn train(
         }
         on_progress(&progress);
     }
-    Ok(last_report)
+    last_report.ok_or_else(|| {
+        anyhow::anyhow!("nothing to train: the run had already reached {} iterations", config.iterations)
+    })
 }

@@ -34,12 +34,7 @@ pub struct CameraParams {
 
 impl Default for CameraParams {
     fn default() -> Self {
-        CameraParams {
-            grid: 16,
-            depth_noise: 0.002,
-            min_pixels: 12,
-            quantum: 1e-4,
-        }
+        CameraParams { grid: 16, depth_noise: 0.002, min_pixels: 12, quantum: 1e-4 }
     }
 }
 
@@ -67,17 +62,9 @@ impl ObjectFrame {
 
     /// A world-frame point or direction in the object frame (`w` = 1 for points, 0 for directions).
     fn to_local(&self, p: [f64; 3], w: f64) -> Vector {
-        let (dx, dy, dz) = (
-            p[0] - w * self.origin[0],
-            p[1] - w * self.origin[1],
-            p[2] - w * self.origin[2],
-        );
+        let (dx, dy, dz) = (p[0] - w * self.origin[0], p[1] - w * self.origin[1], p[2] - w * self.origin[2]);
         let (s, c) = self.yaw.sin_cos();
-        Vector::new(
-            (c * dx + s * dy) as f32,
-            (-s * dx + c * dy) as f32,
-            dz as f32,
-        )
+        Vector::new((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32, dz as f32)
     }
 }
 
@@ -85,11 +72,7 @@ impl ObjectFrame {
 pub fn aim_point(world: &World, o: &SimObject) -> [f64; 3] {
     let shape = ShapeLibrary::standard().get(o.state.mesh);
     let table = world.table(o.state.table);
-    table.to_world([
-        o.state.offset[0],
-        o.state.offset[1],
-        f64::from(shape.height) / 2.0,
-    ])
+    table.to_world([o.state.offset[0], o.state.offset[1], f64::from(shape.height) / 2.0])
 }
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -97,11 +80,7 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
 fn normalize(a: [f64; 3]) -> [f64; 3] {
@@ -136,12 +115,7 @@ pub fn segment(world: &World, target: usize, eye: [f64; 3], params: &CameraParam
         .objects_on(o.state.table)
         .into_iter()
         .filter(|&i| i != target)
-        .map(|i| {
-            (
-                ObjectFrame::of(world, &world.objects[i]),
-                lib.get(world.objects[i].state.mesh),
-            )
-        })
+        .map(|i| (ObjectFrame::of(world, &world.objects[i]), lib.get(world.objects[i].state.mesh)))
         .collect();
 
     let g = params.grid;
@@ -156,21 +130,14 @@ pub fn segment(world: &World, target: usize, eye: [f64; 3], params: &CameraParam
                 forward[1] + sx * right[1] + sy * up[1],
                 forward[2] + sx * right[2] + sy * up[2],
             ]);
-            let Some(toi) =
-                shape.cast_local_ray(frame.to_local(eye, 1.0), frame.to_local(dir, 0.0), max)
-            else {
+            let Some(toi) = shape.cast_local_ray(frame.to_local(eye, 1.0), frame.to_local(dir, 0.0), max) else {
                 continue;
             };
             let occluded = occluders.iter().any(|(f, s)| {
-                s.cast_local_ray(f.to_local(eye, 1.0), f.to_local(dir, 0.0), toi)
-                    .is_some_and(|t| t < toi)
+                s.cast_local_ray(f.to_local(eye, 1.0), f.to_local(dir, 0.0), toi).is_some_and(|t| t < toi)
             });
             if !occluded {
-                pixels.push(Pixel {
-                    eye,
-                    dir,
-                    depth: f64::from(toi),
-                });
+                pixels.push(Pixel { eye, dir, depth: f64::from(toi) });
             }
         }
     }
@@ -180,19 +147,11 @@ pub fn segment(world: &World, target: usize, eye: [f64; 3], params: &CameraParam
 /// Back-projects segment pixels into a cloud of exactly `points` points in `table`'s frame: a random
 /// subset of the pixels, or for small segments every pixel and then random repeats, each with its own
 /// depth noise, quantised to the sensor's resolution.
-pub fn cloud(
-    pixels: &[Pixel],
-    points: usize,
-    table: &Table,
-    params: &CameraParams,
-    rng: &mut impl Rng,
-) -> Vec<Point3> {
+pub fn cloud(pixels: &[Pixel], points: usize, table: &Table, params: &CameraParams, rng: &mut impl Rng) -> Vec<Point3> {
     let picks: Vec<usize> = if pixels.len() >= points {
         index::sample(rng, pixels.len(), points).into_vec()
     } else {
-        (0..pixels.len())
-            .chain((pixels.len()..points).map(|_| rng.random_range(0..pixels.len())))
-            .collect()
+        (0..pixels.len()).chain((pixels.len()..points).map(|_| rng.random_range(0..pixels.len()))).collect()
     };
     let noise = Normal::new(0.0, params.depth_noise.max(0.0)).expect("finite noise");
     picks
@@ -200,11 +159,7 @@ pub fn cloud(
         .map(|i| {
             let Pixel { eye, dir, depth } = pixels[i];
             let d = depth + noise.sample(rng);
-            let p = table.to_local([
-                eye[0] + dir[0] * d,
-                eye[1] + dir[1] * d,
-                eye[2] + dir[2] * d,
-            ]);
+            let p = table.to_local([eye[0] + dir[0] * d, eye[1] + dir[1] * d, eye[2] + dir[2] * d]);
             p.map(|v| quantize(v, params.quantum) as f32)
         })
         .collect()

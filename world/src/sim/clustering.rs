@@ -55,11 +55,7 @@ impl ClusteringVariant {
 
     /// Dimension of an observation.
     pub fn observation_dim(self) -> usize {
-        if self == ClusteringVariant::Noise {
-            NOISE_INFORMATIVE + NOISE_DISTRACTORS
-        } else {
-            2
-        }
+        if self == ClusteringVariant::Noise { NOISE_INFORMATIVE + NOISE_DISTRACTORS } else { 2 }
     }
 }
 
@@ -77,10 +73,9 @@ impl FromStr for ClusteringVariant {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        ClusteringVariant::ALL
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| format!("unknown clustering variant {s:?} (known: normal, mixed, elongated, angular, noise)"))
+        ClusteringVariant::ALL.into_iter().find(|v| v.name() == s).ok_or_else(|| {
+            format!("unknown clustering variant {s:?} (known: normal, mixed, elongated, angular, noise)")
+        })
     }
 }
 
@@ -94,11 +89,7 @@ pub struct ClusteringConfig {
 
 impl ClusteringConfig {
     pub fn new(variant: ClusteringVariant) -> Self {
-        ClusteringConfig {
-            variant,
-            components: 3,
-            steps: 30,
-        }
+        ClusteringConfig { variant, components: 3, steps: 30 }
     }
 }
 
@@ -121,39 +112,24 @@ pub fn draw_components(config: &ClusteringConfig, rng: &mut impl Rng) -> Vec<Com
         .map(|_| {
             let mut uniform_mean = || [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
             match config.variant {
-                ClusteringVariant::Normal => Component {
-                    mean: uniform_mean(),
-                    sigma: [0.2; 2],
-                },
+                ClusteringVariant::Normal => Component { mean: uniform_mean(), sigma: [0.2; 2] },
                 ClusteringVariant::Mixed => {
                     let mean = uniform_mean();
                     let s = rng.random_range(0.04..0.4);
-                    Component {
-                        mean,
-                        sigma: [s, s],
-                    }
+                    Component { mean, sigma: [s, s] }
                 }
                 ClusteringVariant::Elongated => {
                     let mean = uniform_mean();
-                    Component {
-                        mean,
-                        sigma: [rng.random_range(0.04..0.4), rng.random_range(0.04..0.4)],
-                    }
+                    Component { mean, sigma: [rng.random_range(0.04..0.4), rng.random_range(0.04..0.4)] }
                 }
                 ClusteringVariant::Angular => {
                     let mut angle = || {
                         let a = rng.random_range(2.0 * PI / 3.0..PI);
                         if rng.random_bool(0.5) { a } else { -a }
                     };
-                    Component {
-                        mean: [angle(), angle()],
-                        sigma: [0.3 * PI; 2],
-                    }
+                    Component { mean: [angle(), angle()], sigma: [0.3 * PI; 2] }
                 }
-                ClusteringVariant::Noise => Component {
-                    mean: uniform_mean(),
-                    sigma: [0.5; 2],
-                },
+                ClusteringVariant::Noise => Component { mean: uniform_mean(), sigma: [0.5; 2] },
             }
         })
         .collect()
@@ -168,20 +144,14 @@ pub fn sample(variant: ClusteringVariant, c: &Component, rng: &mut impl Rng) -> 
     let mut value = vec![g(0), g(1)];
     match variant {
         ClusteringVariant::Angular => value.iter_mut().for_each(|v| *v = wrap_angle(*v)),
-        ClusteringVariant::Noise => {
-            value.extend((0..NOISE_DISTRACTORS).map(|_| rng.random_range(-1.0..1.0)))
-        }
+        ClusteringVariant::Noise => value.extend((0..NOISE_DISTRACTORS).map(|_| rng.random_range(-1.0..1.0))),
         _ => {}
     }
     value
 }
 
 pub fn generate(config: &ClusteringConfig, split: Split, seed: u64, index: u64) -> Episode {
-    let mut rng = rng::stream(
-        seed,
-        &format!("clustering/{}/{}", config.variant, split),
-        index,
-    );
+    let mut rng = rng::stream(seed, &format!("clustering/{}/{}", config.variant, split), index);
     let components = draw_components(config, &mut rng);
     let mut seen = vec![false; components.len()];
     let steps = (0..config.steps)
@@ -191,10 +161,7 @@ pub fn generate(config: &ClusteringConfig, split: Split, seed: u64, index: u64) 
             let value = sample(config.variant, &components[c], &mut rng);
             let truth = (0..components.len())
                 .filter(|&k| seen[k])
-                .map(|k| TruthEntry::Vector {
-                    object: k as u32,
-                    value: components[k].mean.to_vec(),
-                })
+                .map(|k| TruthEntry::Vector { object: k as u32, value: components[k].mean.to_vec() })
                 .collect();
             EpisodeStep {
                 obs: Observation::Vector { t: t as u64, value },

@@ -70,11 +70,7 @@ impl Configuration {
     /// The three classes of the configuration and their habits, exactly as the paper lists them.
     pub fn classes(self) -> [ClassDynamics; 3] {
         use ObjectClass::*;
-        let d = |class, motion, teleports| ClassDynamics {
-            class,
-            motion,
-            teleports,
-        };
+        let d = |class, motion, teleports| ClassDynamics { class, motion, teleports };
         match self {
             Configuration::A => [
                 d(Plant, Motion::Horizontal, false),
@@ -193,33 +189,19 @@ fn limits(table: &Table, radius: f64) -> [f64; 2] {
 
 impl World {
     pub fn new(tables: Vec<Table>) -> World {
-        World {
-            tables,
-            objects: Vec::new(),
-            steps: 0,
-        }
+        World { tables, objects: Vec::new(), steps: 0 }
     }
 
     pub fn table(&self, id: TableId) -> &Table {
-        self.tables
-            .iter()
-            .find(|t| t.id == id)
-            .expect("objects only rest on the world's tables")
+        self.tables.iter().find(|t| t.id == id).expect("objects only rest on the world's tables")
     }
 
     /// True when an object of `radius` at `offset` on `table` touches no other object (`except` aside).
-    pub fn is_free(
-        &self,
-        table: TableId,
-        offset: [f64; 2],
-        radius: f64,
-        except: Option<usize>,
-    ) -> bool {
+    pub fn is_free(&self, table: TableId, offset: [f64; 2], radius: f64, except: Option<usize>) -> bool {
         self.objects.iter().enumerate().all(|(i, o)| {
             Some(i) == except
                 || o.state.table != table
-                || (o.state.offset[0] - offset[0]).hypot(o.state.offset[1] - offset[1])
-                    >= o.radius + radius
+                || (o.state.offset[0] - offset[0]).hypot(o.state.offset[1] - offset[1]) >= o.radius + radius
         })
     }
 
@@ -233,12 +215,8 @@ impl World {
     ) -> Option<[f64; 2]> {
         let lim = limits(self.table(table), radius);
         (0..100).find_map(|_| {
-            let offset = [
-                rng.random_range(-lim[0]..=lim[0]),
-                rng.random_range(-lim[1]..=lim[1]),
-            ];
-            self.is_free(table, offset, radius, except)
-                .then_some(offset)
+            let offset = [rng.random_range(-lim[0]..=lim[0]), rng.random_range(-lim[1]..=lim[1])];
+            self.is_free(table, offset, radius, except).then_some(offset)
         })
     }
 
@@ -258,20 +236,8 @@ impl World {
         let velocity = [speed[0] * sign(), speed[1] * sign()];
         let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let id = self.objects.len() as u32;
-        let state = ObjectState {
-            id,
-            class: dynamics.class,
-            mesh,
-            table,
-            offset,
-            yaw,
-        };
-        self.objects.push(SimObject {
-            state,
-            dynamics,
-            velocity,
-            radius,
-        });
+        let state = ObjectState { id, class: dynamics.class, mesh, table, offset, yaw };
+        self.objects.push(SimObject { state, dynamics, velocity, radius });
         Some(self.objects.len() - 1)
     }
 
@@ -346,18 +312,12 @@ impl World {
 
     /// The table after `id` in the world's table order (wrapping): where teleports go.
     pub fn next_table(&self, id: TableId) -> TableId {
-        let i = self
-            .tables
-            .iter()
-            .position(|t| t.id == id)
-            .expect("known table");
+        let i = self.tables.iter().position(|t| t.id == id).expect("known table");
         self.tables[(i + 1) % self.tables.len()].id
     }
 
     /// The objects currently on a table, by index.
     pub fn objects_on(&self, table: TableId) -> Vec<usize> {
-        (0..self.objects.len())
-            .filter(|&i| self.objects[i].state.table == table)
-            .collect()
+        (0..self.objects.len()).filter(|&i| self.objects[i].state.table == table).collect()
     }
 }

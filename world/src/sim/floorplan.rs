@@ -71,11 +71,7 @@ impl FloorPlan {
                 let c = rooms[room as usize].center();
                 // Rounded to 0.1 mrad so that house files stay readable.
                 let approach = super::rng::quantize((c[1] - y).atan2(c[0] - x), 1e-4);
-                CandidateLocation {
-                    room,
-                    pose: Pose2::new(x, y, approach),
-                    approach,
-                }
+                CandidateLocation { room, pose: Pose2::new(x, y, approach), approach }
             })
             .collect();
         FloorPlan { rooms, locations }
@@ -83,11 +79,7 @@ impl FloorPlan {
 
     /// The candidate locations in a room.
     pub fn locations_in(&self, room: u32) -> impl Iterator<Item = usize> + '_ {
-        self.locations
-            .iter()
-            .enumerate()
-            .filter(move |(_, l)| l.room == room)
-            .map(|(i, _)| i)
+        self.locations.iter().enumerate().filter(move |(_, l)| l.room == room).map(|(i, _)| i)
     }
 }
 
@@ -102,25 +94,15 @@ mod tests {
         assert!(plan.locations.len() >= 16);
         for room in &plan.rooms {
             for &n in &room.neighbors {
-                assert!(
-                    plan.rooms[n as usize].neighbors.contains(&room.id),
-                    "doors go both ways"
-                );
+                assert!(plan.rooms[n as usize].neighbors.contains(&room.id), "doors go both ways");
             }
-            assert!(
-                plan.locations_in(room.id).count() >= 2,
-                "{} has table locations",
-                room.name
-            );
+            assert!(plan.locations_in(room.id).count() >= 2, "{} has table locations", room.name);
         }
         for l in &plan.locations {
             let room = &plan.rooms[l.room as usize];
             assert!(room.contains([l.pose.x, l.pose.y]));
             // The robot, 0.9 m away on the approach side, is still in the room.
-            let p = [
-                l.pose.x + 0.9 * l.approach.cos(),
-                l.pose.y + 0.9 * l.approach.sin(),
-            ];
+            let p = [l.pose.x + 0.9 * l.approach.cos(), l.pose.y + 0.9 * l.approach.sin()];
             assert!(room.contains(p), "{l:?}");
         }
         // Rooms do not overlap.

@@ -107,11 +107,7 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
         let group: Vec<_> = (0..config.objects_per_table)
             .map(|_| {
                 let dynamics = *classes.choose(&mut rng).expect("three classes");
-                let mesh = lib
-                    .split(dynamics.class, split == Split::Test)
-                    .choose(&mut rng)
-                    .expect("meshes")
-                    .id;
+                let mesh = lib.split(dynamics.class, split == Split::Test).choose(&mut rng).expect("meshes").id;
                 (mesh, dynamics)
             })
             .collect();
@@ -119,21 +115,11 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
         let before = world.objects.len();
         let placed = (0..100).any(|_| {
             world.objects.truncate(before);
-            group
-                .iter()
-                .all(|&(mesh, dynamics)| world.spawn(table.id, mesh, dynamics, &mut rng).is_some())
+            group.iter().all(|&(mesh, dynamics)| world.spawn(table.id, mesh, dynamics, &mut rng).is_some())
         });
-        assert!(
-            placed,
-            "no room for {} objects on a {} m table",
-            group.len(),
-            config.table_size
-        );
+        assert!(placed, "no room for {} objects on a {} m table", group.len(), config.table_size);
     }
-    let house = House {
-        rooms: plan.rooms.clone(),
-        tables: world.tables.clone(),
-    };
+    let house = House { rooms: plan.rooms.clone(), tables: world.tables.clone() };
 
     let offset_noise = Normal::new(0.0, config.offset_noise).expect("finite noise");
     let mut seen: Vec<bool> = vec![false; world.objects.len()];
@@ -142,15 +128,10 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
     let mut frames = Vec::with_capacity(config.steps);
     for t in 0..config.steps {
         if t > 0 && !rng.random_bool(config.stay_in_room) {
-            room = *plan.rooms[room as usize]
-                .neighbors
-                .choose(&mut rng)
-                .expect("every room has a door");
+            room = *plan.rooms[room as usize].neighbors.choose(&mut rng).expect("every room has a door");
         }
         let locations: Vec<usize> = plan.locations_in(room).collect();
-        let location = *locations
-            .choose(&mut rng)
-            .expect("every room has table locations");
+        let location = *locations.choose(&mut rng).expect("every room has table locations");
         let spot = plan.locations[location];
         // Where the robot stands: on the approach side, 0.6-0.9 m away, camera 0.85-1.05 m high.
         let bearing = spot.approach + rng.random_range(-0.6..0.6);
@@ -162,19 +143,11 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
             rng.random_range(0.85..1.05),
         ]
         .map(|v| quantize(v, 1e-3));
-        let mut view = View {
-            eye,
-            target: [spot.pose.x, spot.pose.y, config.table_height],
-        };
+        let mut view = View { eye, target: [spot.pose.x, spot.pose.y, config.table_height] };
         let mut observed = None;
         let mut obs = Observation::Empty { t: t as u64 };
 
-        if let Some(table) = world
-            .tables
-            .iter()
-            .find(|tb| tb.location == Some(location as u32))
-            .cloned()
-        {
+        if let Some(table) = world.tables.iter().find(|tb| tb.location == Some(location as u32)).cloned() {
             let seen_count = seen.iter().filter(|&&s| s).count();
             let mut candidates: Vec<usize> = world
                 .objects_on(table.id)
@@ -184,34 +157,20 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
             candidates.shuffle(&mut rng);
             let n_points = config.points.unwrap_or(128);
             for i in candidates {
-                let Some(points) =
-                    camera::observe(&world, i, eye, n_points, &config.camera, &mut rng)
-                else {
+                let Some(points) = camera::observe(&world, i, eye, n_points, &config.camera, &mut rng) else {
                     continue;
                 };
                 let o = world.objects[i].state;
                 let offset = [
-                    quantize(
-                        o.offset[0] + offset_noise.sample(&mut rng),
-                        config.camera.quantum,
-                    ),
-                    quantize(
-                        o.offset[1] + offset_noise.sample(&mut rng),
-                        config.camera.quantum,
-                    ),
+                    quantize(o.offset[0] + offset_noise.sample(&mut rng), config.camera.quantum),
+                    quantize(o.offset[1] + offset_noise.sample(&mut rng), config.camera.quantum),
                 ];
                 let points = config.points.map(|_| points);
                 obs = Observation::Detection {
                     t: t as u64,
-                    detection: Detection {
-                        table: table.id,
-                        offset,
-                        class: None,
-                        points,
-                    },
+                    detection: Detection { table: table.id, offset, class: None, points },
                 };
-                view.target =
-                    camera::aim_point(&world, &world.objects[i]).map(|v| quantize(v, 1e-3));
+                view.target = camera::aim_point(&world, &world.objects[i]).map(|v| quantize(v, 1e-3));
                 observed = Some(i);
                 seen[i] = true;
                 break;
@@ -224,21 +183,11 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
         steps.push(EpisodeStep {
             obs,
             observed: observed.map(|i| i as u32),
-            robot: Some(RobotView {
-                room,
-                position: eye,
-                look_at: view.target,
-            }),
+            robot: Some(RobotView { room, position: eye, look_at: view.target }),
             truth,
         });
         let events = world.advance(&config.dynamics, &mut rng);
-        frames.push(Frame {
-            objects,
-            velocities,
-            observed,
-            view,
-            events,
-        });
+        frames.push(Frame { objects, velocities, observed, view, events });
     }
 
     let episode = Episode {

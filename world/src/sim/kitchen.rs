@@ -65,17 +65,8 @@ pub fn kitchen_house(table_size: f64) -> House {
             location: None,
         })
         .collect();
-    let room = Room {
-        id: 0,
-        name: "kitchen".into(),
-        min: [-1.6, -1.2],
-        max: [1.6, 1.0],
-        neighbors: vec![],
-    };
-    House {
-        rooms: vec![room],
-        tables,
-    }
+    let room = Room { id: 0, name: "kitchen".into(), min: [-1.6, -1.2], max: [1.6, 1.0], neighbors: vec![] };
+    House { rooms: vec![room], tables }
 }
 
 pub fn generate(config: &KitchenConfig, split: Split, seed: u64, index: u64) -> Episode {
@@ -89,22 +80,12 @@ pub fn generate(config: &KitchenConfig, split: Split, seed: u64, index: u64) -> 
     ];
     for (class, count, motion, teleports) in habits {
         for _ in 0..count {
-            let mesh = lib
-                .split(class, split == Split::Test)
-                .choose(&mut rng)
-                .expect("meshes")
-                .id;
-            let dynamics = ClassDynamics {
-                class,
-                motion,
-                teleports,
-            };
+            let mesh = lib.split(class, split == Split::Test).choose(&mut rng).expect("meshes").id;
+            let dynamics = ClassDynamics { class, motion, teleports };
             // A table with no room left gets skipped for the next one.
             let mut tables: Vec<u32> = (0..3).collect();
             tables.rotate_left(rng.random_range(0..3));
-            tables
-                .into_iter()
-                .find_map(|t| world.spawn(t, mesh, dynamics, &mut rng));
+            tables.into_iter().find_map(|t| world.spawn(t, mesh, dynamics, &mut rng));
         }
     }
 
@@ -115,44 +96,22 @@ pub fn generate(config: &KitchenConfig, split: Split, seed: u64, index: u64) -> 
         let table = world.table(look).clone();
         let eyes: Vec<[f64; 3]> = (0..config.views.max(1))
             .map(|v| {
-                let bearing = -std::f64::consts::FRAC_PI_2
-                    + 0.5 * (v as f64 - (config.views as f64 - 1.0) / 2.0);
+                let bearing = -std::f64::consts::FRAC_PI_2 + 0.5 * (v as f64 - (config.views as f64 - 1.0) / 2.0);
                 let d = rng.random_range(0.7..0.9);
-                [
-                    table.pose.x + d * bearing.cos(),
-                    table.pose.y + d * bearing.sin(),
-                    rng.random_range(1.1..1.3),
-                ]
+                [table.pose.x + d * bearing.cos(), table.pose.y + d * bearing.sin(), rng.random_range(1.1..1.3)]
             })
             .collect();
-        let robot = RobotView {
-            room: 0,
-            position: eyes[0],
-            look_at: table.to_world([0.0, 0.0, 0.0]),
-        };
+        let robot = RobotView { room: 0, position: eyes[0], look_at: table.to_world([0.0, 0.0, 0.0]) };
         let mut any = false;
         for i in world.objects_on(look) {
-            let pixels: Vec<_> = eyes
-                .iter()
-                .flat_map(|&eye| camera::segment(&world, i, eye, &config.camera))
-                .collect();
+            let pixels: Vec<_> = eyes.iter().flat_map(|&eye| camera::segment(&world, i, eye, &config.camera)).collect();
             if pixels.len() < config.camera.min_pixels {
                 continue;
             }
-            let cloud = camera::cloud(
-                &pixels,
-                config.points.unwrap_or(128),
-                &table,
-                &config.camera,
-                &mut rng,
-            );
+            let cloud = camera::cloud(&pixels, config.points.unwrap_or(128), &table, &config.camera, &mut rng);
             let n = cloud.len() as f64;
-            let centroid = [0, 1].map(|a| {
-                quantize(
-                    cloud.iter().map(|p| f64::from(p[a])).sum::<f64>() / n,
-                    config.camera.quantum,
-                )
-            });
+            let centroid =
+                [0, 1].map(|a| quantize(cloud.iter().map(|p| f64::from(p[a])).sum::<f64>() / n, config.camera.quantum));
             seen[i] = true;
             any = true;
             let detection = Detection {
@@ -180,16 +139,7 @@ pub fn generate(config: &KitchenConfig, split: Split, seed: u64, index: u64) -> 
         }
         advance(&mut world, config, &mut rng);
     }
-    Episode {
-        task: Task::Kitchen,
-        config: None,
-        variant: None,
-        split,
-        seed,
-        episode: index,
-        house: Some(house),
-        steps,
-    }
+    Episode { task: Task::Kitchen, config: None, variant: None, split, seed, episode: index, house: Some(house), steps }
 }
 
 /// The kitchen's habits between two time steps: bowls shift along y, mugs hop to an adjacent table.
@@ -200,13 +150,11 @@ fn advance(world: &mut World, config: &KitchenConfig, rng: &mut impl Rng) {
         match o.state.class {
             ObjectClass::Mug => {
                 if rng.random_bool(config.mug_move_probability) {
-                    let neighbours: Vec<u32> = [
-                        o.state.table.checked_sub(1),
-                        Some(o.state.table + 1).filter(|&t| t < 3),
-                    ]
-                    .into_iter()
-                    .flatten()
-                    .collect();
+                    let neighbours: Vec<u32> =
+                        [o.state.table.checked_sub(1), Some(o.state.table + 1).filter(|&t| t < 3)]
+                            .into_iter()
+                            .flatten()
+                            .collect();
                     let to = *neighbours.choose(rng).expect("every table has a neighbour");
                     if let Some(offset) = world.free_offset(to, o.radius, Some(i), rng) {
                         world.objects[i].state.table = to;
@@ -217,8 +165,7 @@ fn advance(world: &mut World, config: &KitchenConfig, rng: &mut impl Rng) {
             _ => {
                 let lim = table.half_size()[1] - o.radius;
                 let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                let mut y = o.state.offset[1]
-                    + sign * rng.random_range(config.bowl_shift.0..config.bowl_shift.1);
+                let mut y = o.state.offset[1] + sign * rng.random_range(config.bowl_shift.0..config.bowl_shift.1);
                 if y.abs() > lim {
                     y = (2.0 * lim * y.signum() - y).clamp(-lim, lim);
                 }

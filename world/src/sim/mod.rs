@@ -44,16 +44,8 @@ impl TaskSpec {
     }
 
     /// Episodes `range` of the run with `seed`, generated in parallel, in index order.
-    pub fn generate_range(
-        &self,
-        split: Split,
-        seed: u64,
-        range: std::ops::Range<u64>,
-    ) -> Vec<Episode> {
-        range
-            .into_par_iter()
-            .map(|i| self.generate(split, seed, i))
-            .collect()
+    pub fn generate_range(&self, split: Split, seed: u64, range: std::ops::Range<u64>) -> Vec<Episode> {
+        range.into_par_iter().map(|i| self.generate(split, seed, i)).collect()
     }
 
     /// Leaves point clouds out of the observations (the episodes are otherwise the same).

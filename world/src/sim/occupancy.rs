@@ -81,26 +81,16 @@ mod tests {
             let shape = lib.get(MeshId { class, index: 3 });
             let grid = shape.occupancy();
             let (voxels, mesh) = (grid.occupied_volume(), shape.surface.volume());
-            assert!(
-                (voxels - mesh).abs() / mesh < 0.25,
-                "{class}: voxels {voxels} vs mesh {mesh}"
-            );
+            assert!((voxels - mesh).abs() / mesh < 0.25, "{class}: voxels {voxels} vs mesh {mesh}");
         }
     }
 
     #[test]
     fn a_bowl_is_hollow() {
         let lib = ShapeLibrary::standard();
-        let bowl = lib.get(MeshId {
-            class: ObjectClass::Bowl,
-            index: 0,
-        });
+        let bowl = lib.get(MeshId { class: ObjectClass::Bowl, index: 0 });
         // Just under the rim on the axis is air; the bottom centre is solid.
-        assert!(!bowl.contains_local_point(parry3d::math::Vector::new(
-            0.0,
-            0.0,
-            bowl.height - 0.005
-        )));
+        assert!(!bowl.contains_local_point(parry3d::math::Vector::new(0.0, 0.0, bowl.height - 0.005)));
         assert!(bowl.contains_local_point(parry3d::math::Vector::new(0.0, 0.0, 0.002)));
     }
 }

@@ -43,17 +43,9 @@ impl Surface {
     /// ring (along). Consecutive rings are stitched; `start`/`end` poles close the ends with fans, or
     /// `wrap` stitches the last ring back to the first (a torus-like loop). The orientation is fixed
     /// afterwards from the signed volume, so callers need not care about winding.
-    fn swept(
-        rings: &[Vec<Vector>],
-        start: Option<Vector>,
-        end: Option<Vector>,
-        wrap: bool,
-    ) -> Surface {
+    fn swept(rings: &[Vec<Vector>], start: Option<Vector>, end: Option<Vector>, wrap: bool) -> Surface {
         let segments = rings[0].len();
-        assert!(
-            rings.iter().all(|r| r.len() == segments),
-            "all rings need the same number of points"
-        );
+        assert!(rings.iter().all(|r| r.len() == segments), "all rings need the same number of points");
         let mut s = Surface::default();
         let ring_base = |i: usize| (i * segments) as u32;
         for ring in rings {
@@ -108,31 +100,15 @@ impl Surface {
             Surface::swept(&rings, None, None, true)
         } else {
             let (first, last) = (profile[0], profile[profile.len() - 1]);
-            assert!(
-                first[0] == 0.0 && last[0] == 0.0,
-                "an open profile starts and ends on the axis"
-            );
-            let rings: Vec<_> = profile[1..profile.len() - 1]
-                .iter()
-                .map(|&p| ring(p))
-                .collect();
-            Surface::swept(
-                &rings,
-                Some(Vector::new(0.0, 0.0, first[1])),
-                Some(Vector::new(0.0, 0.0, last[1])),
-                false,
-            )
+            assert!(first[0] == 0.0 && last[0] == 0.0, "an open profile starts and ends on the axis");
+            let rings: Vec<_> = profile[1..profile.len() - 1].iter().map(|&p| ring(p)).collect();
+            Surface::swept(&rings, Some(Vector::new(0.0, 0.0, first[1])), Some(Vector::new(0.0, 0.0, last[1])), false)
         }
     }
 
     /// A superellipsoid with semi-axes `radii` centred at `center`; exponents below 1 square it off
     /// (`e_vertical` shapes the profile, `e_around` the footprint).
-    pub fn superellipsoid(
-        center: Vector,
-        radii: Vector,
-        e_vertical: f32,
-        e_around: f32,
-    ) -> Surface {
+    pub fn superellipsoid(center: Vector, radii: Vector, e_vertical: f32, e_around: f32) -> Surface {
         let spow = |x: f32, e: f32| x.signum() * x.abs().powf(e);
         let (lat, lon) = (12, ROUND_SEGMENTS);
         let rings: Vec<Vec<Vector>> = (1..lat)
@@ -152,25 +128,12 @@ impl Surface {
                     .collect()
             })
             .collect();
-        Surface::swept(
-            &rings,
-            Some(center - Vector::Z * radii.z),
-            Some(center + Vector::Z * radii.z),
-            false,
-        )
+        Surface::swept(&rings, Some(center - Vector::Z * radii.z), Some(center + Vector::Z * radii.z), false)
     }
 
     /// A tube of radius `thickness` along a circular arc in the plane spanned by `u` and `v` (unit,
     /// orthogonal) around `center`, from angle `from` to `to`, capped flat at both ends (a handle).
-    pub fn arc_tube(
-        center: Vector,
-        u: Vector,
-        v: Vector,
-        radius: f32,
-        thickness: f32,
-        from: f32,
-        to: f32,
-    ) -> Surface {
+    pub fn arc_tube(center: Vector, u: Vector, v: Vector, radius: f32, thickness: f32, from: f32, to: f32) -> Surface {
         let steps = 12;
         let normal = u.cross(v);
         let mut rings = Vec::new();
@@ -219,8 +182,7 @@ impl Surface {
     fn append(&mut self, other: &Surface) {
         let base = self.vertices.len() as u32;
         self.vertices.extend_from_slice(&other.vertices);
-        self.triangles
-            .extend(other.triangles.iter().map(|t| t.map(|i| i + base)));
+        self.triangles.extend(other.triangles.iter().map(|t| t.map(|i| i + base)));
     }
 
     /// Area-weighted vertex normals, for display.
@@ -272,32 +234,16 @@ impl ShapeInstance {
             TriMesh::with_flags(s.vertices.clone(), s.triangles.clone(), flags)
                 .unwrap_or_else(|e| panic!("shape {id}: invalid mesh: {e:?}"))
         };
-        let parts = parts
-            .iter()
-            .map(|p| to_mesh(p, TriMeshFlags::ORIENTED))
-            .collect();
+        let parts = parts.iter().map(|p| to_mesh(p, TriMeshFlags::ORIENTED)).collect();
         let mesh = to_mesh(&surface, TriMeshFlags::empty());
-        let footprint_radius = surface
-            .vertices
-            .iter()
-            .map(|v| v.x.hypot(v.y))
-            .fold(0.0, f32::max);
+        let footprint_radius = surface.vertices.iter().map(|v| v.x.hypot(v.y)).fold(0.0, f32::max);
         let height = surface.vertices.iter().map(|v| v.z).fold(0.0, f32::max);
-        ShapeInstance {
-            id,
-            surface,
-            mesh,
-            parts,
-            footprint_radius,
-            height,
-            occupancy: OnceLock::new(),
-        }
+        ShapeInstance { id, surface, mesh, parts, footprint_radius, height, occupancy: OnceLock::new() }
     }
 
     /// Distance along a ray given in the object frame to the first surface hit, if any within `max_toi`.
     pub fn cast_local_ray(&self, origin: Vector, dir: Vector, max_toi: f32) -> Option<f32> {
-        self.mesh
-            .cast_local_ray(&Ray::new(origin, dir), max_toi, true)
+        self.mesh.cast_local_ray(&Ray::new(origin, dir), max_toi, true)
     }
 
     /// True when a point (object frame) lies inside the solid.
@@ -316,8 +262,7 @@ impl ShapeInstance {
 
     /// The 32^3 occupancy grid of this instance (see [`OccupancyGrid`] for its extent); computed once.
     pub fn occupancy(&self) -> &OccupancyGrid {
-        self.occupancy
-            .get_or_init(|| OccupancyGrid::of_shape(self, super::occupancy::GRID_RESOLUTION))
+        self.occupancy.get_or_init(|| OccupancyGrid::of_shape(self, super::occupancy::GRID_RESOLUTION))
     }
 
     /// True for the test half of the class's instances.
@@ -343,9 +288,8 @@ impl ShapeLibrary {
     pub fn build(seed: u64) -> ShapeLibrary {
         let mut instances = Vec::new();
         for class in ObjectClass::ALL {
-            let mut rng = ChaCha8Rng::seed_from_u64(
-                seed ^ (class.index() as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(seed ^ (class.index() as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             for index in 0..INSTANCES_PER_CLASS {
                 let id = MeshId { class, index };
                 instances.push(ShapeInstance::new(id, build_parts(class, &mut rng)));
@@ -360,13 +304,8 @@ impl ShapeLibrary {
 
     /// The instances of a class for one split (training: 0..10, test: 10..20).
     pub fn split(&self, class: ObjectClass, test: bool) -> &[ShapeInstance] {
-        let start = class.index() * INSTANCES_PER_CLASS as usize
-            + if test { TRAIN_INSTANCES as usize } else { 0 };
-        let len = if test {
-            INSTANCES_PER_CLASS - TRAIN_INSTANCES
-        } else {
-            TRAIN_INSTANCES
-        } as usize;
+        let start = class.index() * INSTANCES_PER_CLASS as usize + if test { TRAIN_INSTANCES as usize } else { 0 };
+        let len = if test { INSTANCES_PER_CLASS - TRAIN_INSTANCES } else { TRAIN_INSTANCES } as usize;
         &self.instances[start..start + len]
     }
 
@@ -378,14 +317,7 @@ impl ShapeLibrary {
 /// A vessel's (r, z) profile from the axis at the bottom, up the outer wall, over the rim and down the
 /// inner wall back to the axis: a hollow, open-topped solid when revolved. `curve` < 1 rounds the wall
 /// outwards (bowls), 1 keeps it straight.
-fn vessel_profile(
-    r_bottom: f32,
-    r_top: f32,
-    height: f32,
-    wall: f32,
-    base: f32,
-    curve: f32,
-) -> Vec<[f32; 2]> {
+fn vessel_profile(r_bottom: f32, r_top: f32, height: f32, wall: f32, base: f32, curve: f32) -> Vec<[f32; 2]> {
     let steps = if curve == 1.0 { 1 } else { 6 };
     let radius_at = |s: f32| r_bottom + (r_top - r_bottom) * s.powf(curve);
     let mut p = vec![[0.0, 0.0]];
@@ -423,14 +355,7 @@ fn build_parts(class: ObjectClass, rng: &mut ChaCha8Rng) -> Vec<Surface> {
             let hp = rng.random_range(0.025..0.05);
             let (segments, phase) = round(rng, 0.3);
             let mut parts = vec![Surface::revolve(
-                &[
-                    [0.0, 0.0],
-                    [rb, 0.0],
-                    [rt, hp],
-                    [rt + 0.003, hp],
-                    [rt + 0.003, hp + 0.006],
-                    [0.0, hp + 0.006],
-                ],
+                &[[0.0, 0.0], [rb, 0.0], [rt, hp], [rt + 0.003, hp], [rt + 0.003, hp + 0.006], [0.0, hp + 0.006]],
                 segments,
                 phase,
                 false,
@@ -449,22 +374,10 @@ fn build_parts(class: ObjectClass, rng: &mut ChaCha8Rng) -> Vec<Surface> {
                 for _ in 0..rng.random_range(1..=4) {
                     let r: f32 = rng.random_range(0.016..0.032);
                     let spread: f32 = 0.045 - r;
-                    let (a, d) = (
-                        rng.random_range(0.0..TAU),
-                        rng.random_range(0.0..spread.max(0.001)),
-                    );
-                    let c = Vector::new(
-                        d * a.cos(),
-                        d * a.sin(),
-                        hp + r * rng.random_range(0.6..1.4),
-                    );
+                    let (a, d) = (rng.random_range(0.0..TAU), rng.random_range(0.0..spread.max(0.001)));
+                    let c = Vector::new(d * a.cos(), d * a.sin(), hp + r * rng.random_range(0.6..1.4));
                     let stretch = rng.random_range(0.8..1.3);
-                    parts.push(Surface::superellipsoid(
-                        c,
-                        Vector::new(r, r, r * stretch),
-                        1.0,
-                        1.0,
-                    ));
+                    parts.push(Surface::superellipsoid(c, Vector::new(r, r, r * stretch), 1.0, 1.0));
                 }
             }
             parts
@@ -474,24 +387,15 @@ fn build_parts(class: ObjectClass, rng: &mut ChaCha8Rng) -> Vec<Surface> {
             let c = rng.random_range(0.012..0.026);
             let e_vertical = rng.random_range(0.3..0.8);
             let e_around = rng.random_range(0.15..0.9);
-            vec![Surface::superellipsoid(
-                Vector::new(0.0, 0.0, c),
-                Vector::new(a, b, c),
-                e_vertical,
-                e_around,
-            )]
+            vec![Surface::superellipsoid(Vector::new(0.0, 0.0, c), Vector::new(a, b, c), e_vertical, e_around)]
         }
         ObjectClass::Basket => {
             let rb = rng.random_range(0.032..0.045);
             let rt = rb * rng.random_range(1.0..1.25);
             let h = rng.random_range(0.03..0.06);
             let (segments, phase) = round(rng, 0.6);
-            let mut parts = vec![Surface::revolve(
-                &vessel_profile(rb, rt, h, 0.004, 0.004, 1.0),
-                segments,
-                phase,
-                false,
-            )];
+            let mut parts =
+                vec![Surface::revolve(&vessel_profile(rb, rt, h, 0.004, 0.004, 1.0), segments, phase, false)];
             if rng.random_bool(0.5) {
                 let inset = rt * phase.cos().max(0.7) - 0.003;
                 parts.push(Surface::arc_tube(
@@ -518,25 +422,10 @@ fn build_parts(class: ObjectClass, rng: &mut ChaCha8Rng) -> Vec<Surface> {
             let (segments, phase) = round(rng, 0.3);
             let t = 0.003;
             vec![
+                Surface::revolve(&frustum_profile(rb, rb * 0.8, 0.0, hb), segments, phase, false),
+                Surface::revolve(&frustum_profile(rs, rs, hb - 0.001, hb + hs), 12, 0.0, false),
                 Surface::revolve(
-                    &frustum_profile(rb, rb * 0.8, 0.0, hb),
-                    segments,
-                    phase,
-                    false,
-                ),
-                Surface::revolve(
-                    &frustum_profile(rs, rs, hb - 0.001, hb + hs),
-                    12,
-                    0.0,
-                    false,
-                ),
-                Surface::revolve(
-                    &[
-                        [r_bot, z0],
-                        [r_top, z0 + h_shade],
-                        [r_top - t, z0 + h_shade],
-                        [r_bot - t, z0],
-                    ],
+                    &[[r_bot, z0], [r_top, z0 + h_shade], [r_top - t, z0 + h_shade], [r_bot - t, z0]],
                     segments,
                     phase,
                     true,
@@ -548,24 +437,14 @@ fn build_parts(class: ObjectClass, rng: &mut ChaCha8Rng) -> Vec<Surface> {
             let rt = rb * rng.random_range(1.0..1.18);
             let h = rng.random_range(0.055..0.1);
             let (segments, phase) = round(rng, 0.4);
-            vec![Surface::revolve(
-                &vessel_profile(rb, rt, h, 0.003, 0.004, 1.0),
-                segments,
-                phase,
-                false,
-            )]
+            vec![Surface::revolve(&vessel_profile(rb, rt, h, 0.003, 0.004, 1.0), segments, phase, false)]
         }
         ObjectClass::Bowl => {
             let r_rim = rng.random_range(0.035..0.058);
             let h = rng.random_range(0.018..0.038);
             let r_foot = r_rim * rng.random_range(0.35..0.6);
             let curve = rng.random_range(0.35..0.7);
-            vec![Surface::revolve(
-                &vessel_profile(r_foot, r_rim, h, 0.003, 0.004, curve),
-                ROUND_SEGMENTS,
-                0.0,
-                false,
-            )]
+            vec![Surface::revolve(&vessel_profile(r_foot, r_rim, h, 0.003, 0.004, curve), ROUND_SEGMENTS, 0.0, false)]
         }
         ObjectClass::Mug => {
             let r = rng.random_range(0.02..0.03);
@@ -573,12 +452,7 @@ fn build_parts(class: ObjectClass, rng: &mut ChaCha8Rng) -> Vec<Surface> {
             let h = rng.random_range(0.04..0.07);
             let handle = h * rng.random_range(0.25..0.38);
             vec![
-                Surface::revolve(
-                    &vessel_profile(r, r * taper, h, 0.003, 0.004, 1.0),
-                    ROUND_SEGMENTS,
-                    0.0,
-                    false,
-                ),
+                Surface::revolve(&vessel_profile(r, r * taper, h, 0.003, 0.004, 1.0), ROUND_SEGMENTS, 0.0, false),
                 Surface::arc_tube(
                     Vector::new(r.max(r * taper) - 0.002, 0.0, h * 0.52),
                     Vector::X,
@@ -601,11 +475,7 @@ mod tests {
     fn revolved_cylinder_has_the_right_volume() {
         let s = Surface::revolve(&frustum_profile(0.05, 0.05, 0.0, 0.1), 64, 0.0, false);
         let exact = PI * 0.05 * 0.05 * 0.1;
-        assert!(
-            (s.volume() - exact).abs() / exact < 0.01,
-            "{} vs {exact}",
-            s.volume()
-        );
+        assert!((s.volume() - exact).abs() / exact < 0.01, "{} vs {exact}", s.volume());
     }
 
     #[test]
@@ -613,29 +483,18 @@ mod tests {
         let lib = ShapeLibrary::standard();
         assert_eq!(lib.all().len(), 7 * INSTANCES_PER_CLASS as usize);
         for inst in lib.all() {
-            assert!(
-                inst.footprint_radius > 0.015 && inst.footprint_radius < 0.075,
-                "{inst:?}"
-            );
+            assert!(inst.footprint_radius > 0.015 && inst.footprint_radius < 0.075, "{inst:?}");
             assert!(inst.height > 0.01 && inst.height < 0.16, "{inst:?}");
             assert!(inst.surface.volume() > 1e-6, "{inst:?}");
-            assert!(
-                inst.surface.vertices.iter().all(|v| v.z >= -1e-6),
-                "{inst:?} reaches below the table"
-            );
+            assert!(inst.surface.vertices.iter().all(|v| v.z >= -1e-6), "{inst:?} reaches below the table");
         }
     }
 
     #[test]
     fn a_ray_down_the_axis_hits_the_top() {
         let lib = ShapeLibrary::standard();
-        let cushion = lib.get(MeshId {
-            class: ObjectClass::Cushion,
-            index: 0,
-        });
-        let toi = cushion
-            .cast_local_ray(Vector::new(0.0, 0.0, 1.0), -Vector::Z, 10.0)
-            .unwrap();
+        let cushion = lib.get(MeshId { class: ObjectClass::Cushion, index: 0 });
+        let toi = cushion.cast_local_ray(Vector::new(0.0, 0.0, 1.0), -Vector::Z, 10.0).unwrap();
         assert!((1.0 - toi - cushion.height).abs() < 1e-3);
     }
 }

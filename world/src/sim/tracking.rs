@@ -56,20 +56,12 @@ pub fn advance(state: &mut CvState, q: f64, rng: &mut impl Rng) {
 
 pub fn generate(config: &TrackingConfig, split: Split, seed: u64, index: u64) -> Episode {
     let mut rng = rng::stream(seed, &format!("tracking/{split}"), index);
-    let normal = |rng: &mut _, s: f64| {
-        s * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng)
-    };
+    let normal = |rng: &mut _, s: f64| s * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng);
     let mut objects: Vec<CvState> = (0..config.objects)
         .map(|_| {
             [
-                [
-                    normal(&mut rng, config.position_sigma),
-                    normal(&mut rng, config.velocity_sigma),
-                ],
-                [
-                    normal(&mut rng, config.position_sigma),
-                    normal(&mut rng, config.velocity_sigma),
-                ],
+                [normal(&mut rng, config.position_sigma), normal(&mut rng, config.velocity_sigma)],
+                [normal(&mut rng, config.position_sigma), normal(&mut rng, config.velocity_sigma)],
             ]
         })
         .collect();
@@ -78,15 +70,10 @@ pub fn generate(config: &TrackingConfig, split: Split, seed: u64, index: u64) ->
     for t in 0..config.steps {
         let k = rng.random_range(0..objects.len());
         seen[k] = true;
-        let value = (0..2)
-            .map(|axis| objects[k][axis][0] + normal(&mut rng, config.observation_sigma))
-            .collect();
+        let value = (0..2).map(|axis| objects[k][axis][0] + normal(&mut rng, config.observation_sigma)).collect();
         let truth = (0..objects.len())
             .filter(|&i| seen[i])
-            .map(|i| TruthEntry::Vector {
-                object: i as u32,
-                value: vec![objects[i][0][0], objects[i][1][0]],
-            })
+            .map(|i| TruthEntry::Vector { object: i as u32, value: vec![objects[i][0][0], objects[i][1][0]] })
             .collect();
         steps.push(EpisodeStep {
             obs: Observation::Vector { t: t as u64, value },
@@ -98,14 +85,5 @@ pub fn generate(config: &TrackingConfig, split: Split, seed: u64, index: u64) ->
             advance(o, config.process_noise, &mut rng);
         }
     }
-    Episode {
-        task: Task::Tracking,
-        config: None,
-        variant: None,
-        split,
-        seed,
-        episode: index,
-        house: None,
-        steps,
-    }
+    Episode { task: Task::Tracking, config: None, variant: None, split, seed, episode: index, house: None, steps }
 }
