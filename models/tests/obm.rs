@@ -190,8 +190,7 @@ fn batched_training_step_and_single_session_inference_agree() {
 fn vector_tasks_train_through_the_same_step() {
     use obm_models::features::FeatureDims;
     use obm_world::sim::{ClusteringConfig, ClusteringVariant, TaskSpec};
-    let mut c = ObmConfig::default();
-    c.dims = FeatureDims::vector(2, 10);
+    let c = ObmConfig { dims: FeatureDims::vector(2, 10), ..Default::default() };
     let (net, varmap) = build(c, 7, &Device::Cpu).unwrap();
     let spec = TaskSpec::Clustering(ClusteringConfig::new(ClusteringVariant::Normal));
     let eps = spec.generate_range(Split::Train, 3, 0..16);

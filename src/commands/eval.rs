@@ -7,9 +7,11 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use obm_models::metrics::{HouseholdReport, evaluate_household};
 use obm_models::obm::ObmEstimator;
+use obm_models::obm::checkpoint;
+use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::oracle::Oracle;
 use obm_world::episode::{Split, Task};
-use obm_world::sim::{Configuration, HouseholdConfig, household};
+use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec, household};
 use rayon::prelude::*;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -24,6 +26,9 @@ pub struct EvalArgs {
     pub task: Task,
     #[arg(long, default_value = "A")]
     pub config: Configuration,
+    /// Clustering variant: normal, mixed, elongated, angular or noise.
+    #[arg(long, default_value = "normal")]
+    pub variant: obm_world::sim::ClusteringVariant,
     #[arg(long, value_enum, default_value = "obm")]
     pub model: ModelName,
     /// OBM-Net checkpoint (default: the shipped weights of the task and configuration).
@@ -50,9 +55,77 @@ pub fn shipped_weights(config: Configuration) -> PathBuf {
     if root.exists() { root } else { PathBuf::from("models/weights").join(file) }
 }
 
+/// Clustering and tracking: the error measures of SPEC.md, for OBM-Net.
+fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
+    if args.model != ModelName::Obm {
+        bail!("the oracle is defined for the household task only");
+    }
+    let weights = args.weights.clone().unwrap_or_else(|| {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("models/weights")
+            .join(format!("{}.safetensors", task.weights_name()))
+    });
+    let (net, _, _) = checkpoint::load(&weights, &candle_core::Device::Cpu)
+        .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?;
+    let mut spec = task.spec();
+    let longest = task.report_steps().into_iter().max().unwrap_or(1);
+    match &mut spec {
+        TaskSpec::Clustering(c) => c.steps = longest,
+        TaskSpec::Tracking(c) => c.steps = longest,
+        _ => {}
+    }
+    let started = std::time::Instant::now();
+    let episodes = spec.generate_range(Split::Test, args.seed, 0..args.episodes);
+    let Validation::Vector(report) = validate(&net, &task, &episodes, &candle_core::Device::Cpu)? else {
+        bail!("{} is not a model of a vector task", weights.display());
+    };
+    println!(
+        "{}, {} test episodes (seed {}), {:.1} s",
+        task.weights_name(),
+        report.episodes,
+        args.seed,
+        started.elapsed().as_secs_f64()
+    );
+    let steps = task.report_steps();
+    let header: Vec<String> = steps.iter().map(|s| s.to_string()).collect();
+    println!(
+        "| method | error {} | matched error {} | matched MSE {} |",
+        header.join(" / "),
+        header.join(" / "),
+        header.join(" / ")
+    );
+    println!("|---|---|---|---|");
+    let col = |f: &dyn Fn((f64, f64, f64)) -> f64| {
+        steps.iter().map(|&s| format!("{:.3}", f(report.errors(s).unwrap_or_default()))).collect::<Vec<_>>().join(" ")
+    };
+    println!("| obm | {} | {} | {} |", col(&|e| e.0), col(&|e| e.1), col(&|e| e.2));
+    if let Some(path) = &args.json {
+        let by = |f: &dyn Fn((f64, f64, f64)) -> f64| {
+            serde_json::Value::Object(
+                steps
+                    .iter()
+                    .map(|&s| (s.to_string(), serde_json::json!(f(report.errors(s).unwrap_or_default()))))
+                    .collect(),
+            )
+        };
+        let json = serde_json::json!({
+            "model": "obm", "task": task.weights_name(), "episodes": report.episodes, "seed": args.seed,
+            "weights": weights.display().to_string(),
+            "error": by(&|e| e.0), "matched_error": by(&|e| e.1), "matched_mse": by(&|e| e.2),
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
 pub fn run(args: &EvalArgs) -> Result<()> {
-    if args.task != Task::Household {
-        bail!("evaluation covers the household task so far (got --task {})", args.task);
+    match args.task {
+        Task::Household => {}
+        Task::Clustering => return run_vector(args, TrainTask::Clustering(args.variant)),
+        Task::Tracking => return run_vector(args, TrainTask::Tracking),
+        Task::Kitchen => bail!("evaluation of the kitchen scenario is not implemented yet"),
     }
     let mut sim_config = HouseholdConfig::new(args.config);
     if let Some(p) = args.teleport_probability {

@@ -69,7 +69,7 @@ impl TrainTask {
     pub fn report_steps(&self) -> Vec<usize> {
         match self {
             TrainTask::Household(_) => crate::metrics::REPORT_STEPS.to_vec(),
-            TrainTask::Clustering(_) => vec![10, 30],
+            TrainTask::Clustering(_) => vec![10, 30, 50, 100],
             TrainTask::Tracking => vec![10, 20, 30, 40],
         }
     }
