@@ -46,6 +46,10 @@ fn rgba([r, g, b]: [u8; 3]) -> rerun::Color {
     rerun::Color::from_rgb(r, g, b)
 }
 
+fn albedo([r, g, b]: [u8; 3]) -> rerun::Rgba32 {
+    rerun::Rgba32::from_rgb(r, g, b)
+}
+
 fn v3(p: [f64; 3]) -> [f32; 3] {
     p.map(|v| v as f32)
 }
@@ -99,11 +103,7 @@ pub fn log_household_episode(rec: &RecordingStream, sim: &SimulatedEpisode, dyna
                 &rerun::Mesh3D::new(s.vertices.iter().map(|v| [v.x, v.y, v.z]))
                     .with_triangle_indices(s.triangles.iter().copied())
                     .with_vertex_normals(s.vertex_normals().into_iter().map(|n| [n.x, n.y, n.z]))
-                    .with_albedo_factor(rerun::Rgba32::from_rgb(
-                        o.class.color()[0],
-                        o.class.color()[1],
-                        o.class.color()[2],
-                    )),
+                    .with_albedo_factor(albedo(o.class.color())),
             )?;
             rec.log_static(
                 format!("world/objects/{}/label", o.id),

@@ -1,0 +1,67 @@
+//! Quality floor of the shipped household weights on a small fixed test set (unseen meshes).
+//!
+//! The floor sits below what the weights measured on this set when they were committed (see
+//! models/weights/README.md), far above chance (1/8 table accuracy): a regression in the model code, the
+//! checkpoint format or the simulator that the weights were trained on fails it.
+
+use std::path::PathBuf;
+
+use candle_core::Device;
+use obm_models::obm::checkpoint;
+use obm_models::obm::train::{TrainTask, Validation, validate};
+use obm_world::episode::Split;
+use obm_world::sim::{ClusteringVariant, Configuration, HouseholdConfig, TaskSpec};
+
+const EPISODES: u64 = 48;
+const SEED: u64 = 1;
+
+fn household_accuracy(config: Configuration) -> Option<[f64; 3]> {
+    let name = format!("household-{}.safetensors", config.to_string().to_lowercase());
+    let weights = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/weights").join(name);
+    if !weights.exists() {
+        return None;
+    }
+    let (net, _, _) = checkpoint::load(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
+    let episodes = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, SEED, 0..EPISODES);
+    let Validation::Household(report) =
+        validate(&net, &TrainTask::Household(config), &episodes, &Device::Cpu).expect("validation runs")
+    else {
+        panic!("a household model validates as household")
+    };
+    let acc = |s| report.tally(s).unwrap().table_accuracy();
+    Some([acc(10), acc(25), acc(50)])
+}
+
+#[test]
+fn shipped_household_a_weights_keep_their_quality() {
+    let acc = household_accuracy(Configuration::A).expect("models/weights/household-a.safetensors is shipped");
+    println!("household A, {EPISODES} test episodes: table accuracy {acc:?}");
+    let floor = FLOOR_A;
+    for (a, f) in acc.iter().zip(floor) {
+        assert!(*a >= f, "table accuracy {acc:?} fell below the floor {floor:?}");
+    }
+}
+
+/// Floors at 10 / 25 / 50 observations: the committed weights measured .719 / .846 / .901 on this set;
+/// the floors leave 0.07 for platform differences in float rounding; chance is .125.
+const FLOOR_A: [f64; 3] = [0.65, 0.775, 0.83];
+
+#[test]
+fn shipped_clustering_normal_weights_keep_their_quality() {
+    let weights = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/weights/clustering-normal.safetensors");
+    let (net, _, _) = checkpoint::load(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
+    let task = TrainTask::Clustering(ClusteringVariant::Normal);
+    let mut spec = task.spec();
+    if let TaskSpec::Clustering(c) = &mut spec {
+        c.steps = 30;
+    }
+    let episodes = spec.generate_range(Split::Test, SEED, 0..200);
+    let Validation::Vector(report) = validate(&net, &task, &episodes, &Device::Cpu).expect("validation runs") else {
+        panic!("a clustering model validates as a vector task")
+    };
+    let (error, matched, _) = report.errors(30).unwrap();
+    println!("clustering-normal, 200 test problems: error {error:.3}, matched {matched:.3} after 30 observations");
+    // Measured .149 / .232 on this set when committed; an untrained model scores about .76.
+    assert!(error <= 0.17, "error after 30 observations {error} rose above 0.17");
+    assert!(matched <= 0.26, "matched error after 30 observations {matched} rose above 0.26");
+}
