@@ -48,6 +48,19 @@ fn mean_loss(net: &obm_models::obm::ObmNet, b: &BatchTensors) -> Tensor {
     (total / outputs.len() as f64).unwrap()
 }
 
+/// 40 AdamW steps on one fixed batch must cut the loss by at least 20%.
+fn assert_training_lowers_the_loss(net: &obm_models::obm::ObmNet, varmap: &candle_nn::VarMap, b: &BatchTensors) {
+    let mut opt = AdamW::new(varmap, 3e-3, 0.0).unwrap();
+    let before = mean_loss(net, b).to_scalar::<f32>().unwrap();
+    for _ in 0..40 {
+        let mut grads = mean_loss(net, b).backward().unwrap();
+        opt.clip(&mut grads, 1.0).unwrap();
+        opt.apply(&grads).unwrap();
+    }
+    let after = mean_loss(net, b).to_scalar::<f32>().unwrap();
+    assert!(after < 0.8 * before, "loss {before} -> {after}");
+}
+
 #[test]
 fn the_default_model_has_about_fifty_thousand_parameters() {
     let (_, varmap) = build(ObmConfig::default(), 0, &Device::Cpu).unwrap();
@@ -133,15 +146,7 @@ fn a_tiny_training_run_lowers_the_loss() {
     let c = small_config();
     let (net, varmap) = build(c, 4, &Device::Cpu).unwrap();
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(6, 12), &c.dims).unwrap(), &Device::Cpu).unwrap();
-    let mut opt = AdamW::new(&varmap, 3e-3, 0.0).unwrap();
-    let before = mean_loss(&net, &b).to_scalar::<f32>().unwrap();
-    for _ in 0..40 {
-        let mut grads = mean_loss(&net, &b).backward().unwrap();
-        opt.clip(&mut grads, 1.0).unwrap();
-        opt.apply(&grads).unwrap();
-    }
-    let after = mean_loss(&net, &b).to_scalar::<f32>().unwrap();
-    assert!(after < 0.8 * before, "loss {before} -> {after}");
+    assert_training_lowers_the_loss(&net, &varmap, &b);
 }
 
 #[test]
@@ -197,15 +202,7 @@ fn vector_tasks_train_through_the_same_step() {
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&eps, &c.dims).unwrap(), &Device::Cpu).unwrap();
     let outputs = net.unroll(&b, |_| None).unwrap();
     assert_eq!(outputs[0].table_logits.dims(), [16, 10, 0], "vector tasks have no tables");
-    let mut opt = AdamW::new(&varmap, 3e-3, 0.0).unwrap();
-    let before = mean_loss(&net, &b).to_scalar::<f32>().unwrap();
-    for _ in 0..40 {
-        let mut grads = mean_loss(&net, &b).backward().unwrap();
-        opt.clip(&mut grads, 1.0).unwrap();
-        opt.apply(&grads).unwrap();
-    }
-    let after = mean_loss(&net, &b).to_scalar::<f32>().unwrap();
-    assert!(after < 0.8 * before, "loss {before} -> {after}");
+    assert_training_lowers_the_loss(&net, &varmap, &b);
     // And the single-session estimator takes vector observations.
     let mut est = ObmEstimator::new(net, Device::Cpu).unwrap();
     let step = est.observe(&eps[0].steps[0].obs);
