@@ -41,6 +41,11 @@ fn train_resume_and_evaluate_a_checkpoint() {
     assert_eq!(meta["training"]["iteration"], 2);
     assert!(meta["training"]["command"].as_str().unwrap().contains("train"));
 
+    // Without --resume or --force an existing checkpoint is never overwritten.
+    let refused = Command::new(env!("CARGO_BIN_EXE_obm")).args(&first).output().unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("already holds a checkpoint"));
+
     let mut resumed = base.to_vec();
     resumed.extend(["--iterations", "3", "--resume"]);
     obm(&resumed);

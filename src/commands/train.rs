@@ -36,6 +36,9 @@ pub struct TrainArgs {
     /// Continue from the checkpoint at --out (weights, optimiser state and iteration).
     #[arg(long)]
     pub resume: bool,
+    /// Start over even if --out holds a checkpoint (it is overwritten).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     #[arg(long, default_value_t = 250)]
     pub validate_every: u64,
     /// Weight of the table cross-entropy in the loss distance (default: TrainConfig's).
@@ -85,6 +88,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let config = config_of(args)?;
     let name = config.task.weights_name();
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("models/weights/{name}.safetensors")));
+    if out.exists() && !args.resume && !args.force {
+        bail!(
+            "{} already holds a checkpoint (the shipped weights, perhaps): pass --resume to continue it, \
+             --force to start over and overwrite it, or --out to write elsewhere",
+            out.display()
+        );
+    }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
 
     let bar = ProgressBar::new(config.iterations).with_style(
