@@ -22,13 +22,8 @@ pub enum ModelName {
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    #[arg(long, default_value = "household")]
-    pub task: Task,
-    #[arg(long, default_value = "A")]
-    pub config: Configuration,
-    /// Clustering variant: normal, mixed, elongated, angular or noise.
-    #[arg(long, default_value = "normal")]
-    pub variant: obm_world::sim::ClusteringVariant,
+    #[command(flatten)]
+    pub target: super::TaskArgs,
     #[arg(long, value_enum, default_value = "obm")]
     pub model: ModelName,
     /// OBM-Net checkpoint (default: the shipped weights of the task and configuration).
@@ -121,20 +116,20 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
-    match args.task {
+    match args.target.task {
         Task::Household => {}
-        Task::Clustering => return run_vector(args, TrainTask::Clustering(args.variant)),
+        Task::Clustering => return run_vector(args, TrainTask::Clustering(args.target.variant)),
         Task::Tracking => return run_vector(args, TrainTask::Tracking),
         Task::Kitchen => bail!("evaluation of the kitchen scenario is not implemented yet"),
     }
-    let mut sim_config = HouseholdConfig::new(args.config);
+    let mut sim_config = HouseholdConfig::new(args.target.config);
     if let Some(p) = args.teleport_probability {
         if !(0.0..=1.0).contains(&p) {
             bail!("--teleport-probability must be in [0, 1] (got {p})");
         }
         sim_config.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability: p };
     }
-    let weights = args.weights.clone().unwrap_or_else(|| shipped_weights(args.config));
+    let weights = args.weights.clone().unwrap_or_else(|| shipped_weights(args.target.config));
     // Loaded once; every episode gets a fresh memory over the same (shared) weights.
     let net = match args.model {
         ModelName::Obm => Some(
@@ -165,7 +160,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let model = format!("{:?}", args.model).to_lowercase();
     println!(
         "household, configuration {}, {} test episodes (seed {}, unseen meshes), {:.1} s",
-        args.config,
+        args.target.config,
         report.episodes,
         args.seed,
         started.elapsed().as_secs_f64()
@@ -185,7 +180,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(path) = &args.json {
         let mut json = report.to_json();
         json["model"] = serde_json::json!(model);
-        json["config"] = serde_json::json!(args.config.to_string());
+        json["config"] = serde_json::json!(args.target.config.to_string());
         json["seed"] = serde_json::json!(args.seed);
         if args.model == ModelName::Obm {
             json["weights"] = serde_json::json!(weights.display().to_string());

@@ -9,23 +9,13 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use obm_world::episode::{Split, Task};
-use obm_world::sim::{
-    ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, KitchenConfig, TaskSpec, TrackingConfig,
-    household,
-};
+use obm_world::sim::{ClusteringConfig, HouseholdConfig, KitchenConfig, TaskSpec, TrackingConfig, household};
 use rayon::prelude::*;
 
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
-    /// household, kitchen, clustering or tracking.
-    #[arg(long, default_value = "household")]
-    pub task: Task,
-    /// Household class configuration: A, B or C.
-    #[arg(long, default_value = "A")]
-    pub config: Configuration,
-    /// Clustering variant: normal, mixed, elongated, angular or noise.
-    #[arg(long, default_value = "normal")]
-    pub variant: ClusteringVariant,
+    #[command(flatten)]
+    pub target: super::TaskArgs,
     /// train or test (test episodes use meshes no training episode uses).
     #[arg(long, default_value = "train")]
     pub split: Split,
@@ -54,15 +44,15 @@ pub struct SimulateArgs {
 const BATCH: u64 = 256;
 
 fn spec_of(args: &SimulateArgs) -> TaskSpec {
-    let spec = match args.task {
+    let spec = match args.target.task {
         Task::Household => {
-            let mut c = HouseholdConfig::new(args.config);
+            let mut c = HouseholdConfig::new(args.target.config);
             c.steps = args.steps.unwrap_or(c.steps);
             TaskSpec::Household(c)
         }
         Task::Kitchen => TaskSpec::Kitchen(KitchenConfig::default()),
         Task::Clustering => {
-            let mut c = ClusteringConfig::new(args.variant);
+            let mut c = ClusteringConfig::new(args.target.variant);
             c.steps = args.steps.unwrap_or(c.steps);
             TaskSpec::Clustering(c)
         }
@@ -76,13 +66,13 @@ fn spec_of(args: &SimulateArgs) -> TaskSpec {
 }
 
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    if args.record.is_some() && args.task != Task::Household {
-        bail!("--record records household episodes only (got --task {})", args.task);
+    if args.record.is_some() && args.target.task != Task::Household {
+        bail!("--record records household episodes only (got --task {})", args.target.task);
     }
     if args.record.is_some() && args.record_episode >= args.episodes {
         bail!("--record-episode {} is out of range: there are {} episodes", args.record_episode, args.episodes);
     }
-    if args.task == Task::Kitchen && args.steps.is_some() {
+    if args.target.task == Task::Kitchen && args.steps.is_some() {
         bail!("the kitchen scenario has a fixed 5 time steps; leave out --steps");
     }
     let spec = spec_of(args);
@@ -129,7 +119,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     eprintln!(
         "wrote {} {} episodes ({} split, seed {}) to {}: {} observations, {:.1}% empty, {:.1} MB, in {:.2} s ({:.0} episodes/s)",
         args.episodes,
-        args.task,
+        args.target.task,
         args.split,
         args.seed,
         args.out.display(),

@@ -7,19 +7,11 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use obm_models::obm::train::{TrainConfig, TrainTask, Validation, train};
 use obm_world::episode::Task;
-use obm_world::sim::{ClusteringVariant, Configuration};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// household, clustering or tracking.
-    #[arg(long, default_value = "household")]
-    pub task: Task,
-    /// Household class configuration: A, B or C.
-    #[arg(long, default_value = "A")]
-    pub config: Configuration,
-    /// Clustering variant: normal, mixed, elongated, angular or noise.
-    #[arg(long, default_value = "normal")]
-    pub variant: ClusteringVariant,
+    #[command(flatten)]
+    pub target: super::TaskArgs,
     /// Iterations (default: household 4500, clustering and tracking 1500).
     #[arg(long)]
     pub iterations: Option<u64>,
@@ -57,13 +49,13 @@ pub struct TrainArgs {
 }
 
 fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
-    let mut config = match args.task {
+    let mut config = match args.target.task {
         Task::Household => {
-            let mut c = TrainConfig::household(args.config);
+            let mut c = TrainConfig::household(args.target.config);
             c.iterations = 4500;
             c
         }
-        Task::Clustering => TrainConfig::vector(TrainTask::Clustering(args.variant)),
+        Task::Clustering => TrainConfig::vector(TrainTask::Clustering(args.target.variant)),
         Task::Tracking => TrainConfig::vector(TrainTask::Tracking),
         Task::Kitchen => bail!("training on the kitchen scenario is not implemented yet"),
     };
