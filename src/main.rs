@@ -20,6 +20,8 @@ enum Command {
     Train(commands::train::TrainArgs),
     /// Evaluate an estimator with the paper's metrics on test episodes (unseen meshes).
     Eval(commands::eval::EvalArgs),
+    /// Run one household episode through an estimator (or two) into a Rerun recording of the memory.
+    Replay(commands::replay::ReplayArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -27,5 +29,6 @@ fn main() -> anyhow::Result<()> {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Train(args) => commands::train::run(&args),
         Command::Eval(args) => commands::eval::run(&args),
+        Command::Replay(args) => commands::replay::run(&args),
     }
 }

@@ -28,7 +28,8 @@ impl Hypothesis {
     }
 }
 
-pub(crate) fn argmax(v: &[f64]) -> usize {
+/// The index of the largest value (the first of ties).
+pub fn argmax(v: &[f64]) -> usize {
     v.iter().enumerate().fold(0, |best, (i, &x)| if x > v[best] { i } else { best })
 }
 

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use obm_models::metrics::{HouseholdReport, evaluate_household};
 use obm_models::obm::ObmEstimator;
 use obm_models::obm::checkpoint;
@@ -14,11 +14,7 @@ use obm_world::episode::{Split, Task};
 use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec, household};
 use rayon::prelude::*;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ModelName {
-    Obm,
-    Oracle,
-}
+use super::ModelName;
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -157,7 +153,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             }
         })
         .reduce(HouseholdReport::new, |a, b| a.merge(&b));
-    let model = format!("{:?}", args.model).to_lowercase();
+    let model = args.model.name();
     println!(
         "household, configuration {}, {} test episodes (seed {}, unseen meshes), {:.1} s",
         args.target.config,

@@ -2,10 +2,11 @@
 //! done by the library crates.
 
 pub mod eval;
+pub mod replay;
 pub mod simulate;
 pub mod train;
 
-use clap::Args;
+use clap::{Args, ValueEnum};
 use obm_world::episode::Task;
 use obm_world::sim::{ClusteringVariant, Configuration};
 
@@ -21,4 +22,22 @@ pub struct TaskArgs {
     /// Clustering variant: normal, mixed, elongated, angular or noise.
     #[arg(long, default_value = "normal")]
     pub variant: ClusteringVariant,
+}
+
+/// The estimators the commands can run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ModelName {
+    /// OBM-Net from a checkpoint.
+    Obm,
+    /// The upper bound: true identities and dynamics (simulated episodes only).
+    Oracle,
+}
+
+impl ModelName {
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelName::Obm => "obm",
+            ModelName::Oracle => "oracle",
+        }
+    }
 }

@@ -1,12 +1,18 @@
-//! Rerun recordings of OBM.
+//! Rerun recordings of OBM. The viewer never decides anything; it only draws.
 //!
-//! The viewer never decides anything; it only draws. This first slice records simulated household
-//! episodes ([`simulation`]): the house, its tables, every object moving with its mesh, the robot's path
-//! and each observation's point cloud, on a `step` timeline. The memory's own view (slots, attention,
-//! relevance, fetch plans) joins it with the estimators.
+//! - [`memory`]: every step of an estimator's memory (slots, attention, relevance, confidences, the
+//!   matched truth), the debugging view of the filter;
+//! - [`recording`]: the sinks (file, live viewer) and the default blueprint of memory recordings;
+//! - [`simulation`]: simulated household episodes (the house, objects moving with their meshes, the
+//!   robot's path, each observation's point cloud);
+//! - [`training`]: training scalars.
 
+pub mod memory;
+pub mod recording;
 pub mod simulation;
 pub mod training;
 
+pub use memory::MemoryRecorder;
+pub use recording::{Sinks, memory_blueprint};
 pub use simulation::record_household_episode;
 pub use training::TrainingRecorder;

@@ -1,0 +1,156 @@
+//! `obm replay`: runs one household episode through an estimator (or two, side by side) into a Rerun
+//! recording of the memory, step by step.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use obm_models::Estimator;
+use obm_models::obm::ObmEstimator;
+use obm_models::oracle::Oracle;
+use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
+use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_world::episode::{Episode, Split, Task};
+use obm_world::sim::{Configuration, HouseholdConfig, household};
+
+use super::ModelName;
+use super::eval::shipped_weights;
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// Episodes written by `obm simulate` (JSON Lines); without it, the test episode `--episode` of
+    /// `--seed` and `--config` is simulated on the spot.
+    #[arg(long)]
+    pub input: Option<PathBuf>,
+    /// Which episode: the line of `--input` (from 0), or the index of the simulated one.
+    #[arg(long, default_value_t = 0)]
+    pub episode: u64,
+    /// Household class configuration of a simulated episode.
+    #[arg(long, default_value = "A")]
+    pub config: Configuration,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long, value_enum, default_value = "obm")]
+    pub model: ModelName,
+    /// A second estimator, recorded beside the first under its own entity root.
+    #[arg(long, value_enum)]
+    pub compare: Option<ModelName>,
+    /// OBM-Net checkpoint (default: the shipped weights of the episode's configuration).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// The recording to write.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub out: Option<PathBuf>,
+    /// Also stream to a live Rerun viewer (default URL: the one `rerun` listens on). A missing viewer
+    /// does not fail the run.
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = DEFAULT_VIEWER_URL)]
+    pub connect: Option<String>,
+}
+
+/// Reads episode `index` (a line number from 0) of a JSON Lines file.
+fn read_episode(path: &Path, index: u64) -> Result<Episode> {
+    let file = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = std::io::BufReader::new(file).lines();
+    let mut count = 0;
+    while let Some(line) = lines.next().transpose().with_context(|| format!("cannot read {}", path.display()))? {
+        if count == index {
+            return serde_json::from_str(&line)
+                .with_context(|| format!("line {} of {} is not an episode", index + 1, path.display()));
+        }
+        count += 1;
+    }
+    bail!("{} holds {count} episodes; --episode {index} is out of range", path.display())
+}
+
+/// Builds an estimator of `model` for a household episode. The oracle needs the simulation trace
+/// (true identities and velocities): it is regenerated from the episode's seed and index and must
+/// reproduce the episode's observations exactly.
+fn estimator(model: ModelName, episode: &Episode, weights: &Path) -> Result<Box<dyn Estimator>> {
+    match model {
+        ModelName::Obm => Ok(Box::new(
+            ObmEstimator::from_checkpoint(weights)
+                .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?,
+        )),
+        ModelName::Oracle => {
+            let config = episode.config.context("the oracle needs a simulated household episode")?;
+            let mut sim_config = HouseholdConfig::new(config);
+            sim_config.steps = episode.steps.len();
+            let sim = household::generate(&sim_config, episode.split, episode.seed, episode.episode);
+            let same = sim.episode.steps.len() == episode.steps.len()
+                && sim
+                    .episode
+                    .steps
+                    .iter()
+                    .zip(&episode.steps)
+                    .all(|(a, b)| a.obs.t() == b.obs.t() && a.observed == b.observed);
+            if !same {
+                bail!(
+                    "the oracle needs the simulation trace, and episode {} of seed {} ({}) does not regenerate \
+                     as written (simulated with other settings?)",
+                    episode.episode,
+                    episode.seed,
+                    episode.split
+                );
+            }
+            Ok(Box::new(Oracle::new(episode, &sim.frames, sim_config.dynamics, 10)))
+        }
+    }
+}
+
+pub fn run(args: &ReplayArgs) -> Result<()> {
+    let episode = match &args.input {
+        Some(path) => read_episode(path, args.episode)?,
+        None => household::generate(&HouseholdConfig::new(args.config), Split::Test, args.seed, args.episode).episode,
+    };
+    if episode.task != Task::Household {
+        bail!("replay records household episodes (this one is {})", episode.task);
+    }
+    let house = episode.house.clone().context("the episode has no house")?;
+    let config = episode.config.unwrap_or(args.config);
+    let weights = args.weights.clone().unwrap_or_else(|| shipped_weights(config));
+
+    let mut models = vec![args.model];
+    models.extend(args.compare.filter(|m| *m != args.model));
+    let names: Vec<&str> = models.iter().map(|m| m.name()).collect();
+    let mut estimators =
+        models.iter().map(|&m| estimator(m, &episode, &weights)).collect::<Result<Vec<Box<dyn Estimator>>>>()?;
+
+    let sinks = Sinks { file: args.out.clone(), connect: args.connect.clone() };
+    if sinks.file.is_none() && sinks.connect.is_none() {
+        bail!("say where the recording goes: --out FILE.rrd, --connect [URL], or both");
+    }
+    let roots: Vec<&str> = if names.len() == 1 { vec![""] } else { names.clone() };
+    let id = format!("replay-{}-{}-{}-{}", episode.split, episode.seed, episode.episode, names.join("-vs-"));
+    let rec = recording::open(&id, &sinks, memory_blueprint(&roots))?;
+    let mut recorder = MemoryRecorder::new(rec, &house)?;
+
+    let dynamics = HouseholdConfig::new(config).dynamics;
+    let seconds_per_step = dynamics.dt * f64::from(dynamics.substeps);
+    let started = Instant::now();
+    for (i, step) in episode.steps.iter().enumerate() {
+        recorder.begin_step(i as u64, step.obs.t() as f64 * seconds_per_step);
+        recorder.log_observation(&step.obs)?;
+        recorder.log_truth(&step.truth)?;
+        for (root, est) in roots.iter().zip(estimators.iter_mut()) {
+            let out = est.observe(&step.obs);
+            recorder.log_memory(root, &out, Some(&step.truth))?;
+        }
+    }
+    let steps = recorder.steps();
+    recorder.finish();
+    println!(
+        "replayed episode {} ({} split, seed {}, configuration {config}) through {}: {steps} steps in {:.2} s",
+        episode.episode,
+        episode.split,
+        episode.seed,
+        names.join(" and "),
+        started.elapsed().as_secs_f64()
+    );
+    if let Some(path) = &args.out {
+        let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+        println!("wrote {} ({:.1} KB); open it with `rerun {}`", path.display(), size as f64 / 1e3, path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,227 @@
+//! The memory's own view: every step of an [`Estimator`](obm_models::Estimator) in a recording.
+//!
+//! Entity tree (timelines: `step`, and `time` in seconds of the observation's clock). `{root}` is empty
+//! for a single estimator and the estimator's name when several share a recording (`obm replay
+//! --compare`), so that each one's memory sits under its own root beside the shared world:
+//! ```text
+//! world/house/rooms/{id}, world/house/tables/{id}   the house (static)
+//! world/observations                        the input point cloud, placed on its table (per step)
+//! world/truth/{object}                      ground truth of simulated sessions, labelled (per step)
+//! {root}/world/slots/{k}                    slot k: radius by confidence, colour by class, a label
+//!                                           "3: plant p=0.41, table 5" ("*" marks the updated slot)
+//! {root}/world/errors                       lines from each true object to its matched slot
+//! {root}/memory/attention                   bar chart over K slots, after top-M suppression
+//! {root}/memory/attention_raw               the same before suppression
+//! {root}/memory/confidence                  bar chart of the slots' confidences
+//! {root}/memory/relevance                   time series
+//! {root}/memory/confidence_by_slot/{k}      time series of each slot's confidence
+//! {root}/memory/updates                     a text log: which slot took the observation, and how much
+//! ```
+//! The slot positions are the hypotheses' own numbers (most likely table, offset on it), so a test
+//! can read them back and compare them with the [`Step`] that produced them.
+
+use anyhow::{Context, Result};
+use obm_models::estimator::{Hypothesis, Step};
+use obm_models::metrics::score;
+use obm_world::episode::TruthEntry;
+use obm_world::{House, ObjectClass, Observation};
+use rerun::RecordingStream;
+
+use crate::simulation::log_house;
+
+/// Slots below this confidence are drawn grey and small: memory the filter has not used (yet).
+const UNUSED_CONFIDENCE: f64 = 0.02;
+/// Height of slot markers above the table top, so that they do not hide in it.
+const SLOT_HEIGHT: f64 = 0.03;
+
+/// Where a slot's belief lies in the world: on its most likely table, at its offset.
+pub fn slot_position(house: &House, h: &Hypothesis) -> Option<[f32; 3]> {
+    let table = house.tables.get(h.table() as usize)?;
+    Some(table.to_world([h.offset[0], h.offset[1], SLOT_HEIGHT]).map(|v| v as f32))
+}
+
+/// The radius of a slot's marker: its area grows with confidence.
+pub fn slot_radius(confidence: f64) -> f32 {
+    (0.008 + 0.06 * confidence.max(0.0).sqrt()) as f32
+}
+
+/// The label of a slot: "3: plant p=0.41, table 5".
+pub fn slot_label(h: &Hypothesis, updated: bool) -> String {
+    let class = h.class().map(|c| c.name()).unwrap_or("object");
+    let mark = if updated { "*" } else { "" };
+    format!("{mark}{}: {class} p={:.2}, table {}", h.slot, h.confidence, h.table())
+}
+
+fn class_color(class: Option<ObjectClass>) -> rerun::Color {
+    let [r, g, b] = class.map(|c| c.color()).unwrap_or([120, 144, 156]);
+    rerun::Color::from_rgb(r, g, b)
+}
+
+/// The entity path of `path` under an estimator's root.
+fn under(root: &str, path: &str) -> String {
+    if root.is_empty() { path.to_string() } else { format!("{root}/{path}") }
+}
+
+/// Logs the steps of one session: the house once, then the observation, the truth and each
+/// estimator's memory per step.
+pub struct MemoryRecorder {
+    rec: RecordingStream,
+    house: House,
+    /// Steps begun so far.
+    steps: u64,
+}
+
+impl MemoryRecorder {
+    /// Logs `house` (static) into `rec` and returns a recorder for its sessions.
+    pub fn new(rec: RecordingStream, house: &House) -> Result<Self> {
+        log_house(&rec, house)?;
+        Ok(MemoryRecorder { rec, house: house.clone(), steps: 0 })
+    }
+
+    pub fn stream(&self) -> &RecordingStream {
+        &self.rec
+    }
+
+    /// Steps logged so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Moves both timelines to step `index`, whose observation happened `seconds` into the session.
+    /// Times apply to the calling thread (PITFALLS.md): call this on the thread that logs.
+    pub fn begin_step(&mut self, index: u64, seconds: f64) {
+        self.rec.set_time_sequence("step", index as i64);
+        self.rec.set_duration_secs("time", seconds);
+        self.steps = self.steps.max(index + 1);
+    }
+
+    /// The input: the point cloud placed on its table in world coordinates (cleared for empty looks).
+    pub fn log_observation(&self, obs: &Observation) -> Result<()> {
+        let cloud = obs.detection().and_then(|d| {
+            let table = self.house.table(d.table)?;
+            let points = d.points.as_ref()?;
+            let world: Vec<[f32; 3]> = points
+                .iter()
+                .map(|p| table.to_world([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]).map(|v| v as f32))
+                .collect();
+            Some((world, d.class))
+        });
+        match cloud {
+            Some((world, class)) => self.rec.log(
+                "world/observations",
+                &rerun::Points3D::new(world).with_radii([0.002]).with_colors([class_color(class)]),
+            )?,
+            None => self.rec.log("world/observations", &rerun::Clear::flat())?,
+        }
+        Ok(())
+    }
+
+    /// Ground truth (simulated sessions): every object seen so far, where it is now.
+    pub fn log_truth(&self, truth: &[TruthEntry]) -> Result<()> {
+        for entry in truth {
+            let TruthEntry::Object { object, class, table, offset, mesh } = entry else { continue };
+            let table = self.house.table(*table).context("the truth names an unknown table")?;
+            let p = table.to_world([offset[0], offset[1], SLOT_HEIGHT]).map(|v| v as f32);
+            self.rec.log(
+                format!("world/truth/{object}"),
+                &rerun::Points3D::new([p])
+                    .with_radii([0.012])
+                    .with_colors([rerun::Color::from_rgb(255, 255, 255)])
+                    .with_labels([format!("true {object}: {class} {mesh}")]),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// One estimator's memory after the step, under `root` ("" for a single estimator). With `truth`,
+    /// the paper's matching is drawn as error lines from each true object to its slot.
+    pub fn log_memory(&self, root: &str, step: &Step, truth: Option<&[TruthEntry]>) -> Result<()> {
+        let rec = &self.rec;
+        let updated = updated_slot(step);
+        for h in &step.hypotheses {
+            let path = under(root, &format!("world/slots/{}", h.slot));
+            let Some(p) = slot_position(&self.house, h) else {
+                rec.log(path, &rerun::Clear::flat())?;
+                continue;
+            };
+            let used = h.confidence >= UNUSED_CONFIDENCE;
+            let color = if used { class_color(h.class()) } else { rerun::Color::from_rgb(170, 170, 170) };
+            rec.log(
+                path,
+                &rerun::Points3D::new([p])
+                    .with_radii([slot_radius(h.confidence)])
+                    .with_colors([color])
+                    .with_labels([slot_label(h, updated == Some(h.slot))])
+                    .with_show_labels(used),
+            )?;
+        }
+
+        if let Some(truth) = truth {
+            let lines: Vec<[[f32; 3]; 2]> = score(&step.hypotheses, truth)
+                .iter()
+                .filter_map(|s| {
+                    let TruthEntry::Object { table, offset, .. } = truth.iter().find(|e| e.object() == s.object)?
+                    else {
+                        return None;
+                    };
+                    let from = self.house.table(*table)?.to_world([offset[0], offset[1], SLOT_HEIGHT]);
+                    let to = slot_position(&self.house, step.hypotheses.iter().find(|h| h.slot == s.slot)?)?;
+                    Some([from.map(|v| v as f32), to])
+                })
+                .collect();
+            rec.log(
+                under(root, "world/errors"),
+                &rerun::LineStrips3D::new(lines).with_colors([rerun::Color::from_rgb(229, 57, 53)]),
+            )?;
+        }
+
+        let confidence: Vec<f64> = step.hypotheses.iter().map(|h| h.confidence).collect();
+        rec.log(under(root, "memory/confidence"), &rerun::BarChart::new(confidence.clone()))?;
+        for (k, c) in confidence.iter().enumerate() {
+            rec.log(under(root, &format!("memory/confidence_by_slot/{k}")), &rerun::Scalars::single(*c))?;
+        }
+        if !step.attention.is_empty() {
+            rec.log(under(root, "memory/attention"), &rerun::BarChart::new(step.attention.clone()))?;
+        }
+        if !step.attention_raw.is_empty() {
+            rec.log(under(root, "memory/attention_raw"), &rerun::BarChart::new(step.attention_raw.clone()))?;
+        }
+        rec.log(under(root, "memory/relevance"), &rerun::Scalars::single(step.relevance))?;
+        rec.log(under(root, "memory/updates"), &rerun::TextLog::new(update_line(step, updated)))?;
+        Ok(())
+    }
+
+    /// Flushes and closes the recording: the file sink writes its footer when the stream goes.
+    /// A live viewer that is missing or slow never fails this (PITFALLS.md: a gRPC sink to nowhere
+    /// makes flushing fail after a few seconds).
+    pub fn finish(self) {
+        let MemoryRecorder { rec, .. } = self;
+        if let Err(e) = rec.flush_with_timeout(std::time::Duration::from_secs(2)) {
+            eprintln!("warning: the recording could not be flushed to every sink: {e}");
+        }
+        drop(rec);
+    }
+}
+
+/// The slot the step's observation went to: the largest attention weight, if the observation counted.
+pub fn updated_slot(step: &Step) -> Option<usize> {
+    if step.relevance <= 0.0 || step.attention.is_empty() {
+        return None;
+    }
+    let k = obm_models::estimator::argmax(&step.attention);
+    (step.attention[k] > 0.0).then_some(k)
+}
+
+fn update_line(step: &Step, updated: Option<usize>) -> String {
+    match updated {
+        None if step.relevance <= 0.0 => "empty look: no slot changes, time passes".into(),
+        None => format!("relevance {:.2}, no attention", step.relevance),
+        Some(k) => {
+            let mut shares: Vec<(usize, f64)> =
+                step.attention.iter().copied().enumerate().filter(|(_, a)| *a > 0.0).collect();
+            shares.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let list: Vec<String> = shares.iter().map(|(i, a)| format!("slot {i} {a:.2}")).collect();
+            format!("to slot {k} (relevance {:.2}; attention {})", step.relevance, list.join(", "))
+        }
+    }
+}

@@ -1,0 +1,88 @@
+//! Where a memory recording goes (a file, a live viewer, or both) and the layout it opens with.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use rerun::blueprint::{
+    BarChartView, Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextLogView, TimeSeriesView, Vertical,
+};
+use rerun::sink::{FileSink, GrpcSink};
+use rerun::{RecordingStream, RecordingStreamBuilder};
+
+use crate::simulation::APPLICATION_ID;
+
+/// The sinks of one recording.
+#[derive(Debug, Clone, Default)]
+pub struct Sinks {
+    /// An .rrd file, readable while it grows and finalised (footer) when the recording closes.
+    pub file: Option<PathBuf>,
+    /// A live viewer's gRPC proxy, e.g. `rerun+http://127.0.0.1:9876/proxy`. A viewer that is not
+    /// there never blocks or fails the run: its data is dropped, the file still gets everything.
+    pub connect: Option<String>,
+}
+
+/// The URL `rerun` listens on by default.
+pub const DEFAULT_VIEWER_URL: &str = rerun::DEFAULT_CONNECT_URL;
+
+/// Opens a recording on `sinks`, with `blueprint` as its active layout.
+pub fn open(recording_id: &str, sinks: &Sinks, blueprint: Blueprint) -> Result<RecordingStream> {
+    let builder = RecordingStreamBuilder::new(APPLICATION_ID)
+        .recording_id(recording_id)
+        .send_properties(true)
+        .with_blueprint(blueprint);
+    let grpc = |url: &str| -> Result<GrpcSink> {
+        let uri =
+            url.parse().with_context(|| format!("{url:?} is not a Rerun viewer URL (try {DEFAULT_VIEWER_URL})"))?;
+        Ok(GrpcSink::new(uri))
+    };
+    let file = |path: &PathBuf| {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        FileSink::new(path).with_context(|| format!("cannot write the recording {}", path.display()))
+    };
+    let rec = match (&sinks.file, &sinks.connect) {
+        (Some(path), Some(url)) => builder.set_sinks((file(path)?, grpc(url)?))?,
+        (Some(path), None) => builder.set_sinks((file(path)?,))?,
+        (None, Some(url)) => builder.set_sinks((grpc(url)?,))?,
+        (None, None) => bail!("a recording needs a file or a viewer to go to"),
+    };
+    Ok(rec)
+}
+
+/// The default layout of a memory recording: the 3D world on the left; per estimator root, the
+/// attention (after and before suppression) and confidence bar charts, the relevance and confidence
+/// series, and the update log on the right (one tab per root when several are compared).
+pub fn memory_blueprint(roots: &[&str]) -> Blueprint {
+    let prefix = |root: &str| if root.is_empty() { String::new() } else { format!("/{root}") };
+    let mut world_contents = vec!["/world/**".to_string()];
+    world_contents.extend(roots.iter().filter(|r| !r.is_empty()).map(|r| format!("/{r}/world/**")));
+    let world = Spatial3DView::new("world").with_origin("/").with_contents(world_contents);
+
+    let panel = |root: &str| -> ContainerLike {
+        let p = prefix(root);
+        let title = |what: &str| if root.is_empty() { what.to_string() } else { format!("{root}: {what}") };
+        Vertical::new([
+            Horizontal::new([
+                BarChartView::new(title("attention (after suppress)"))
+                    .with_origin(format!("{p}/memory/attention"))
+                    .into(),
+                BarChartView::new(title("attention (before)")).with_origin(format!("{p}/memory/attention_raw")).into(),
+                BarChartView::new(title("confidence")).with_origin(format!("{p}/memory/confidence")).into(),
+            ])
+            .into(),
+            TimeSeriesView::new(title("relevance")).with_origin(format!("{p}/memory/relevance")).into(),
+            TimeSeriesView::new(title("confidence per slot"))
+                .with_origin(format!("{p}/memory/confidence_by_slot"))
+                .into(),
+            TextLogView::new(title("updates")).with_origin(format!("{p}/memory/updates")).into(),
+        ])
+        .with_row_shares([1.0, 1.0, 1.0, 0.8])
+        .into()
+    };
+    let charts: ContainerLike = match roots {
+        [single] => panel(single),
+        _ => Tabs::new(roots.iter().map(|r| panel(r))).into(),
+    };
+    Blueprint::new(Horizontal::new([world.into(), charts]).with_column_shares([1.4, 1.0]))
+}

@@ -1,0 +1,151 @@
+//! Decodes memory recordings with rerun's own reader and checks them against the steps that made them.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use obm_models::Estimator;
+use obm_models::estimator::Step;
+use obm_models::obm::{ObmConfig, ObmEstimator, build};
+use obm_viewer::memory::{slot_position, slot_radius};
+use obm_viewer::recording::{self, Sinks};
+use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_world::House;
+use obm_world::episode::Split;
+use obm_world::sim::{Configuration, HouseholdConfig, household};
+use rerun::external::re_log_encoding::RawRrdManifest;
+use rerun::{ChunkStore, ChunkStoreConfig, StoreKind};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("obm-viewer-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Replays test episode 0 (seed 3) through a freshly initialised OBM-Net (seed 7) into `sinks`.
+fn record(sinks: &Sinks) -> (Vec<Step>, House) {
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 0);
+    let (net, _) = build(ObmConfig::default(), 7, &candle_core::Device::Cpu).unwrap();
+    let mut est = ObmEstimator::on_cpu(net).unwrap();
+    let house = sim.episode.house.clone().unwrap();
+    let rec = recording::open("test", sinks, memory_blueprint(&[""])).unwrap();
+    let mut recorder = MemoryRecorder::new(rec, &house).unwrap();
+    let mut steps = Vec::new();
+    for (i, s) in sim.episode.steps.iter().enumerate() {
+        recorder.begin_step(i as u64, i as f64 / 60.0);
+        recorder.log_observation(&s.obs).unwrap();
+        recorder.log_truth(&s.truth).unwrap();
+        let step = est.observe(&s.obs);
+        recorder.log_memory("", &step, Some(&s.truth)).unwrap();
+        steps.push(step);
+    }
+    recorder.finish();
+    (steps, house)
+}
+
+fn stores(path: &PathBuf) -> BTreeMap<StoreKind, ChunkStore> {
+    let mut file = std::fs::File::open(path).unwrap();
+    ChunkStore::from_rrd_reader(&ChunkStoreConfig::default(), &mut file)
+        .unwrap()
+        .into_values()
+        .map(|s| (s.id().kind(), s))
+        .collect()
+}
+
+/// Every (step, value) of one component of one entity.
+fn series<C: rerun::Component + Clone>(
+    store: &ChunkStore,
+    entity: &str,
+    component: &'static str,
+) -> Vec<(i64, Vec<C>)> {
+    let mut rows = Vec::new();
+    for chunk in store.iter_physical_chunks() {
+        if chunk.entity_path().to_string() != entity {
+            continue;
+        }
+        let Some(times) = chunk.timelines().get(&"step".into()) else { continue };
+        let values = chunk.iter_component::<C>(component.into());
+        rows.extend(times.times_raw().iter().copied().zip(values.map(|v| v.to_vec())));
+    }
+    rows.sort_by_key(|(t, _)| *t);
+    rows
+}
+
+#[test]
+fn a_recording_holds_every_step_of_the_memory_as_the_estimator_gave_it() {
+    let path = scratch("memory.rrd");
+    let (steps, house) = record(&Sinks { file: Some(path.clone()), connect: None });
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(!RawRrdManifest::from_rrd_bytes(&bytes).unwrap().is_empty(), "the file is finalised with a footer");
+    assert!(bytes.len() < 1_000_000, "a 50-step episode without meshes stays under 1 MB ({} bytes)", bytes.len());
+
+    let stores = stores(&path);
+    let blueprint = stores.get(&StoreKind::Blueprint).expect("the recording carries its blueprint");
+    assert!(blueprint.all_entities_sorted().iter().any(|e| e.to_string().starts_with("/view/")), "views in it");
+    let store = &stores[&StoreKind::Recording];
+    let entities: Vec<String> = store.all_entities_sorted().iter().map(|e| e.to_string()).collect();
+    let k = steps[0].hypotheses.len();
+    let mut expected: Vec<String> =
+        ["/world/observations", "/world/errors", "/memory/attention", "/memory/attention_raw"]
+            .iter()
+            .chain(&["/memory/confidence", "/memory/relevance", "/memory/updates"])
+            .map(|s| s.to_string())
+            .collect();
+    expected.extend(house.tables.iter().map(|t| format!("/world/house/tables/{}", t.id)));
+    expected.extend((0..k).map(|s| format!("/world/slots/{s}")));
+    expected.extend((0..k).map(|s| format!("/memory/confidence_by_slot/{s}")));
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 0);
+    expected.extend(sim.episode.steps.last().unwrap().truth.iter().map(|e| format!("/world/truth/{}", e.object())));
+    for e in &expected {
+        assert!(entities.contains(e), "{e} missing from {entities:?}");
+    }
+
+    // One row per step on the `step` timeline, holding the step's own numbers.
+    let relevance = series::<rerun::components::Scalar>(store, "/memory/relevance", "Scalars:scalars");
+    assert_eq!(relevance.iter().map(|(t, _)| *t).collect::<Vec<_>>(), (0..steps.len() as i64).collect::<Vec<_>>());
+    for ((_, r), step) in relevance.iter().zip(&steps) {
+        assert_eq!(r[0].0.0, step.relevance);
+    }
+    for slot in 0..k {
+        let conf = series::<rerun::components::Scalar>(
+            store,
+            &format!("/memory/confidence_by_slot/{slot}"),
+            "Scalars:scalars",
+        );
+        let pos = series::<rerun::components::Position3D>(store, &format!("/world/slots/{slot}"), "Points3D:positions");
+        let radii = series::<rerun::components::Radius>(store, &format!("/world/slots/{slot}"), "Points3D:radii");
+        assert_eq!((conf.len(), pos.len(), radii.len()), (steps.len(), steps.len(), steps.len()), "slot {slot}");
+        for (t, step) in steps.iter().enumerate() {
+            let h = &step.hypotheses[slot];
+            assert_eq!(conf[t].1[0].0.0, h.confidence, "slot {slot} step {t}");
+            let [x, y, z] = slot_position(&house, h).unwrap();
+            let p = pos[t].1[0];
+            assert_eq!((p.x(), p.y(), p.z()), (x, y, z), "slot {slot} step {t}");
+            assert_eq!(radii[t].1[0].0.0, slot_radius(h.confidence));
+        }
+    }
+    let attention = series::<rerun::components::TensorData>(store, "/memory/attention", "BarChart:values");
+    assert_eq!(attention.len(), steps.len());
+}
+
+#[test]
+fn a_live_viewer_that_is_not_there_does_not_fail_the_run() {
+    let path = scratch("with-grpc.rrd");
+    // Nothing listens on port 1: the gRPC sink gives up, the file gets everything.
+    let sinks = Sinks { file: Some(path.clone()), connect: Some("rerun+http://127.0.0.1:1/proxy".into()) };
+    let (steps, _) = record(&sinks);
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(!RawRrdManifest::from_rrd_bytes(&bytes).unwrap().is_empty(), "finalised");
+    let stores = stores(&path);
+    let rows =
+        series::<rerun::components::Scalar>(&stores[&StoreKind::Recording], "/memory/relevance", "Scalars:scalars");
+    assert_eq!(rows.len(), steps.len());
+}
+
+#[test]
+fn a_bad_viewer_url_is_a_clear_error() {
+    let sinks = Sinks { file: None, connect: Some("localhost:9876".into()) };
+    let err = recording::open("test", &sinks, memory_blueprint(&[""])).unwrap_err();
+    assert!(format!("{err:#}").contains("not a Rerun viewer URL"), "{err:#}");
+    let err = recording::open("test", &Sinks::default(), memory_blueprint(&[""])).unwrap_err();
+    assert!(err.to_string().contains("needs a file or a viewer"));
+}
