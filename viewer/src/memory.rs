@@ -6,19 +6,22 @@
 //! ```text
 //! world/house/rooms/{id}, world/house/tables/{id}   the house (static)
 //! world/observations                        the input point cloud, placed on its table (per step)
-//! world/truth/{object}                      ground truth of simulated sessions, labelled (per step)
-//! {root}/world/slots/{k}                    slot k: radius by confidence, colour by class, a label
-//!                                           "3: plant p=0.41, table 5" ("*" marks the updated slot)
+//! world/truth                               ground truth of simulated sessions, labelled (per step)
+//! {root}/world/slots                        instance k is slot k: radius by confidence, colour by
+//!                                           class, a label "3: plant p=0.41, table 5" ("*" marks
+//!                                           the updated slot)
 //! {root}/world/errors                       lines from each true object to its matched slot
 //! {root}/memory/attention                   bar chart over K slots, after top-M suppression
 //! {root}/memory/attention_raw               the same before suppression
 //! {root}/memory/confidence                  bar chart of the slots' confidences
 //! {root}/memory/relevance                   time series
-//! {root}/memory/confidence_by_slot/{k}      time series of each slot's confidence
+//! {root}/memory/confidence_by_slot          time series of each slot's confidence ("slot k")
 //! {root}/memory/updates                     a text log: which slot took the observation, and how much
 //! ```
 //! The slot positions are the hypotheses' own numbers (most likely table, offset on it), so a test
-//! can read them back and compare them with the [`Step`] that produced them.
+//! can read them back and compare them with the [`Step`] that produced them. Slots and truth are one
+//! entity each with an instance per slot or object rather than an entity each: logging costs per
+//! call, and a third as many calls keeps recording cheap beside the model (docs/BENCHMARKS.md).
 
 use anyhow::{Context, Result};
 use obm_models::estimator::{Hypothesis, Step};
@@ -69,13 +72,15 @@ pub struct MemoryRecorder {
     house: House,
     /// Steps begun so far.
     steps: u64,
+    /// Roots whose confidence series have their names logged.
+    series_named: std::collections::HashSet<String>,
 }
 
 impl MemoryRecorder {
     /// Logs `house` (static) into `rec` and returns a recorder for its sessions.
     pub fn new(rec: RecordingStream, house: &House) -> Result<Self> {
         log_house(&rec, house)?;
-        Ok(MemoryRecorder { rec, house: house.clone(), steps: 0 })
+        Ok(MemoryRecorder { rec, house: house.clone(), steps: 0, series_named: Default::default() })
     }
 
     pub fn stream(&self) -> &RecordingStream {
@@ -118,43 +123,50 @@ impl MemoryRecorder {
 
     /// Ground truth (simulated sessions): every object seen so far, where it is now.
     pub fn log_truth(&self, truth: &[TruthEntry]) -> Result<()> {
+        let (mut positions, mut labels) = (vec![], vec![]);
         for entry in truth {
             let TruthEntry::Object { object, class, table, offset, mesh } = entry else { continue };
             let table = self.house.table(*table).context("the truth names an unknown table")?;
-            let p = table.to_world([offset[0], offset[1], SLOT_HEIGHT]).map(|v| v as f32);
-            self.rec.log(
-                format!("world/truth/{object}"),
-                &rerun::Points3D::new([p])
-                    .with_radii([0.012])
-                    .with_colors([rerun::Color::from_rgb(255, 255, 255)])
-                    .with_labels([format!("true {object}: {class} {mesh}")]),
-            )?;
+            positions.push(table.to_world([offset[0], offset[1], SLOT_HEIGHT]).map(|v| v as f32));
+            labels.push(format!("true {object}: {class} {mesh}"));
         }
+        self.rec.log(
+            "world/truth",
+            &rerun::Points3D::new(positions)
+                .with_radii([0.012])
+                .with_colors([rerun::Color::from_rgb(255, 255, 255)])
+                .with_labels(labels),
+        )?;
         Ok(())
     }
 
     /// One estimator's memory after the step, under `root` ("" for a single estimator). With `truth`,
     /// the paper's matching is drawn as error lines from each true object to its slot.
-    pub fn log_memory(&self, root: &str, step: &Step, truth: Option<&[TruthEntry]>) -> Result<()> {
+    pub fn log_memory(&mut self, root: &str, step: &Step, truth: Option<&[TruthEntry]>) -> Result<()> {
         let rec = &self.rec;
-        let updated = updated_slot(step);
-        for h in &step.hypotheses {
-            let path = under(root, &format!("world/slots/{}", h.slot));
-            let Some(p) = slot_position(&self.house, h) else {
-                rec.log(path, &rerun::Clear::flat())?;
-                continue;
-            };
-            let used = h.confidence >= UNUSED_CONFIDENCE;
-            let color = if used { class_color(h.class()) } else { rerun::Color::from_rgb(170, 170, 170) };
-            rec.log(
-                path,
-                &rerun::Points3D::new([p])
-                    .with_radii([slot_radius(h.confidence)])
-                    .with_colors([color])
-                    .with_labels([slot_label(h, updated == Some(h.slot))])
-                    .with_show_labels(used),
-            )?;
+        let k = step.hypotheses.len();
+        if self.series_named.insert(root.to_string()) {
+            let names: Vec<String> = (0..k).map(|s| format!("slot {s}")).collect();
+            rec.log_static(under(root, "memory/confidence_by_slot"), &rerun::SeriesLines::new().with_names(names))?;
         }
+
+        // Instance k of the slots entity is slot k, at every step: select it to follow one slot.
+        let updated = updated_slot(step);
+        let (mut positions, mut radii, mut colors, mut labels) = (vec![], vec![], vec![], vec![]);
+        for h in &step.hypotheses {
+            // A slot whose most likely table is not in the house (a model trained on more tables)
+            // is drawn at the origin, grey.
+            let p = slot_position(&self.house, h);
+            let used = h.confidence >= UNUSED_CONFIDENCE && p.is_some();
+            positions.push(p.unwrap_or([0.0; 3]));
+            radii.push(slot_radius(h.confidence));
+            colors.push(if used { class_color(h.class()) } else { rerun::Color::from_rgb(170, 170, 170) });
+            labels.push(if used { slot_label(h, updated == Some(h.slot)) } else { String::new() });
+        }
+        rec.log(
+            under(root, "world/slots"),
+            &rerun::Points3D::new(positions).with_radii(radii).with_colors(colors).with_labels(labels),
+        )?;
 
         if let Some(truth) = truth {
             let lines: Vec<[[f32; 3]; 2]> = score(&step.hypotheses, truth)
@@ -177,9 +189,7 @@ impl MemoryRecorder {
 
         let confidence: Vec<f64> = step.hypotheses.iter().map(|h| h.confidence).collect();
         rec.log(under(root, "memory/confidence"), &rerun::BarChart::new(confidence.clone()))?;
-        for (k, c) in confidence.iter().enumerate() {
-            rec.log(under(root, &format!("memory/confidence_by_slot/{k}")), &rerun::Scalars::single(*c))?;
-        }
+        rec.log(under(root, "memory/confidence_by_slot"), &rerun::Scalars::new(confidence))?;
         if !step.attention.is_empty() {
             rec.log(under(root, "memory/attention"), &rerun::BarChart::new(step.attention.clone()))?;
         }

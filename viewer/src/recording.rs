@@ -42,7 +42,11 @@ pub fn open(recording_id: &str, sinks: &Sinks, blueprint: Blueprint) -> Result<R
         FileSink::new(path).with_context(|| format!("cannot write the recording {}", path.display()))
     };
     let rec = match (&sinks.file, &sinks.connect) {
-        (Some(path), Some(url)) => builder.set_sinks((file(path)?, grpc(url)?))?,
+        // The URL first: a bad one must not leave an empty file behind.
+        (Some(path), Some(url)) => {
+            let viewer = grpc(url)?;
+            builder.set_sinks((file(path)?, viewer))?
+        }
         (Some(path), None) => builder.set_sinks((file(path)?,))?,
         (None, Some(url)) => builder.set_sinks((grpc(url)?,))?,
         (None, None) => bail!("a recording needs a file or a viewer to go to"),

@@ -91,10 +91,7 @@ fn a_recording_holds_every_step_of_the_memory_as_the_estimator_gave_it() {
             .map(|s| s.to_string())
             .collect();
     expected.extend(house.tables.iter().map(|t| format!("/world/house/tables/{}", t.id)));
-    expected.extend((0..k).map(|s| format!("/world/slots/{s}")));
-    expected.extend((0..k).map(|s| format!("/memory/confidence_by_slot/{s}")));
-    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 0);
-    expected.extend(sim.episode.steps.last().unwrap().truth.iter().map(|e| format!("/world/truth/{}", e.object())));
+    expected.extend(["/world/slots", "/memory/confidence_by_slot", "/world/truth"].map(String::from));
     for e in &expected {
         assert!(entities.contains(e), "{e} missing from {entities:?}");
     }
@@ -105,23 +102,24 @@ fn a_recording_holds_every_step_of_the_memory_as_the_estimator_gave_it() {
     for ((_, r), step) in relevance.iter().zip(&steps) {
         assert_eq!(r[0].0.0, step.relevance);
     }
-    for slot in 0..k {
-        let conf = series::<rerun::components::Scalar>(
-            store,
-            &format!("/memory/confidence_by_slot/{slot}"),
-            "Scalars:scalars",
-        );
-        let pos = series::<rerun::components::Position3D>(store, &format!("/world/slots/{slot}"), "Points3D:positions");
-        let radii = series::<rerun::components::Radius>(store, &format!("/world/slots/{slot}"), "Points3D:radii");
-        assert_eq!((conf.len(), pos.len(), radii.len()), (steps.len(), steps.len(), steps.len()), "slot {slot}");
-        for (t, step) in steps.iter().enumerate() {
-            let h = &step.hypotheses[slot];
-            assert_eq!(conf[t].1[0].0.0, h.confidence, "slot {slot} step {t}");
+    let conf = series::<rerun::components::Scalar>(store, "/memory/confidence_by_slot", "Scalars:scalars");
+    let pos = series::<rerun::components::Position3D>(store, "/world/slots", "Points3D:positions");
+    let radii = series::<rerun::components::Radius>(store, "/world/slots", "Points3D:radii");
+    assert_eq!((conf.len(), pos.len(), radii.len()), (steps.len(), steps.len(), steps.len()));
+    for (t, step) in steps.iter().enumerate() {
+        assert_eq!((conf[t].1.len(), pos[t].1.len(), radii[t].1.len()), (k, k, k), "one instance per slot");
+        for (slot, h) in step.hypotheses.iter().enumerate() {
+            assert_eq!(conf[t].1[slot].0.0, h.confidence, "slot {slot} step {t}");
             let [x, y, z] = slot_position(&house, h).unwrap();
-            let p = pos[t].1[0];
+            let p = pos[t].1[slot];
             assert_eq!((p.x(), p.y(), p.z()), (x, y, z), "slot {slot} step {t}");
-            assert_eq!(radii[t].1[0].0.0, slot_radius(h.confidence));
+            assert_eq!(radii[t].1[slot].0.0, slot_radius(h.confidence));
         }
+    }
+    let truth = series::<rerun::components::Position3D>(store, "/world/truth", "Points3D:positions");
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 0);
+    for (t, s) in sim.episode.steps.iter().enumerate() {
+        assert_eq!(truth[t].1.len(), s.truth.len(), "every object seen so far at step {t}");
     }
     let attention = series::<rerun::components::TensorData>(store, "/memory/attention", "BarChart:values");
     assert_eq!(attention.len(), steps.len());

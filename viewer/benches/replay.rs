@@ -1,0 +1,58 @@
+//! What recording costs: one 50-step household episode through OBM-Net, with and without a memory
+//! recording to a file. `cargo bench -p obm-viewer --bench replay`; the ratio of the two cases (same
+//! run) is the recording overhead quoted in docs/BENCHMARKS.md (issue bar: at most 25%).
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use obm_models::Estimator;
+use obm_models::obm::{ObmConfig, ObmEstimator, build};
+use obm_viewer::recording::{self, Sinks};
+use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_world::episode::Split;
+use obm_world::sim::{Configuration, HouseholdConfig, household};
+
+fn replay(c: &mut Criterion) {
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 1, 0);
+    let (net, _) = build(ObmConfig::default(), 0, &candle_core::Device::Cpu).unwrap();
+    let house = sim.episode.house.clone().unwrap();
+    let path = std::env::temp_dir().join("obm-bench-replay.rrd");
+    let mut group = c.benchmark_group("replay_50_steps");
+    group.sample_size(20);
+    group.bench_function("without_recording", |b| {
+        b.iter(|| {
+            let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
+            for s in &sim.episode.steps {
+                black_box(est.observe(&s.obs));
+            }
+        })
+    });
+    group.bench_function("with_recording", |b| {
+        b.iter(|| {
+            let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
+            let sinks = Sinks { file: Some(path.clone()), connect: None };
+            let rec = recording::open("bench", &sinks, memory_blueprint(&[""])).unwrap();
+            let mut recorder = MemoryRecorder::new(rec, &house).unwrap();
+            for (i, s) in sim.episode.steps.iter().enumerate() {
+                recorder.begin_step(i as u64, i as f64 / 60.0);
+                recorder.log_observation(&s.obs).unwrap();
+                recorder.log_truth(&s.truth).unwrap();
+                let step = est.observe(&s.obs);
+                recorder.log_memory("", &step, Some(&s.truth)).unwrap();
+            }
+            recorder.finish();
+        })
+    });
+    // What a recording costs before its first step: the stream, the blueprint, the house, the footer.
+    group.bench_function("open_and_finish_only", |b| {
+        b.iter(|| {
+            let sinks = Sinks { file: Some(path.clone()), connect: None };
+            let rec = recording::open("bench", &sinks, memory_blueprint(&[""])).unwrap();
+            MemoryRecorder::new(rec, &house).unwrap().finish();
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, replay);
+criterion_main!(benches);
