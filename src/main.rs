@@ -22,6 +22,12 @@ enum Command {
     Eval(commands::eval::EvalArgs),
     /// Run one household episode through an estimator (or two) into a Rerun recording of the memory.
     Replay(commands::replay::ReplayArgs),
+    /// Serve live memories over HTTP (sessions, observations, objects, fetch plans, recordings).
+    Serve(commands::serve::ServeArgs),
+    /// The whole product in one go: a server in-process, one simulated household streamed to it over HTTP.
+    Demo(commands::demo::DemoArgs),
+    /// A bounded load generator for a running `obm serve` (loopback only): throughput and latency.
+    Load(commands::load::LoadArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -30,5 +36,8 @@ fn main() -> anyhow::Result<()> {
         Command::Train(args) => commands::train::run(&args),
         Command::Eval(args) => commands::eval::run(&args),
         Command::Replay(args) => commands::replay::run(&args),
+        Command::Serve(args) => commands::serve::run(&args),
+        Command::Demo(args) => commands::demo::run(&args),
+        Command::Load(args) => commands::load::run(&args),
     }
 }

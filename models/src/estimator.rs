@@ -1,9 +1,10 @@
 //! The one seam between methods and everything that uses them (evaluation, server, viewer).
 
 use obm_world::{ObjectClass, Observation, TableId};
+use serde::{Deserialize, Serialize};
 
 /// One memory slot's belief: an object hypothesis.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Hypothesis {
     pub slot: usize,
     /// Share of the memory's confidence (confidences of all slots sum to 1).
@@ -34,7 +35,7 @@ pub fn argmax(v: &[f64]) -> usize {
 }
 
 /// What one observation did to the memory: the hypotheses after it and why they changed.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Step {
     pub hypotheses: Vec<Hypothesis>,
     /// Attention over slots before top-M suppression (empty for methods without attention).

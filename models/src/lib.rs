@@ -2,10 +2,11 @@
 //!
 //! Every method implements [`Estimator`]: observations in, hypotheses (slots) out, with the
 //! introspection the debugger shows. [`obm`] is OBM-Net in candle; [`oracle`] the upper bound that knows
-//! identities and dynamics; [`metrics`] the paper's measures.
+//! identities and dynamics; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object.
 
 pub mod estimator;
 pub mod features;
+pub mod fetch;
 pub mod metrics;
 pub mod obm;
 pub mod optim;

@@ -1,2 +1,345 @@
-//! The HTTP query server (axum + tokio): sessions, durable observation logs, fetch plans. Built in the
-//! query-server issue; empty until then.
+//! The OBM query server (axum + tokio): per-household OBM-Net memories over HTTP.
+//!
+//! - [`routes`]: the HTTP surface, small handlers over [`AppState`];
+//! - [`session`]: one household's memory, stepped all-or-nothing;
+//! - [`store`]: the durable SQLite log every session is rebuilt from on start;
+//! - [`error`]: the JSON errors every failure answers with;
+//! - [`metrics`]: Prometheus counters and latency histograms.
+//!
+//! Model work runs on tokio's blocking pool, never on the async threads, bounded by a semaphore of
+//! [`ServerConfig::queue`] permits: beyond it a request gets 503 at once rather than a growing queue.
+//! Sessions step in parallel; each one strictly in order (its own lock).
+
+pub mod error;
+pub mod metrics;
+pub mod routes;
+pub mod session;
+pub mod store;
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::ops::Deref;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, RwLock};
+
+use anyhow::{Context, Result};
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::StatusCode;
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use obm_models::obm::{ObmNet, checkpoint};
+use obm_world::sim::Configuration;
+use rand::Rng;
+use tokio::sync::Semaphore;
+
+use crate::error::ApiError;
+use crate::session::{Session, SessionSpec};
+use crate::store::{Durability, Store};
+
+/// Largest request body accepted (413 beyond).
+pub const MAX_BODY: usize = 1 << 20;
+
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    pub addr: SocketAddr,
+    /// Where the database lives (`obm.sqlite3`).
+    pub data_dir: PathBuf,
+    /// Where session recordings go (`{session}.rrd`); none without it.
+    pub recordings: Option<PathBuf>,
+    /// When set, every `/v1` request needs `Authorization: Bearer TOKEN`.
+    pub token: Option<String>,
+    /// Where `household-{a,b,c}.safetensors` are found.
+    pub weights_dir: PathBuf,
+    /// Model work in flight or waiting at most; more gets 503.
+    pub queue: usize,
+    pub durability: Durability,
+}
+
+impl ServerConfig {
+    /// Loopback on `addr`, data in `data_dir`, the shipped weights, no recordings, no token.
+    pub fn new(addr: SocketAddr, data_dir: PathBuf) -> Self {
+        ServerConfig {
+            addr,
+            data_dir,
+            recordings: None,
+            token: None,
+            weights_dir: shipped_weights_dir(),
+            queue: 256,
+            durability: Durability::Process,
+        }
+    }
+}
+
+/// The repository's models/weights, wherever the binary runs from inside the checkout.
+pub fn shipped_weights_dir() -> PathBuf {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights");
+    if repo.exists() { repo } else { PathBuf::from("models/weights") }
+}
+
+/// A session behind its lock; `None` once deleted (a request that raced the delete gets 404).
+pub type SessionHandle = Arc<Mutex<Option<Session>>>;
+
+pub struct Inner {
+    pub config: ServerConfig,
+    pub store: Store,
+    pub metrics: metrics::Metrics,
+    pub work: Arc<Semaphore>,
+    sessions: RwLock<HashMap<String, SessionHandle>>,
+    nets: Mutex<HashMap<Configuration, ObmNet>>,
+}
+
+/// The server's state, shared by every handler.
+#[derive(Clone)]
+pub struct AppState(Arc<Inner>);
+
+impl Deref for AppState {
+    type Target = Inner;
+    fn deref(&self) -> &Inner {
+        &self.0
+    }
+}
+
+impl AppState {
+    /// Opens the database and rebuilds every stored session from its log.
+    pub fn open(config: ServerConfig) -> Result<AppState> {
+        let store = Store::open(&config.data_dir.join("obm.sqlite3"), config.durability)?;
+        if let Some(dir) = &config.recordings {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        let app = AppState(Arc::new(Inner {
+            work: Arc::new(Semaphore::new(config.queue.max(1))),
+            config,
+            store,
+            metrics: metrics::Metrics::default(),
+            sessions: RwLock::new(HashMap::new()),
+            nets: Mutex::new(HashMap::new()),
+        }));
+        for stored in app.store.sessions()? {
+            let restored = serde_json::from_str::<SessionSpec>(&stored.spec)
+                .context("its stored request does not parse")
+                .and_then(|spec| {
+                    let net = app.net(spec.config).map_err(|e| anyhow::anyhow!(e.message))?;
+                    Session::restore(stored.id.clone(), spec, net, &app.store, app.recording_path(&stored.id))
+                });
+            match restored {
+                Ok(s) => {
+                    app.sessions_mut().insert(stored.id, Arc::new(Mutex::new(Some(s))));
+                }
+                // One unreadable session must not keep the others down; its log stays in the database.
+                Err(e) => eprintln!("obm serve: session {} not restored: {e:#}", stored.id),
+            }
+        }
+        app.metrics.sessions.set(app.session_count() as i64);
+        Ok(app)
+    }
+
+    fn sessions_mut(&self) -> std::sync::RwLockWriteGuard<'_, HashMap<String, SessionHandle>> {
+        self.sessions.write().unwrap_or_else(|p| p.into_inner())
+    }
+
+    pub fn session(&self, id: &str) -> Result<SessionHandle, ApiError> {
+        let sessions = self.sessions.read().unwrap_or_else(|p| p.into_inner());
+        sessions.get(id).cloned().ok_or_else(|| ApiError::not_found(format!("session {id:?}")))
+    }
+
+    pub fn session_count(&self) -> usize {
+        self.sessions.read().unwrap_or_else(|p| p.into_inner()).len()
+    }
+
+    fn recording_path(&self, id: &str) -> Option<PathBuf> {
+        self.config.recordings.as_ref().map(|d| d.join(format!("{id}.rrd")))
+    }
+
+    /// The OBM-Net of a configuration, loaded once and shared by its sessions.
+    pub fn net(&self, config: Configuration) -> Result<ObmNet, ApiError> {
+        let mut nets = self.nets.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(net) = nets.get(&config) {
+            return Ok(net.clone());
+        }
+        let path = self.config.weights_dir.join(format!("household-{}.safetensors", config.to_string().to_lowercase()));
+        if !path.exists() {
+            return Err(ApiError::invalid(
+                "no_weights",
+                format!("no OBM-Net weights for configuration {config} ({} is missing)", path.display()),
+            ));
+        }
+        let (net, _, _) = checkpoint::load(&path, &candle_core::Device::Cpu)
+            .map_err(|e| ApiError::internal(format!("cannot load {}: {e:#}", path.display())))?;
+        nets.insert(config, net.clone());
+        Ok(net)
+    }
+
+    /// Creates and stores a session; returns its (unguessable: 128 random bits) id.
+    pub fn create(&self, spec: SessionSpec) -> Result<(String, SessionHandle), ApiError> {
+        let net = self.net(spec.config)?;
+        let id: String = format!("{:032x}", rand::rng().random::<u128>());
+        let json = serde_json::to_string(&spec).map_err(ApiError::internal)?;
+        let session = Session::new(id.clone(), spec, net, self.recording_path(&id))
+            .map_err(|e| ApiError::invalid("invalid_session", format!("{e:#}")))?;
+        if let Err(e) = self.store.create_session(&id, &json) {
+            session.close();
+            return Err(ApiError::internal(format!("cannot store the session: {e:#}")));
+        }
+        let handle = Arc::new(Mutex::new(Some(session)));
+        self.sessions_mut().insert(id.clone(), handle.clone());
+        self.metrics.sessions.set(self.session_count() as i64);
+        Ok((id, handle))
+    }
+
+    /// Deletes a session and its log; its recording is finalised.
+    pub fn delete(&self, id: &str, handle: &SessionHandle) -> Result<(), ApiError> {
+        let mut guard = handle.lock().unwrap_or_else(|p| p.into_inner());
+        let session = guard.take().ok_or_else(|| ApiError::not_found(format!("session {id:?}")))?;
+        self.store.delete_session(id).map_err(ApiError::internal)?;
+        self.sessions_mut().remove(id);
+        self.metrics.sessions.set(self.session_count() as i64);
+        session.close();
+        Ok(())
+    }
+
+    /// Finalises every session's recording (graceful shutdown); the logs are already durable.
+    pub fn close_all(&self) {
+        let sessions: Vec<SessionHandle> = self.sessions_mut().drain().map(|(_, s)| s).collect();
+        for handle in sessions {
+            if let Some(s) = handle.lock().unwrap_or_else(|p| p.into_inner()).take() {
+                s.close();
+            }
+        }
+    }
+}
+
+/// Compares in time independent of where the strings differ.
+fn same_secret(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+async fn require_token(State(app): State<AppState>, req: Request, next: Next) -> Response {
+    if let Some(token) = &app.config.token {
+        let given =
+            req.headers().get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+        if !given.is_some_and(|g| same_secret(g.as_bytes(), token.as_bytes())) {
+            return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "send `Authorization: Bearer TOKEN`")
+                .into_response();
+        }
+    }
+    next.run(req).await
+}
+
+/// The whole HTTP surface over `app`.
+pub fn router(app: AppState) -> Router {
+    let v1 = Router::new()
+        .route("/v1/sessions", post(routes::create_session))
+        .route("/v1/sessions/{id}", axum::routing::delete(routes::delete_session))
+        .route("/v1/sessions/{id}/observations", post(routes::post_observations))
+        .route("/v1/sessions/{id}/objects", get(routes::get_objects))
+        .route("/v1/sessions/{id}/fetch", get(routes::get_fetch))
+        .route("/v1/sessions/{id}/recording", get(routes::get_recording))
+        .route_layer(middleware::from_fn_with_state(app.clone(), require_token));
+    Router::new()
+        .merge(v1)
+        .route("/healthz", get(routes::healthz))
+        .route("/metrics", get(routes::metrics))
+        .fallback(routes::not_found)
+        .layer(DefaultBodyLimit::max(MAX_BODY))
+        .layer(middleware::from_fn_with_state(app.clone(), metrics::track))
+        .with_state(app)
+}
+
+/// Serves until `shutdown` resolves, then finishes in-flight requests and finalises the recordings.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    app: AppState,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<()> {
+    axum::serve(listener, router(app.clone())).with_graceful_shutdown(shutdown).await.context("the server failed")?;
+    tokio::task::spawn_blocking(move || app.close_all()).await?;
+    Ok(())
+}
+
+/// Resolves on SIGINT (Ctrl-C) or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+}
+
+/// A server running on a thread of its own (for `obm demo` and tests): its address, and a way to stop it.
+pub struct RunningServer {
+    pub addr: SocketAddr,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<Result<()>>>,
+}
+
+impl RunningServer {
+    /// Opens the state (restoring stored sessions), binds `config.addr` (port 0: any free one) and serves.
+    pub fn start(config: ServerConfig) -> Result<RunningServer> {
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<SocketAddr>>();
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::Builder::new().name("obm-server".into()).spawn(move || -> Result<()> {
+            let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+            runtime.block_on(async move {
+                let started = async {
+                    let app = AppState::open(config.clone())?;
+                    let listener = tokio::net::TcpListener::bind(config.addr).await.context("cannot bind")?;
+                    Ok::<_, anyhow::Error>((app, listener))
+                }
+                .await;
+                let (app, listener) = match started {
+                    Ok(v) => v,
+                    Err(e) => {
+                        let message = format!("{e:#}");
+                        let _ = ready_tx.send(Err(e));
+                        anyhow::bail!(message);
+                    }
+                };
+                let _ = ready_tx.send(Ok(listener.local_addr()?));
+                serve(listener, app, async {
+                    let _ = stop_rx.await;
+                })
+                .await
+            })
+        })?;
+        let addr = ready_rx.recv().context("the server thread ended before it was ready")??;
+        Ok(RunningServer { addr, stop: Some(stop_tx), thread: Some(thread) })
+    }
+
+    /// `http://127.0.0.1:PORT`
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Graceful shutdown: in-flight requests finish, recordings are finalised.
+    pub fn stop(mut self) -> Result<()> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Result<()> {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        match self.thread.take() {
+            Some(t) => t.join().map_err(|_| anyhow::anyhow!("the server thread panicked"))?,
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for RunningServer {
+    fn drop(&mut self) {
+        let _ = self.shutdown();
+    }
+}

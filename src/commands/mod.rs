@@ -1,8 +1,11 @@
 //! The subcommands of `obm`, one module each: argument parsing and console output only; the work is
 //! done by the library crates.
 
+pub mod demo;
 pub mod eval;
+pub mod load;
 pub mod replay;
+pub mod serve;
 pub mod simulate;
 pub mod train;
 

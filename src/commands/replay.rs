@@ -8,6 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::Estimator;
+use obm_models::fetch;
 use obm_models::obm::ObmEstimator;
 use obm_models::oracle::Oracle;
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
@@ -129,13 +130,23 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let dynamics = HouseholdConfig::new(config).dynamics;
     let seconds_per_step = dynamics.dt * f64::from(dynamics.substeps);
     let started = Instant::now();
+    let mut last = vec![None; estimators.len()];
     for (i, step) in episode.steps.iter().enumerate() {
         recorder.begin_step(i as u64, step.obs.t() as f64 * seconds_per_step);
         recorder.log_observation(&step.obs)?;
         recorder.log_truth(&step.truth)?;
-        for (root, est) in roots.iter().zip(estimators.iter_mut()) {
+        for ((root, est), last) in roots.iter().zip(estimators.iter_mut()).zip(&mut last) {
             let out = est.observe(&step.obs);
             recorder.log_memory(root, &out, Some(&step.truth))?;
+            *last = Some(out);
+        }
+    }
+    // Where each estimator would send the robot for each class, at the end (from the first table).
+    let start = house.tables.first().map(|t| [t.pose.x, t.pose.y]).unwrap_or([0.0; 2]);
+    for (root, last) in roots.iter().zip(&last) {
+        for class in config.classes().map(|c| c.class) {
+            let hypotheses = last.as_ref().map(|s| s.hypotheses.as_slice()).unwrap_or(&[]);
+            recorder.log_fetch_plan(root, &fetch::plan_class(hypotheses, &house, class, start))?;
         }
     }
     let steps = recorder.steps();

@@ -17,6 +17,8 @@
 //! {root}/memory/relevance                   time series
 //! {root}/memory/confidence_by_slot          time series of each slot's confidence ("slot k")
 //! {root}/memory/updates                     a text log: which slot took the observation, and how much
+//! {root}/plans/fetch/{class}                a fetch plan's way through the house, with `visits`:
+//!                                           a markdown list of the places to look
 //! ```
 //! The slot positions are the hypotheses' own numbers (most likely table, offset on it), so a test
 //! can read them back and compare them with the [`Step`] that produced them. Slots and truth are one
@@ -25,6 +27,7 @@
 
 use anyhow::{Context, Result};
 use obm_models::estimator::{Hypothesis, Step};
+use obm_models::fetch::FetchPlan;
 use obm_models::metrics::score;
 use obm_world::episode::TruthEntry;
 use obm_world::{House, ObjectClass, Observation};
@@ -198,6 +201,42 @@ impl MemoryRecorder {
         }
         rec.log(under(root, "memory/relevance"), &rerun::Scalars::single(step.relevance))?;
         rec.log(under(root, "memory/updates"), &rerun::TextLog::new(update_line(step, updated)))?;
+        Ok(())
+    }
+
+    /// A fetch plan: the way on the floor (at knee height, so that it clears the tables' legs in the
+    /// view) and a markdown list of the visits, under `plans/fetch/{class}` (or `plans/slot/{k}`).
+    pub fn log_fetch_plan(&self, root: &str, plan: &FetchPlan) -> Result<()> {
+        let name = match (plan.class, plan.visits.first()) {
+            (Some(c), _) => format!("plans/fetch/{}", c.name()),
+            (None, Some(v)) => format!("plans/slot/{}", v.slot),
+            (None, None) => return Ok(()),
+        };
+        let way: Vec<[f32; 3]> = plan.path.iter().map(|p| [p[0] as f32, p[1] as f32, 0.3]).collect();
+        self.rec.log(
+            under(root, &name),
+            &rerun::LineStrips3D::new([way]).with_colors([rerun::Color::from_rgb(0, 172, 193)]).with_radii([0.01]),
+        )?;
+        let mut text = match plan.class {
+            Some(c) => format!("## Fetch a {c}\n\n"),
+            None => "## Go to a slot\n\n".to_string(),
+        };
+        if plan.visits.is_empty() {
+            text += "No slot holds an object of this class: nowhere to look yet.\n";
+        }
+        for (i, v) in plan.visits.iter().enumerate() {
+            text += &format!(
+                "{}. slot {} on table {} (confidence {:.2}{}), {:.2} m on\n",
+                i + 1,
+                v.slot,
+                v.table,
+                v.confidence,
+                v.class_probability.map(|p| format!(", class {p:.2}")).unwrap_or_default(),
+                v.distance
+            );
+        }
+        text += &format!("\nTotal way: {:.2} m.\n", plan.length);
+        self.rec.log(under(root, &format!("{name}/visits")), &rerun::TextDocument::from_markdown(text))?;
         Ok(())
     }
 

@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use rerun::blueprint::{
-    BarChartView, Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextLogView, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextDocumentView, TextLogView,
+    TimeSeriesView, Vertical,
 };
 use rerun::sink::{FileSink, GrpcSink};
 use rerun::{RecordingStream, RecordingStreamBuilder};
@@ -56,11 +57,13 @@ pub fn open(recording_id: &str, sinks: &Sinks, blueprint: Blueprint) -> Result<R
 
 /// The default layout of a memory recording: the 3D world on the left; per estimator root, the
 /// attention (after and before suppression) and confidence bar charts, the relevance and confidence
-/// series, and the update log on the right (one tab per root when several are compared).
+/// series, the update log and the fetch plans on the right (one tab per root when several are compared).
 pub fn memory_blueprint(roots: &[&str]) -> Blueprint {
     let prefix = |root: &str| if root.is_empty() { String::new() } else { format!("/{root}") };
-    let mut world_contents = vec!["/world/**".to_string()];
-    world_contents.extend(roots.iter().filter(|r| !r.is_empty()).map(|r| format!("/{r}/world/**")));
+    let mut world_contents = vec!["/world/**".to_string(), "/plans/**".to_string()];
+    for r in roots.iter().filter(|r| !r.is_empty()) {
+        world_contents.extend([format!("/{r}/world/**"), format!("/{r}/plans/**")]);
+    }
     let world = Spatial3DView::new("world").with_origin("/").with_contents(world_contents);
 
     let panel = |root: &str| -> ContainerLike {
@@ -79,7 +82,11 @@ pub fn memory_blueprint(roots: &[&str]) -> Blueprint {
             TimeSeriesView::new(title("confidence per slot"))
                 .with_origin(format!("{p}/memory/confidence_by_slot"))
                 .into(),
-            TextLogView::new(title("updates")).with_origin(format!("{p}/memory/updates")).into(),
+            Horizontal::new([
+                TextLogView::new(title("updates")).with_origin(format!("{p}/memory/updates")).into(),
+                TextDocumentView::new(title("fetch plans")).with_origin(format!("{p}/plans")).into(),
+            ])
+            .into(),
         ])
         .with_row_shares([1.0, 1.0, 1.0, 0.8])
         .into()

@@ -11,6 +11,9 @@ use super::{EncodedStep, ObmNet, SlotState, StepOutput, checkpoint};
 use crate::estimator::{Estimator, Hypothesis, Step};
 use crate::features::{FeatureError, observation_features};
 
+/// Cloning is cheap (the weights are shared; the memory is a few kilobytes), which lets a caller step
+/// a copy and keep it only if everything went well.
+#[derive(Clone)]
 pub struct ObmEstimator {
     net: ObmNet,
     state: SlotState,
@@ -69,10 +72,44 @@ impl ObmEstimator {
         Ok(step)
     }
 
+    /// The memory as plain numbers (slot states, soft counts, the last step), to store and restore.
+    pub fn snapshot(&self) -> Result<MemorySnapshot> {
+        Ok(MemorySnapshot {
+            s: self.state.s.flatten_all()?.to_vec1::<f32>()?,
+            n: self.state.n.flatten_all()?.to_vec1::<f32>()?,
+            last: self.last.clone(),
+        })
+    }
+
+    /// Puts a memory saved by [`ObmEstimator::snapshot`] back, bit for bit.
+    pub fn restore(&mut self, snapshot: &MemorySnapshot) -> Result<()> {
+        let (k, d) = (self.net.config.slots, self.net.config.slot_dim);
+        anyhow::ensure!(
+            snapshot.s.len() == k * d && snapshot.n.len() == k,
+            "the snapshot does not fit this model's {k} slots of width {d}"
+        );
+        self.state = SlotState {
+            s: Tensor::from_slice(&snapshot.s, (1, k, d), &self.device)?,
+            n: Tensor::from_slice(&snapshot.n, (1, k), &self.device)?,
+        };
+        self.last = snapshot.last.clone();
+        Ok(())
+    }
+
     /// The hypotheses after the last observation (none before the first).
     pub fn hypotheses(&self) -> &[Hypothesis] {
         self.last.as_ref().map(|s| s.hypotheses.as_slice()).unwrap_or(&[])
     }
+}
+
+/// The whole memory of one session, as numbers (see [`ObmEstimator::snapshot`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MemorySnapshot {
+    /// Slot states, K x D, row-major.
+    pub s: Vec<f32>,
+    /// Soft counts, K.
+    pub n: Vec<f32>,
+    pub last: Option<Step>,
 }
 
 impl Estimator for ObmEstimator {

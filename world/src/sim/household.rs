@@ -93,6 +93,12 @@ pub struct SimulatedEpisode {
     pub frames: Vec<Frame>,
 }
 
+/// The house a session gets when it brings none: the standard floor plan's six rooms with the eight
+/// tables of test episode 0 of seed 0 (configuration A), so that simulated demos fit it.
+pub fn default_house() -> crate::House {
+    generate(&HouseholdConfig::new(Configuration::A), Split::Test, 0, 0).episode.house.expect("households have a house")
+}
+
 /// Generates household episode `index` of the run with `seed`.
 pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -> SimulatedEpisode {
     let label = format!("household/{}/{}", config.configuration, split);

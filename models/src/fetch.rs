@@ -1,0 +1,266 @@
+//! Fetch plans: where to look for an object of a class, in what order, and the way between the places.
+//!
+//! Pure logic over the memory's hypotheses and the house; no model, no HTTP. The rule is the paper's
+//! fetch task: visit the slots predicted to be of the class in order of confidence (ties broken by
+//! distance from where the robot is), at most [`MAX_VISITS`] of them. Between two places the robot
+//! walks through the doors of the rooms on the way: the fewest rooms (breadth-first on the rooms'
+//! door graph), each door at the middle of the wall two rooms share.
+
+use std::collections::{HashMap, VecDeque};
+
+use obm_world::{House, ObjectClass, Room};
+use serde::{Deserialize, Serialize};
+
+use crate::estimator::Hypothesis;
+
+/// The paper's fetch task counts success within 10 visits.
+pub const MAX_VISITS: usize = 10;
+
+/// Slots below this confidence are not worth a visit: they hold no object (yet).
+pub const MIN_CONFIDENCE: f64 = 0.02;
+
+/// Confidences closer than this count as tied.
+const TIE: f64 = 1e-6;
+
+/// One place to look.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Visit {
+    pub slot: usize,
+    pub confidence: f64,
+    /// The slot's probability of the requested class (absent for a query by slot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class_probability: Option<f64>,
+    pub table: u32,
+    /// On the table, in its frame.
+    pub offset: [f64; 2],
+    /// In the world, on the table top.
+    pub position: [f64; 3],
+    /// The room the table stands in, if the house has rooms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub room: Option<u32>,
+    /// Length of the way from the previous visit (or the start).
+    pub distance: f64,
+}
+
+/// An ordered plan of visits with the way between them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FetchPlan {
+    /// The class asked for (absent for a query by slot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class: Option<ObjectClass>,
+    pub start: [f64; 2],
+    pub visits: Vec<Visit>,
+    /// The way on the floor: the start, the doors, every visit's table.
+    pub path: Vec<[f64; 2]>,
+    /// Total length of `path`.
+    pub length: f64,
+}
+
+/// Plans where to look for an object of `class`, starting at `start` on the floor.
+pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, start: [f64; 2]) -> FetchPlan {
+    let mut candidates: Vec<&Hypothesis> =
+        hypotheses.iter().filter(|h| h.confidence >= MIN_CONFIDENCE && h.class() == Some(class)).collect();
+    candidates.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+    let mut plan = FetchPlan { class: Some(class), start, visits: vec![], path: vec![start], length: 0.0 };
+    let mut here = start;
+    let mut remaining = candidates;
+    while plan.visits.len() < MAX_VISITS && !remaining.is_empty() {
+        // Among the slots tied with the most confident one left, the nearest.
+        let top = remaining[0].confidence;
+        let tied = remaining.iter().take_while(|h| top - h.confidence <= TIE).count();
+        let (i, _) = remaining[..tied]
+            .iter()
+            .enumerate()
+            .filter_map(|(i, h)| Some((i, walk(house, here, floor_of(house, h)?).1)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0));
+        let h = remaining.remove(i);
+        if let Some(to) = push_visit(&mut plan, house, here, h, Some(h.class_probs[class.index()])) {
+            here = to;
+        }
+    }
+    plan
+}
+
+/// The way to one slot (a query by slot id); `None` for an unknown slot.
+pub fn plan_slot(hypotheses: &[Hypothesis], house: &House, slot: usize, start: [f64; 2]) -> Option<FetchPlan> {
+    let h = hypotheses.iter().find(|h| h.slot == slot)?;
+    let mut plan = FetchPlan { class: None, start, visits: vec![], path: vec![start], length: 0.0 };
+    push_visit(&mut plan, house, start, h, None)?;
+    Some(plan)
+}
+
+/// Appends a visit of `h` and the way to it; returns where the robot then is.
+fn push_visit(
+    plan: &mut FetchPlan,
+    house: &House,
+    from: [f64; 2],
+    h: &Hypothesis,
+    class_probability: Option<f64>,
+) -> Option<[f64; 2]> {
+    let table = house.table(h.table())?;
+    let position = table.to_world([h.offset[0], h.offset[1], 0.0]);
+    let to = [position[0], position[1]];
+    let (way, distance) = walk(house, from, to);
+    plan.path.extend(way.into_iter().skip(1));
+    plan.length += distance;
+    plan.visits.push(Visit {
+        slot: h.slot,
+        confidence: h.confidence,
+        class_probability,
+        table: table.id,
+        offset: h.offset,
+        position,
+        room: table.room.or_else(|| room_at(house, to).map(|r| r.id)),
+        distance,
+    });
+    Some(to)
+}
+
+fn floor_of(house: &House, h: &Hypothesis) -> Option<[f64; 2]> {
+    let p = house.table(h.table())?.to_world([h.offset[0], h.offset[1], 0.0]);
+    Some([p[0], p[1]])
+}
+
+fn room_at(house: &House, p: [f64; 2]) -> Option<&Room> {
+    house.rooms.iter().find(|r| r.contains(p))
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The middle of the wall two touching rooms share (their door), if they touch.
+pub fn door(a: &Room, b: &Room) -> Option<[f64; 2]> {
+    let overlap = |lo1: f64, hi1: f64, lo2: f64, hi2: f64| {
+        let (lo, hi) = (lo1.max(lo2), hi1.min(hi2));
+        (hi >= lo).then_some((lo + hi) / 2.0)
+    };
+    let close = |x: f64, y: f64| (x - y).abs() < 1e-6;
+    if close(a.max[0], b.min[0]) || close(b.max[0], a.min[0]) {
+        let x = if close(a.max[0], b.min[0]) { a.max[0] } else { a.min[0] };
+        return overlap(a.min[1], a.max[1], b.min[1], b.max[1]).map(|y| [x, y]);
+    }
+    if close(a.max[1], b.min[1]) || close(b.max[1], a.min[1]) {
+        let y = if close(a.max[1], b.min[1]) { a.max[1] } else { a.min[1] };
+        return overlap(a.min[0], a.max[0], b.min[0], b.max[0]).map(|x| [x, y]);
+    }
+    None
+}
+
+/// The way from `from` to `to` through the doors of the fewest rooms, and its length. Straight when
+/// both are in one room, or outside the rooms' plan.
+pub fn walk(house: &House, from: [f64; 2], to: [f64; 2]) -> (Vec<[f64; 2]>, f64) {
+    let straight = (vec![from, to], dist(from, to));
+    let (Some(a), Some(b)) = (room_at(house, from), room_at(house, to)) else { return straight };
+    if a.id == b.id {
+        return straight;
+    }
+    // Breadth-first over the door graph: the fewest rooms on the way.
+    let mut previous: HashMap<u32, u32> = HashMap::new();
+    let mut queue = VecDeque::from([a.id]);
+    while let Some(r) = queue.pop_front() {
+        if r == b.id {
+            break;
+        }
+        for &n in house.room(r).map(|r| r.neighbors.as_slice()).unwrap_or(&[]) {
+            if n != a.id && !previous.contains_key(&n) {
+                previous.insert(n, r);
+                queue.push_back(n);
+            }
+        }
+    }
+    if !previous.contains_key(&b.id) {
+        return straight; // no door leads there: the plan says so by its straight line
+    }
+    let mut rooms = vec![b.id];
+    while let Some(&p) = previous.get(rooms.last().expect("non-empty")) {
+        rooms.push(p);
+    }
+    rooms.reverse();
+    let mut way = vec![from];
+    for pair in rooms.windows(2) {
+        let (r1, r2) = (house.room(pair[0]), house.room(pair[1]));
+        if let Some(d) = r1.zip(r2).and_then(|(r1, r2)| door(r1, r2)) {
+            way.push(d);
+        }
+    }
+    way.push(to);
+    let length = way.windows(2).map(|w| dist(w[0], w[1])).sum();
+    (way, length)
+}
+
+#[cfg(test)]
+mod tests {
+    use obm_world::{Pose2, Table};
+
+    use super::*;
+
+    /// Three rooms in a row, 0 | 1 | 2, each 2 x 2; a table in room 0 and one in room 2.
+    fn house() -> House {
+        let room = |id: u32, x: f64, neighbors: Vec<u32>| Room {
+            id,
+            name: format!("room {id}"),
+            min: [x, 0.0],
+            max: [x + 2.0, 2.0],
+            neighbors,
+        };
+        let table = |id: u32, x: f64, room: u32| Table {
+            id,
+            pose: Pose2::new(x, 1.0, 0.0),
+            size: [0.3, 0.3],
+            height: 0.5,
+            room: Some(room),
+            location: None,
+        };
+        House {
+            rooms: vec![room(0, 0.0, vec![1]), room(1, 2.0, vec![0, 2]), room(2, 4.0, vec![1])],
+            tables: vec![table(0, 1.0, 0), table(1, 5.0, 2)],
+        }
+    }
+
+    fn slot(slot: usize, confidence: f64, table: usize, class: ObjectClass) -> Hypothesis {
+        let mut table_probs = vec![0.0; 2];
+        table_probs[table] = 1.0;
+        let mut class_probs = vec![0.0; ObjectClass::ALL.len()];
+        class_probs[class.index()] = 0.9;
+        Hypothesis { slot, confidence, table_probs, offset: [0.0, 0.0], class_probs }
+    }
+
+    #[test]
+    fn visits_slots_of_the_class_by_confidence_through_the_doors() {
+        let h = vec![
+            slot(0, 0.2, 0, ObjectClass::Plant),
+            slot(1, 0.5, 1, ObjectClass::Plant),
+            slot(2, 0.3, 0, ObjectClass::Cushion),
+            slot(3, 0.001, 0, ObjectClass::Plant), // holds nothing: never visited
+        ];
+        let plan = plan_class(&h, &house(), ObjectClass::Plant, [1.0, 0.5]);
+        assert_eq!(plan.visits.iter().map(|v| v.slot).collect::<Vec<_>>(), vec![1, 0]);
+        // start (room 0) -> door 0|1 -> door 1|2 -> table 1 -> door 1|2 -> door 0|1 -> table 0
+        assert_eq!(plan.path, vec![[1.0, 0.5], [2.0, 1.0], [4.0, 1.0], [5.0, 1.0], [4.0, 1.0], [2.0, 1.0], [1.0, 1.0]]);
+        let first = (1.0f64 + 0.25).sqrt() + 2.0 + 1.0;
+        assert!((plan.visits[0].distance - first).abs() < 1e-12);
+        assert!((plan.length - (first + 4.0)).abs() < 1e-12);
+        assert_eq!(plan.visits[0].room, Some(2));
+    }
+
+    #[test]
+    fn ties_go_to_the_nearest_slot_first() {
+        let h = vec![slot(0, 0.4, 1, ObjectClass::Mug), slot(1, 0.4, 0, ObjectClass::Mug)];
+        let plan = plan_class(&h, &house(), ObjectClass::Mug, [0.5, 0.5]);
+        assert_eq!(plan.visits.iter().map(|v| v.slot).collect::<Vec<_>>(), vec![1, 0]);
+        let from_far = plan_class(&h, &house(), ObjectClass::Mug, [5.5, 0.5]);
+        assert_eq!(from_far.visits.iter().map(|v| v.slot).collect::<Vec<_>>(), vec![0, 1]);
+    }
+
+    #[test]
+    fn a_class_nobody_holds_gives_an_empty_plan_and_a_slot_query_one_visit() {
+        let h = vec![slot(0, 0.9, 0, ObjectClass::Plant)];
+        let plan = plan_class(&h, &house(), ObjectClass::Basket, [0.5, 0.5]);
+        assert!(plan.visits.is_empty() && plan.length == 0.0);
+        let plan = plan_slot(&h, &house(), 0, [0.5, 0.5]).unwrap();
+        assert_eq!(plan.visits.len(), 1);
+        assert!(plan_slot(&h, &house(), 7, [0.5, 0.5]).is_none());
+    }
+}

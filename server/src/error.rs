@@ -1,0 +1,93 @@
+//! Every failure the API answers with: a status and `{"error":{"code":..,"message":..}}`.
+
+use axum::Json;
+use axum::extract::rejection::{JsonRejection, QueryRejection};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde_json::json;
+
+/// An error answer. `code` is stable and machine-readable; `message` says what to fix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub code: &'static str,
+    pub message: String,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+        ApiError { status, code, message: message.into() }
+    }
+
+    /// 422: well-formed JSON that does not make a valid request.
+    pub fn invalid(code: &'static str, message: impl Into<String>) -> Self {
+        Self::new(StatusCode::UNPROCESSABLE_ENTITY, code, message)
+    }
+
+    pub fn not_found(what: impl std::fmt::Display) -> Self {
+        Self::new(StatusCode::NOT_FOUND, "not_found", format!("{what} not found"))
+    }
+
+    /// 500: our fault; the message is logged and kept short for the client.
+    pub fn internal(err: impl std::fmt::Display) -> Self {
+        eprintln!("obm serve: internal error: {err}");
+        Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", format!("internal error: {err}"))
+    }
+
+    /// 503: the server is at its bound of queued model work; retry later.
+    pub fn busy() -> Self {
+        Self::new(StatusCode::SERVICE_UNAVAILABLE, "busy", "the server is at its bound of queued work; retry shortly")
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let body = Json(json!({ "error": { "code": self.code, "message": self.message } }));
+        (self.status, body).into_response()
+    }
+}
+
+impl From<JsonRejection> for ApiError {
+    fn from(r: JsonRejection) -> Self {
+        match r {
+            JsonRejection::JsonSyntaxError(e) => Self::new(
+                StatusCode::BAD_REQUEST,
+                "malformed_json",
+                format!("the body is not valid JSON: {}", source(&e)),
+            ),
+            JsonRejection::JsonDataError(e) => Self::invalid("invalid_request", source(&e)),
+            JsonRejection::MissingJsonContentType(_) => Self::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "content_type",
+                "send the body as JSON with `Content-Type: application/json`",
+            ),
+            JsonRejection::BytesRejection(e) => {
+                if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                    Self::new(
+                        StatusCode::PAYLOAD_TOO_LARGE,
+                        "too_large",
+                        format!("the body is over {} bytes", crate::MAX_BODY),
+                    )
+                } else {
+                    Self::new(e.status(), "bad_body", e.body_text())
+                }
+            }
+            other => Self::new(other.status(), "bad_request", other.body_text()),
+        }
+    }
+}
+
+impl From<QueryRejection> for ApiError {
+    fn from(r: QueryRejection) -> Self {
+        Self::invalid("invalid_query", r.body_text())
+    }
+}
+
+/// The innermost message of a serde error (axum wraps it in "Failed to deserialize ...").
+fn source(e: &dyn std::error::Error) -> String {
+    let mut err: &dyn std::error::Error = e;
+    while let Some(next) = err.source() {
+        err = next;
+    }
+    err.to_string()
+}

@@ -1,0 +1,277 @@
+//! One household's live memory: its house, its OBM-Net, its log position and its recording.
+//!
+//! A batch of observations is checked against the house first (bad input changes nothing), stepped
+//! on a *copy* of the memory, written to the durable log, and only then does the copy replace the
+//! memory: a failure anywhere before the commit leaves the session exactly as it was, and nothing
+//! acknowledged is ever missing from the log.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::PathBuf;
+
+use anyhow::Context;
+use obm_models::estimator::{Hypothesis, Step};
+use obm_models::fetch::{self, FetchPlan};
+use obm_models::obm::estimator::MemorySnapshot;
+use obm_models::obm::{ObmEstimator, ObmNet};
+use obm_viewer::recording::{self, Sinks};
+use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_world::sim::Configuration;
+use obm_world::{House, ObjectClass, Observation};
+use serde::{Deserialize, Serialize};
+
+use crate::error::ApiError;
+use crate::store::Store;
+
+/// At most this many points per cloud (fewer than the model's 64 are resampled).
+pub const MAX_POINTS: usize = 4096;
+/// How far beyond a table's edge an offset may lie (detections at the very edge are fine).
+pub const TABLE_MARGIN: f64 = 0.1;
+/// A memory snapshot every this many observations bounds the replay on restart.
+pub const SNAPSHOT_EVERY: u64 = 256;
+/// Observation times count simulation steps of 1/60 s (docs/dataset.md); recordings show seconds.
+const SECONDS_PER_T: f64 = 1.0 / 60.0;
+
+/// What a session was created with (stored, so that a restart rebuilds the same session).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub model: String,
+    pub config: Configuration,
+    pub house: House,
+}
+
+/// The stored form of a snapshot: the memory and the time of the last observation it covers.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct StoredSnapshot {
+    memory: MemorySnapshot,
+    last_t: Option<u64>,
+}
+
+pub struct Session {
+    pub id: String,
+    pub spec: SessionSpec,
+    memory: ObmEstimator,
+    last_t: Option<u64>,
+    /// Observations accepted so far (the next one's sequence number in the log).
+    accepted: u64,
+    recorder: Option<MemoryRecorder>,
+    recording_path: Option<PathBuf>,
+}
+
+impl Session {
+    /// A new, empty session. `recording` is the .rrd file its steps go to, if any.
+    pub fn new(id: String, spec: SessionSpec, net: ObmNet, recording: Option<PathBuf>) -> anyhow::Result<Session> {
+        let tables = net.config.dims.tables;
+        anyhow::ensure!(
+            spec.house.tables.iter().all(|t| (t.id as usize) < tables),
+            "the model knows tables 0..{tables}"
+        );
+        let memory = ObmEstimator::on_cpu(net)?;
+        let recorder = match &recording {
+            Some(path) => {
+                let sinks = Sinks { file: Some(path.clone()), connect: None };
+                let rec = recording::open(&format!("session-{id}"), &sinks, memory_blueprint(&[""]))?;
+                Some(MemoryRecorder::new(rec, &spec.house)?)
+            }
+            None => None,
+        };
+        Ok(Session { id, spec, memory, last_t: None, accepted: 0, recorder, recording_path: recording })
+    }
+
+    /// Rebuilds a stored session: its latest snapshot, then its log from there, through the same filter.
+    /// The recording restarts at the snapshot's step; the file of the previous run is kept beside it.
+    pub fn restore(
+        id: String,
+        spec: SessionSpec,
+        net: ObmNet,
+        store: &Store,
+        recording: Option<PathBuf>,
+    ) -> anyhow::Result<Session> {
+        let snapshot = store.snapshot(&id)?;
+        if let (Some(path), Some((seq, _))) = (&recording, &snapshot)
+            && path.exists()
+        {
+            let kept = path.with_extension(format!("until-{seq}.rrd"));
+            std::fs::rename(path, &kept).with_context(|| format!("cannot keep {}", path.display()))?;
+        }
+        let mut session = Session::new(id, spec, net, recording)?;
+        if let Some((seq, json)) = snapshot {
+            let stored: StoredSnapshot = serde_json::from_str(&json).context("a stored snapshot does not parse")?;
+            session.memory.restore(&stored.memory)?;
+            session.last_t = stored.last_t;
+            session.accepted = seq;
+        }
+        for json in store.observations(&session.id, session.accepted)? {
+            let obs: Observation = serde_json::from_str(&json).context("a logged observation does not parse")?;
+            let (memory, steps) =
+                session.step_copy(std::slice::from_ref(&obs)).map_err(|e| anyhow::anyhow!(e.message))?;
+            session.commit_in_memory(memory, std::slice::from_ref(&obs), &steps);
+        }
+        Ok(session)
+    }
+
+    pub fn accepted(&self) -> u64 {
+        self.accepted
+    }
+
+    pub fn last_t(&self) -> Option<u64> {
+        self.last_t
+    }
+
+    pub fn hypotheses(&self) -> &[Hypothesis] {
+        self.memory.hypotheses()
+    }
+
+    pub fn recording_path(&self) -> Option<&PathBuf> {
+        self.recording_path.as_ref()
+    }
+
+    /// Checks a batch against the house, the model and the session's clock, without changing anything.
+    pub fn check(&self, batch: &[Observation]) -> Result<(), ApiError> {
+        let mut last = self.last_t;
+        for (i, obs) in batch.iter().enumerate() {
+            let at = |m: String| if batch.len() > 1 { format!("observation {i}: {m}") } else { m };
+            if let Some(prev) = last
+                && obs.t() < prev
+            {
+                return Err(ApiError::new(
+                    axum::http::StatusCode::CONFLICT,
+                    "time_went_backwards",
+                    at(format!("t = {} comes before the session's last observation (t = {prev})", obs.t())),
+                ));
+            }
+            last = Some(obs.t());
+            match obs {
+                Observation::Empty { .. } => {}
+                Observation::Vector { .. } => {
+                    return Err(ApiError::invalid(
+                        "wrong_kind",
+                        at("a household session takes detections or empty looks".into()),
+                    ));
+                }
+                Observation::Detection { detection: d, .. } => {
+                    let Some(table) = self.spec.house.table(d.table) else {
+                        let known: Vec<String> = self.spec.house.tables.iter().map(|t| t.id.to_string()).collect();
+                        return Err(ApiError::invalid(
+                            "unknown_table",
+                            at(format!("table {} is not in this house (tables: {})", d.table, known.join(", "))),
+                        ));
+                    };
+                    if !table.contains_offset(d.offset, TABLE_MARGIN) {
+                        let [hx, hy] = table.half_size();
+                        return Err(ApiError::invalid(
+                            "offset_off_table",
+                            at(format!(
+                                "offset [{}, {}] is off table {} (half size {hx} x {hy} m, {TABLE_MARGIN} m margin)",
+                                d.offset[0], d.offset[1], d.table
+                            )),
+                        ));
+                    }
+                    match &d.points {
+                        None => {
+                            return Err(ApiError::invalid(
+                                "missing_points",
+                                at("OBM-Net needs the detection's point cloud".into()),
+                            ));
+                        }
+                        Some(p) if p.len() > MAX_POINTS => {
+                            return Err(ApiError::invalid(
+                                "too_many_points",
+                                at(format!("{} points; at most {MAX_POINTS} per detection", p.len())),
+                            ));
+                        }
+                        Some(_) => {}
+                    }
+                }
+            }
+            self.memory.check(obs).map_err(|e| ApiError::invalid("model_input", at(e.to_string())))?;
+        }
+        Ok(())
+    }
+
+    /// Steps a copy of the memory through `batch`; a panic in the model is caught and reported.
+    fn step_copy(&self, batch: &[Observation]) -> Result<(ObmEstimator, Vec<Step>), ApiError> {
+        let mut copy = self.memory.clone();
+        let stepped = catch_unwind(AssertUnwindSafe(|| {
+            batch.iter().map(|obs| copy.try_observe(obs)).collect::<anyhow::Result<Vec<Step>>>()
+        }));
+        match stepped {
+            Ok(Ok(steps)) => Ok((copy, steps)),
+            Ok(Err(e)) => Err(ApiError::internal(format!("the model failed: {e:#}"))),
+            Err(_) => Err(ApiError::internal("the model panicked; the session is unchanged")),
+        }
+    }
+
+    /// Makes a stepped copy the session's memory and records the steps.
+    fn commit_in_memory(&mut self, memory: ObmEstimator, batch: &[Observation], steps: &[Step]) {
+        self.memory = memory;
+        for (obs, step) in batch.iter().zip(steps) {
+            if let Some(rec) = &mut self.recorder {
+                rec.begin_step(self.accepted, obs.t() as f64 * SECONDS_PER_T);
+                // A recording that cannot be written never costs an observation.
+                let logged = rec.log_observation(obs).and_then(|_| rec.log_memory("", step, None));
+                if let Err(e) = logged {
+                    eprintln!("obm serve: session {}: recording step {} failed: {e:#}", self.id, self.accepted);
+                }
+            }
+            self.accepted += 1;
+            self.last_t = Some(obs.t());
+        }
+    }
+
+    /// Takes a batch: checked, stepped, logged durably, then applied. On any error nothing changes.
+    pub fn observe(&mut self, batch: &[Observation], store: &Store) -> Result<Vec<Step>, ApiError> {
+        self.check(batch)?;
+        let (memory, steps) = self.step_copy(batch)?;
+        let lines =
+            batch.iter().map(serde_json::to_string).collect::<Result<Vec<_>, _>>().map_err(ApiError::internal)?;
+        store
+            .append(&self.id, self.accepted, &lines)
+            .map_err(|e| ApiError::internal(format!("the log refused the batch: {e:#}")))?;
+        let before = self.accepted;
+        self.commit_in_memory(memory, batch, &steps);
+        if self.accepted / SNAPSHOT_EVERY > before / SNAPSHOT_EVERY {
+            self.save_snapshot(store);
+        }
+        Ok(steps)
+    }
+
+    /// A snapshot failure is not an error of the request: the log still holds everything.
+    fn save_snapshot(&self, store: &Store) {
+        let saved = self.memory.snapshot().and_then(|memory| {
+            let json = serde_json::to_string(&StoredSnapshot { memory, last_t: self.last_t })?;
+            store.save_snapshot(&self.id, self.accepted, &json)
+        });
+        if let Err(e) = saved {
+            eprintln!("obm serve: session {}: snapshot failed: {e:#}", self.id);
+        }
+    }
+
+    /// Where to look for an object of `class` (logged to the recording too).
+    pub fn fetch(&self, class: ObjectClass, start: [f64; 2]) -> FetchPlan {
+        let plan = fetch::plan_class(self.hypotheses(), &self.spec.house, class, start);
+        if let Some(rec) = &self.recorder
+            && let Err(e) = rec.log_fetch_plan("", &plan)
+        {
+            eprintln!("obm serve: session {}: recording a plan failed: {e:#}", self.id);
+        }
+        plan
+    }
+
+    /// Pushes everything logged so far to the recording's file.
+    pub fn flush_recording(&self) {
+        if let Some(rec) = &self.recorder
+            && let Err(e) = rec.stream().flush_with_timeout(std::time::Duration::from_secs(2))
+        {
+            eprintln!("obm serve: session {}: flushing the recording failed: {e}", self.id);
+        }
+    }
+
+    /// Finalises the recording (its footer); the session is gone afterwards.
+    pub fn close(self) {
+        if let Some(rec) = self.recorder {
+            rec.finish();
+        }
+    }
+}

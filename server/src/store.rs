@@ -1,0 +1,172 @@
+//! The durable log: every session and every accepted observation, in an embedded SQLite database.
+//!
+//! An observation is in the log (committed) before its answer goes out; on start the server rebuilds
+//! every session by replaying its log through the (deterministic) filter, from the session's latest
+//! memory snapshot on, so that restart time stays bounded however long a session runs.
+//!
+//! fsync policy: the database runs in WAL mode. With [`Durability::Process`] (the default,
+//! `synchronous=NORMAL`) a commit survives the server process dying at any point (kill -9, a panic,
+//! OOM); a power cut or kernel crash may lose the last commits. [`Durability::Power`]
+//! (`synchronous=FULL`, `--fsync always`) syncs every commit to disk: survives power loss, at the price
+//! of one fsync per request.
+
+use std::path::Path;
+use std::sync::Mutex;
+
+use anyhow::{Context, Result};
+use rusqlite::{Connection, OptionalExtension, params};
+
+/// How hard a commit is pushed to disk (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Durability {
+    #[default]
+    Process,
+    Power,
+}
+
+pub struct Store {
+    conn: Mutex<Connection>,
+}
+
+/// A session as stored: its id and its creation request (JSON).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredSession {
+    pub id: String,
+    pub spec: String,
+}
+
+impl Store {
+    pub fn open(path: &Path, durability: Durability) -> Result<Store> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        let conn = Connection::open(path).with_context(|| format!("cannot open the database {}", path.display()))?;
+        let sync = match durability {
+            Durability::Process => "NORMAL",
+            Durability::Power => "FULL",
+        };
+        conn.pragma_update(None, "journal_mode", "WAL")?;
+        conn.pragma_update(None, "synchronous", sync)?;
+        conn.pragma_update(None, "foreign_keys", "ON")?;
+        conn.execute_batch(
+            "CREATE TABLE IF NOT EXISTS sessions (
+                 id TEXT PRIMARY KEY,
+                 spec TEXT NOT NULL,
+                 created_at INTEGER NOT NULL
+             );
+             CREATE TABLE IF NOT EXISTS observations (
+                 session TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+                 seq INTEGER NOT NULL,
+                 obs TEXT NOT NULL,
+                 PRIMARY KEY (session, seq)
+             ) WITHOUT ROWID;
+             CREATE TABLE IF NOT EXISTS snapshots (
+                 session TEXT PRIMARY KEY REFERENCES sessions(id) ON DELETE CASCADE,
+                 seq INTEGER NOT NULL,
+                 memory TEXT NOT NULL
+             );",
+        )
+        .context("cannot create the database's tables")?;
+        Ok(Store { conn: Mutex::new(conn) })
+    }
+
+    fn conn(&self) -> std::sync::MutexGuard<'_, Connection> {
+        // A panic while holding the connection cannot leave a transaction half-done (rusqlite rolls
+        // back on drop), so a poisoned lock is still a good connection.
+        self.conn.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    pub fn create_session(&self, id: &str, spec: &str) -> Result<()> {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        self.conn()
+            .execute("INSERT INTO sessions (id, spec, created_at) VALUES (?1, ?2, ?3)", params![id, spec, now])?;
+        Ok(())
+    }
+
+    pub fn delete_session(&self, id: &str) -> Result<bool> {
+        Ok(self.conn().execute("DELETE FROM sessions WHERE id = ?1", params![id])? > 0)
+    }
+
+    /// Appends observations `first_seq..` of a session in one transaction: all or nothing.
+    pub fn append(&self, id: &str, first_seq: u64, observations: &[String]) -> Result<()> {
+        let mut conn = self.conn();
+        let tx = conn.transaction()?;
+        {
+            let mut insert = tx.prepare_cached("INSERT INTO observations (session, seq, obs) VALUES (?1, ?2, ?3)")?;
+            for (i, obs) in observations.iter().enumerate() {
+                insert.execute(params![id, first_seq + i as u64, obs])?;
+            }
+        }
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// Every stored session, oldest first.
+    pub fn sessions(&self) -> Result<Vec<StoredSession>> {
+        let conn = self.conn();
+        let mut q = conn.prepare("SELECT id, spec FROM sessions ORDER BY created_at, id")?;
+        let rows = q.query_map([], |r| Ok(StoredSession { id: r.get(0)?, spec: r.get(1)? }))?;
+        Ok(rows.collect::<rusqlite::Result<_>>()?)
+    }
+
+    /// A session's observations from `seq` on, in order.
+    pub fn observations(&self, id: &str, from_seq: u64) -> Result<Vec<String>> {
+        let conn = self.conn();
+        let mut q = conn.prepare("SELECT obs FROM observations WHERE session = ?1 AND seq >= ?2 ORDER BY seq")?;
+        let rows = q.query_map(params![id, from_seq], |r| r.get(0))?;
+        Ok(rows.collect::<rusqlite::Result<_>>()?)
+    }
+
+    pub fn observation_count(&self, id: &str) -> Result<u64> {
+        Ok(self.conn().query_row("SELECT COUNT(*) FROM observations WHERE session = ?1", params![id], |r| r.get(0))?)
+    }
+
+    /// Stores the memory after the first `seq` observations (replacing the previous snapshot).
+    pub fn save_snapshot(&self, id: &str, seq: u64, memory: &str) -> Result<()> {
+        self.conn().execute(
+            "INSERT INTO snapshots (session, seq, memory) VALUES (?1, ?2, ?3)
+             ON CONFLICT(session) DO UPDATE SET seq = excluded.seq, memory = excluded.memory",
+            params![id, seq, memory],
+        )?;
+        Ok(())
+    }
+
+    /// The latest snapshot of a session: (observations it covers, the memory).
+    pub fn snapshot(&self, id: &str) -> Result<Option<(u64, String)>> {
+        Ok(self
+            .conn()
+            .query_row("SELECT seq, memory FROM snapshots WHERE session = ?1", params![id], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })
+            .optional()?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_log_survives_reopening_and_deletes_cascade() {
+        let dir = std::env::temp_dir().join(format!("obm-store-test-{}", std::process::id()));
+        let path = dir.join("obm.sqlite3");
+        let _ = std::fs::remove_file(&path);
+        {
+            let store = Store::open(&path, Durability::Process).unwrap();
+            store.create_session("a", "{}").unwrap();
+            store.append("a", 0, &["x".into(), "y".into()]).unwrap();
+            store.append("a", 2, &["z".into()]).unwrap();
+            // A batch that reuses a sequence number fails as a whole.
+            assert!(store.append("a", 2, &["w".into(), "v".into()]).is_err());
+            store.save_snapshot("a", 2, "m2").unwrap();
+        }
+        let store = Store::open(&path, Durability::Process).unwrap();
+        assert_eq!(store.sessions().unwrap(), vec![StoredSession { id: "a".into(), spec: "{}".into() }]);
+        assert_eq!(store.observations("a", 0).unwrap(), vec!["x", "y", "z"]);
+        assert_eq!(store.observations("a", 2).unwrap(), vec!["z"]);
+        assert_eq!(store.snapshot("a").unwrap(), Some((2, "m2".into())));
+        assert!(store.delete_session("a").unwrap());
+        assert_eq!(store.observation_count("a").unwrap(), 0);
+        assert_eq!(store.snapshot("a").unwrap(), None);
+    }
+}

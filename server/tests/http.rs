@@ -1,0 +1,267 @@
+//! A real HTTP client against a server on an ephemeral loopback port: the walk-through, every bad
+//! input, restart recovery, token enforcement, and concurrent sessions against sequential ones.
+
+use std::path::PathBuf;
+
+use obm_server::routes::StepView;
+use obm_server::{RunningServer, ServerConfig};
+use obm_world::Observation;
+use obm_world::episode::{Episode, Split};
+use obm_world::sim::{Configuration, HouseholdConfig, household};
+use serde_json::{Value, json};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("obm-server-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn start(dir: &PathBuf, token: Option<&str>) -> RunningServer {
+    let mut config = ServerConfig::new("127.0.0.1:0".parse().unwrap(), dir.join("data"));
+    config.recordings = Some(dir.join("recordings"));
+    config.token = token.map(String::from);
+    RunningServer::start(config).unwrap()
+}
+
+fn agent() -> ureq::Agent {
+    ureq::Agent::config_builder().http_status_as_error(false).build().into()
+}
+
+/// (status, JSON body) of a request.
+fn call(agent: &ureq::Agent, method: &str, url: &str, body: Option<&str>) -> (u16, Value) {
+    let response = match (method, body) {
+        ("GET", _) => agent.get(url).call(),
+        ("DELETE", _) => agent.delete(url).call(),
+        ("POST", Some(b)) => agent.post(url).content_type("application/json").send(b),
+        _ => unreachable!(),
+    }
+    .unwrap();
+    let status = response.status().as_u16();
+    let text = response.into_body().read_to_string().unwrap();
+    (status, if text.is_empty() { Value::Null } else { serde_json::from_str(&text).unwrap_or(Value::String(text)) })
+}
+
+fn episode(index: u64) -> Episode {
+    household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 2, index).episode
+}
+
+fn create(agent: &ureq::Agent, base: &str, ep: &Episode) -> String {
+    let body = json!({ "house": ep.house, "config": "A" }).to_string();
+    let (status, v) = call(agent, "POST", &format!("{base}/v1/sessions"), Some(&body));
+    assert_eq!(status, 201, "{v}");
+    v["id"].as_str().unwrap().to_string()
+}
+
+fn observe(agent: &ureq::Agent, base: &str, id: &str, obs: &[Observation]) -> Vec<StepView> {
+    let body = serde_json::to_string(obs).unwrap();
+    let (status, v) = call(agent, "POST", &format!("{base}/v1/sessions/{id}/observations"), Some(&body));
+    assert_eq!(status, 200, "{v}");
+    serde_json::from_value(v["steps"].clone()).unwrap()
+}
+
+fn objects(agent: &ureq::Agent, base: &str, id: &str) -> Value {
+    let (status, v) = call(agent, "GET", &format!("{base}/v1/sessions/{id}/objects?min_confidence=0"), None);
+    assert_eq!(status, 200, "{v}");
+    v["objects"].clone()
+}
+
+#[test]
+fn the_walk_through_works_end_to_end() {
+    let dir = scratch("walk");
+    let server = start(&dir, None);
+    let base = server.url();
+    let a = agent();
+    assert_eq!(call(&a, "GET", &format!("{base}/healthz"), None).1["status"], "ok");
+
+    // A session on the default house, from an empty body.
+    let (status, v) = call(&a, "POST", &format!("{base}/v1/sessions"), Some("{}"));
+    assert_eq!(status, 201, "{v}");
+    assert_eq!(v["id"].as_str().unwrap().len(), 32, "128 random bits");
+
+    let ep = episode(0);
+    let id = create(&a, &base, &ep);
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    let first = observe(&a, &base, &id, &obs[..1]);
+    assert_eq!(first.len(), 1);
+    assert_eq!(first[0].hypotheses.len(), 10);
+    let conf: f64 = first[0].hypotheses.iter().map(|h| h.confidence).sum();
+    assert!((conf - 1.0).abs() < 1e-5);
+    let rest = observe(&a, &base, &id, &obs[1..]);
+    assert_eq!(rest.len(), obs.len() - 1);
+    assert_eq!(rest.last().unwrap().step, obs.len() as u64 - 1);
+
+    let objs = objects(&a, &base, &id);
+    assert_eq!(objs.as_array().unwrap().len(), 10);
+    assert!(objs[0]["position"].is_array() && objs[0]["confidence"].as_f64() >= objs[1]["confidence"].as_f64());
+
+    let (status, plan) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/fetch?class=plant"), None);
+    assert_eq!(status, 200, "{plan}");
+    assert_eq!(plan["class"], "plant");
+    assert!(plan["visits"].as_array().unwrap().len() <= 10);
+
+    let rec = a.get(&format!("{base}/v1/sessions/{id}/recording")).call().unwrap();
+    assert_eq!(rec.status().as_u16(), 200);
+    let bytes = rec.into_body().with_config().limit(64 << 20).read_to_vec().unwrap();
+    let stores =
+        rerun::ChunkStore::from_rrd_reader(&rerun::ChunkStoreConfig::default(), &mut bytes.as_slice()).unwrap();
+    let store = stores.values().find(|s| s.id().kind() == rerun::StoreKind::Recording).unwrap();
+    let entities: Vec<String> = store.all_entities_sorted().iter().map(|e| e.to_string()).collect();
+    assert!(entities.iter().any(|e| e == "/world/slots") && entities.iter().any(|e| e == "/plans/fetch/plant"));
+
+    let (status, metrics) = call(&a, "GET", &format!("{base}/metrics"), None);
+    assert_eq!(status, 200);
+    let text = metrics.as_str().unwrap();
+    assert!(text.contains("obm_observation_steps_total 50"), "{text}");
+    assert!(text.contains("obm_http_request_duration_seconds_bucket"));
+
+    assert_eq!(call(&a, "DELETE", &format!("{base}/v1/sessions/{id}"), None).0, 204);
+    assert_eq!(call(&a, "GET", &format!("{base}/v1/sessions/{id}/objects"), None).0, 404);
+    server.stop().unwrap();
+}
+
+#[test]
+fn bad_input_gets_its_status_and_changes_nothing() {
+    let dir = scratch("bad");
+    let server = start(&dir, None);
+    let base = server.url();
+    let a = agent();
+    let ep = episode(1);
+    let id = create(&a, &base, &ep);
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    let detection = obs.iter().find(|o| !o.is_empty()).unwrap().clone();
+    observe(&a, &base, &id, &obs[..20]);
+    let before = objects(&a, &base, &id);
+    let last_t = obs[19].t();
+
+    let with = |f: &dyn Fn(&mut Value)| {
+        let mut v = serde_json::to_value(&detection).unwrap();
+        v["t"] = json!(last_t + 1);
+        f(&mut v);
+        v.to_string()
+    };
+    let many_points = with(&|v| v["points"] = json!(vec![[0.0, 0.0, 0.01]; 4097]));
+    let cases: Vec<(String, u16, &str)> = vec![
+        ("{\"t\": 1,".into(), 400, "malformed_json"),
+        (with(&|v| v["table"] = json!("three")), 422, "invalid_observation"),
+        (with(&|_| {}).replacen("\"offset\":[", "\"offset\":[1e999,", 1), 400, "malformed_json"),
+        ("{\"t\": 99, \"table\": 0, \"offset\": [NaN, 0]}".into(), 400, "malformed_json"),
+        (with(&|v| v["table"] = json!(42)), 422, "unknown_table"),
+        (with(&|v| v["offset"] = json!([2.0, 0.0])), 422, "offset_off_table"),
+        (many_points, 422, "too_many_points"),
+        (with(&|v| v["class"] = json!("sofa")), 422, "invalid_observation"),
+        (with(&|v| v["t"] = json!(0)), 409, "time_went_backwards"),
+        (format!("[{}, {}]", with(&|_| {}), with(&|v| v["table"] = json!(42))), 422, "unknown_table"),
+        ("[]".into(), 422, "empty_batch"),
+        (format!("{{\"t\": {}, \"pad\": \"{}\"}}", last_t + 1, "x".repeat(1 << 20)), 413, "too_large"),
+    ];
+    for (body, status, code) in &cases {
+        let (got, v) = call(&a, "POST", &format!("{base}/v1/sessions/{id}/observations"), Some(body));
+        assert_eq!(
+            (got, v["error"]["code"].as_str().unwrap_or("")),
+            (*status, *code),
+            "{}: {v}",
+            &body[..body.len().min(80)]
+        );
+        assert!(v["error"]["message"].as_str().is_some_and(|m| !m.is_empty()));
+        assert_eq!(objects(&a, &base, &id), before, "{code} changed the memory");
+    }
+    let (status, v) = call(&a, "POST", &format!("{base}/v1/sessions/0000/observations"), Some(&with(&|_| {})));
+    assert_eq!((status, v["error"]["code"].as_str().unwrap()), (404, "not_found"));
+    let (status, v) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/fetch?class=sofa"), None);
+    assert_eq!((status, v["error"]["code"].as_str().unwrap()), (422, "unknown_class"));
+    let (status, _) = call(&a, "POST", &format!("{base}/v1/sessions"), Some("{\"model\": \"lstm\"}"));
+    assert_eq!(status, 422);
+
+    // The batch with one bad observation was refused whole: the next good one is step 20.
+    let next = observe(&a, &base, &id, &obs[20..21]);
+    assert_eq!(next[0].step, 20);
+    server.stop().unwrap();
+}
+
+#[test]
+fn a_token_is_enforced_when_set() {
+    let dir = scratch("token");
+    let server = start(&dir, Some("s3cret"));
+    let base = server.url();
+    let a = agent();
+    assert_eq!(call(&a, "POST", &format!("{base}/v1/sessions"), Some("{}")).0, 401);
+    let wrong = a
+        .post(&format!("{base}/v1/sessions"))
+        .header("Authorization", "Bearer nope")
+        .content_type("application/json")
+        .send("{}")
+        .unwrap();
+    assert_eq!(wrong.status().as_u16(), 401);
+    let right = a
+        .post(&format!("{base}/v1/sessions"))
+        .header("Authorization", "Bearer s3cret")
+        .content_type("application/json")
+        .send("{}")
+        .unwrap();
+    assert_eq!(right.status().as_u16(), 201);
+    assert_eq!(call(&a, "GET", &format!("{base}/healthz"), None).0, 200, "health stays open");
+    server.stop().unwrap();
+}
+
+#[test]
+fn a_restarted_server_has_every_observation_and_the_same_memory_to_the_bit() {
+    let dir = scratch("restart");
+    let ep = episode(2);
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    let a = agent();
+
+    // Uninterrupted.
+    let server = start(&dir.join("straight"), None);
+    let id = create(&a, &server.url(), &ep);
+    observe(&a, &server.url(), &id, &obs);
+    let expected = objects(&a, &server.url(), &id);
+    server.stop().unwrap();
+
+    // Interrupted after 30 observations, then the rest after the restart.
+    let server = start(&dir.join("restarted"), None);
+    let id = create(&a, &server.url(), &ep);
+    observe(&a, &server.url(), &id, &obs[..30]);
+    server.stop().unwrap();
+    let server = start(&dir.join("restarted"), None);
+    observe(&a, &server.url(), &id, &obs[30..]);
+    assert_eq!(objects(&a, &server.url(), &id), expected);
+    server.stop().unwrap();
+}
+
+#[test]
+fn concurrent_sessions_give_what_sequential_ones_give() {
+    let dir = scratch("concurrent");
+    let server = start(&dir, None);
+    let base = server.url();
+    let episodes: Vec<Episode> = (0..4).map(episode).collect();
+    let a = agent();
+    let sequential: Vec<Value> = episodes
+        .iter()
+        .map(|ep| {
+            let id = create(&a, &base, ep);
+            for s in &ep.steps {
+                observe(&a, &base, &id, std::slice::from_ref(&s.obs));
+            }
+            objects(&a, &base, &id)
+        })
+        .collect();
+    let concurrent: Vec<Value> = std::thread::scope(|scope| {
+        let handles: Vec<_> = episodes
+            .iter()
+            .map(|ep| {
+                let base = base.clone();
+                scope.spawn(move || {
+                    let a = agent();
+                    let id = create(&a, &base, ep);
+                    for s in &ep.steps {
+                        observe(&a, &base, &id, std::slice::from_ref(&s.obs));
+                    }
+                    objects(&a, &base, &id)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!(concurrent, sequential);
+    server.stop().unwrap();
+}
