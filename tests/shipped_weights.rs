@@ -42,9 +42,9 @@ fn shipped_household_a_weights_keep_their_quality() {
     }
 }
 
-/// Floors at 10 / 25 / 50 observations: the committed weights measured .719 / .846 / .901 on this set;
-/// the floors leave 0.07 for platform differences in float rounding; chance is .125.
-const FLOOR_A: [f64; 3] = [0.65, 0.775, 0.83];
+/// Floors at 10 / 25 / 50 observations: the committed weights (7,500 iterations) measured .771 / .835 /
+/// .888 on this set; the floors leave 0.07 for platform differences in float rounding; chance is .125.
+const FLOOR_A: [f64; 3] = [0.70, 0.765, 0.82];
 
 #[test]
 fn shipped_clustering_normal_weights_keep_their_quality() {
