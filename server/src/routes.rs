@@ -264,16 +264,16 @@ pub async fn get_fetch(
     .await
 }
 
-/// `GET /v1/sessions/{id}/recording`: the session's .rrd so far (decodable; the footer comes on close).
+/// `GET /v1/sessions/{id}/recording`: the session's .rrd so far, finalised (a copy with its footer).
 pub async fn get_recording(State(app): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    let path = with_session(&app, &id, |s, _| {
+    let bytes = with_session(&app, &id, |s, _| {
         s.flush_recording();
-        s.recording_path()
-            .cloned()
-            .ok_or_else(|| ApiError::not_found("recording (the server runs without --recordings)"))
+        let path = s
+            .recording_path()
+            .ok_or_else(|| ApiError::not_found("recording (the server runs without --recordings)"))?;
+        obm_viewer::recording::finalised_copy(path).map_err(|e| ApiError::internal(format!("{e:#}")))
     })
     .await?;
-    let bytes = tokio::fs::read(&path).await.map_err(ApiError::internal)?;
     Ok((
         [
             (header::CONTENT_TYPE, "application/octet-stream".to_string()),

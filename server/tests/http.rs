@@ -102,6 +102,13 @@ fn the_walk_through_works_end_to_end() {
     let rec = a.get(&format!("{base}/v1/sessions/{id}/recording")).call().unwrap();
     assert_eq!(rec.status().as_u16(), 200);
     let bytes = rec.into_body().with_config().limit(64 << 20).read_to_vec().unwrap();
+    let manifests = rerun::external::re_log_encoding::RawRrdManifest::from_rrd_bytes(&bytes).unwrap();
+    assert!(
+        !manifests.is_empty(),
+        "the recording so far comes finalised, with its footer ({} bytes, ends {:?})",
+        bytes.len(),
+        &bytes[bytes.len().saturating_sub(40)..]
+    );
     let stores =
         rerun::ChunkStore::from_rrd_reader(&rerun::ChunkStoreConfig::default(), &mut bytes.as_slice()).unwrap();
     let store = stores.values().find(|s| s.id().kind() == rerun::StoreKind::Recording).unwrap();

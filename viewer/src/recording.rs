@@ -97,3 +97,15 @@ pub fn memory_blueprint(roots: &[&str]) -> Blueprint {
     };
     Blueprint::new(Horizontal::new([world.into(), charts]).with_column_shares([1.4, 1.0]))
 }
+
+/// A finalised copy of a recording that is still being written: the file's messages so far, re-encoded
+/// with the footer (and chunk manifest) that its sink only writes on close, so that every tool opens
+/// it (`rerun rrd verify` passes). Flush the stream first so that the file holds every logged step.
+pub fn finalised_copy(path: &std::path::Path) -> Result<Vec<u8>> {
+    use rerun::external::re_log_encoding::{DecoderApp, Encoder};
+    let file = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let messages = DecoderApp::decode_lazy(std::io::BufReader::new(file))
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("cannot decode {}", path.display()))?;
+    Encoder::encode(messages.iter().map(Ok)).context("cannot re-encode the recording")
+}

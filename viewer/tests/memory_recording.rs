@@ -147,3 +147,30 @@ fn a_bad_viewer_url_is_a_clear_error() {
     let err = recording::open("test", &Sinks::default(), memory_blueprint(&[""])).unwrap_err();
     assert!(err.to_string().contains("needs a file or a viewer"));
 }
+
+#[test]
+fn a_recording_still_being_written_has_a_finalised_copy() {
+    let path = scratch("growing.rrd");
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 1);
+    let (net, _) = build(ObmConfig::default(), 7, &candle_core::Device::Cpu).unwrap();
+    let mut est = ObmEstimator::on_cpu(net).unwrap();
+    let house = sim.episode.house.clone().unwrap();
+    let sinks = Sinks { file: Some(path.clone()), connect: None };
+    let mut recorder =
+        MemoryRecorder::new(recording::open("growing", &sinks, memory_blueprint(&[""])).unwrap(), &house).unwrap();
+    for (i, s) in sim.episode.steps.iter().take(10).enumerate() {
+        recorder.begin_step(i as u64, i as f64);
+        let step = est.observe(&s.obs);
+        recorder.log_memory("", &step, None).unwrap();
+    }
+    recorder.stream().flush_blocking().unwrap();
+    let growing = std::fs::read(&path).unwrap();
+    assert!(RawRrdManifest::from_rrd_bytes(&growing).unwrap().is_empty(), "no footer while the stream lives");
+    let copy = recording::finalised_copy(&path).unwrap();
+    assert!(!RawRrdManifest::from_rrd_bytes(&copy).unwrap().is_empty(), "the copy has its footer");
+    let stores = ChunkStore::from_rrd_reader(&ChunkStoreConfig::default(), &mut copy.as_slice()).unwrap();
+    let store = stores.values().find(|s| s.id().kind() == StoreKind::Recording).unwrap();
+    let rows = series::<rerun::components::Scalar>(store, "/memory/relevance", "Scalars:scalars");
+    assert_eq!(rows.len(), 10, "every step logged so far");
+    recorder.finish();
+}
