@@ -16,7 +16,7 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn start(dir: &PathBuf, token: Option<&str>) -> RunningServer {
+fn start(dir: &std::path::Path, token: Option<&str>) -> RunningServer {
     let mut config = ServerConfig::new("127.0.0.1:0".parse().unwrap(), dir.join("data"));
     config.recordings = Some(dir.join("recordings"));
     config.token = token.map(String::from);
