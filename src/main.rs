@@ -30,8 +30,28 @@ enum Command {
     Load(commands::load::LoadArgs),
 }
 
+/// candle 0.11 asks for its thread count on every matrix product, and when `RAYON_NUM_THREADS` is
+/// unset that means reading /proc/cpuinfo each time (`num_cpus::get_physical`): 3.6x the time of a
+/// whole OBM-Net step (measured: 50.6 ms vs 14.0 ms per 50-step episode, docs/BENCHMARKS.md). Setting
+/// the variable makes it an environment lookup. The commands that step one session at a time gain
+/// nothing from parallel matrix products this small, so they get 1; the others the machine's cores
+/// (rayon's own default for its pool).
+fn set_thread_count(command: &Command) {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    let threads = match command {
+        Command::Serve(_) | Command::Demo(_) | Command::Replay(_) => 1,
+        _ => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+    };
+    // SAFETY: called first thing in main, before any thread exists that could read the environment.
+    unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.to_string()) };
+}
+
 fn main() -> anyhow::Result<()> {
-    match Cli::parse().command {
+    let cli = Cli::parse();
+    set_thread_count(&cli.command);
+    match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Train(args) => commands::train::run(&args),
         Command::Eval(args) => commands::eval::run(&args),
