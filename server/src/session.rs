@@ -260,11 +260,11 @@ impl Session {
     }
 
     /// Pushes everything logged so far to the recording's file.
-    pub fn flush_recording(&self) {
-        if let Some(rec) = &self.recorder
-            && let Err(e) = rec.stream().flush_with_timeout(std::time::Duration::from_secs(2))
+    pub fn flush_recording(&mut self) {
+        if let Some(rec) = &mut self.recorder
+            && let Err(e) = rec.flush()
         {
-            eprintln!("obm serve: session {}: flushing the recording failed: {e}", self.id);
+            eprintln!("obm serve: session {}: flushing the recording failed: {e:#}", self.id);
         }
     }
 

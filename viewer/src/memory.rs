@@ -68,22 +68,78 @@ fn under(root: &str, path: &str) -> String {
     if root.is_empty() { path.to_string() } else { format!("{root}/{path}") }
 }
 
+/// The rows of one entity waiting to be sent as columns.
+enum Rows {
+    Points {
+        lens: Vec<usize>,
+        positions: Vec<[f32; 3]>,
+        radii: Vec<f32>,
+        colors: Vec<rerun::Color>,
+        labels: Vec<String>,
+    },
+    Strips {
+        lens: Vec<usize>,
+        strips: Vec<Vec<[f32; 3]>>,
+        colors: Vec<rerun::Color>,
+    },
+    Bars(Vec<Vec<f64>>),
+    Scalars {
+        lens: Vec<usize>,
+        values: Vec<f64>,
+    },
+    Text(Vec<String>),
+}
+
+struct Pending {
+    steps: Vec<i64>,
+    seconds: Vec<f64>,
+    rows: Rows,
+}
+
 /// Logs the steps of one session: the house once, then the observation, the truth and each
 /// estimator's memory per step.
+///
+/// Steps are buffered and sent as columns (`send_columns`: one call per entity per flush rather than
+/// one per entity per step, a fraction of the cost, docs/BENCHMARKS.md) every [`FLUSH_EVERY`] steps,
+/// on [`MemoryRecorder::flush`] and on [`MemoryRecorder::finish`].
 pub struct MemoryRecorder {
     rec: RecordingStream,
     house: House,
     /// Steps begun so far.
     steps: u64,
+    /// The step being logged: its index and its time in seconds.
+    now: (i64, f64),
+    pending: std::collections::BTreeMap<String, Pending>,
+    buffered_steps: usize,
+    flush_every: usize,
     /// Roots whose confidence series have their names logged.
     series_named: std::collections::HashSet<String>,
 }
+
+/// Steps buffered before they are sent (a live viewer sees the memory this many steps late at most;
+/// [`MemoryRecorder::with_flush_every`] changes it).
+pub const FLUSH_EVERY: usize = 32;
 
 impl MemoryRecorder {
     /// Logs `house` (static) into `rec` and returns a recorder for its sessions.
     pub fn new(rec: RecordingStream, house: &House) -> Result<Self> {
         log_house(&rec, house)?;
-        Ok(MemoryRecorder { rec, house: house.clone(), steps: 0, series_named: Default::default() })
+        Ok(MemoryRecorder {
+            rec,
+            house: house.clone(),
+            steps: 0,
+            now: (0, 0.0),
+            pending: Default::default(),
+            buffered_steps: 0,
+            flush_every: FLUSH_EVERY,
+            series_named: Default::default(),
+        })
+    }
+
+    /// Sends every `n` steps (1: every step, for watching live).
+    pub fn with_flush_every(mut self, n: usize) -> Self {
+        self.flush_every = n.max(1);
+        self
     }
 
     pub fn stream(&self) -> &RecordingStream {
@@ -95,16 +151,104 @@ impl MemoryRecorder {
         self.steps
     }
 
-    /// Moves both timelines to step `index`, whose observation happened `seconds` into the session.
-    /// Times apply to the calling thread (PITFALLS.md): call this on the thread that logs.
+    /// Starts step `index`, whose observation happened `seconds` into the session. Completes the
+    /// previous step, and sends the buffer when it holds [`FLUSH_EVERY`] steps.
     pub fn begin_step(&mut self, index: u64, seconds: f64) {
-        self.rec.set_time_sequence("step", index as i64);
-        self.rec.set_duration_secs("time", seconds);
+        if self.steps > 0 {
+            self.buffered_steps += 1;
+            if self.buffered_steps >= self.flush_every
+                && let Err(e) = self.send_pending()
+            {
+                eprintln!("warning: recording steps failed: {e:#}");
+            }
+        }
+        self.now = (index as i64, seconds);
         self.steps = self.steps.max(index + 1);
     }
 
-    /// The input: the point cloud placed on its table in world coordinates (cleared for empty looks).
-    pub fn log_observation(&self, obs: &Observation) -> Result<()> {
+    fn push(&mut self, entity: String, empty: impl FnOnce() -> Rows, add: impl FnOnce(&mut Rows)) {
+        let (step, seconds) = self.now;
+        let p = self.pending.entry(entity).or_insert_with(|| Pending { steps: vec![], seconds: vec![], rows: empty() });
+        p.steps.push(step);
+        p.seconds.push(seconds);
+        add(&mut p.rows);
+    }
+
+    fn push_points(
+        &mut self,
+        entity: String,
+        positions: Vec<[f32; 3]>,
+        radii: Vec<f32>,
+        colors: Vec<rerun::Color>,
+        labels: Vec<String>,
+    ) {
+        let empty = || Rows::Points { lens: vec![], positions: vec![], radii: vec![], colors: vec![], labels: vec![] };
+        self.push(entity, empty, |rows| {
+            if let Rows::Points { lens, positions: p, radii: r, colors: c, labels: l } = rows {
+                lens.push(positions.len());
+                p.extend(positions);
+                r.extend(radii);
+                c.extend(colors);
+                l.extend(labels);
+            }
+        });
+    }
+
+    /// Sends the buffered steps as columns, one chunk per entity. An entity that fails does not keep
+    /// the others from being sent; the first error is returned.
+    fn send_pending(&mut self) -> Result<()> {
+        let mut first_error = None;
+        for (entity, p) in std::mem::take(&mut self.pending) {
+            if let Err(e) = self.send_entity(&entity, p) {
+                first_error.get_or_insert(e.context(format!("entity {entity}")));
+            }
+        }
+        self.buffered_steps = 0;
+        first_error.map_or(Ok(()), Err)
+    }
+
+    fn send_entity(&self, entity: &str, p: Pending) -> Result<()> {
+        use rerun::TimeColumn;
+        let times = [TimeColumn::new_sequence("step", p.steps), TimeColumn::new_duration_secs("time", p.seconds)];
+        // Every component of an archetype is partitioned by the same row lengths.
+        let columns: Vec<rerun::SerializedComponentColumn> = match p.rows {
+            Rows::Points { lens, positions, radii, colors, labels } => {
+                let mut points =
+                    rerun::Points3D::update_fields().with_positions(positions).with_radii(radii).with_colors(colors);
+                if !labels.is_empty() {
+                    points = points.with_labels(labels);
+                }
+                points.columns(lens)?.collect()
+            }
+            Rows::Strips { lens, strips, colors } => {
+                rerun::LineStrips3D::update_fields().with_strips(strips).with_colors(colors).columns(lens)?.collect()
+            }
+            Rows::Bars(values) => rerun::BarChart::update_fields()
+                .with_many_values(values.into_iter().map(rerun::components::TensorData::from))
+                .columns_of_unit_batches()?
+                .collect(),
+            Rows::Scalars { lens, values } => {
+                rerun::Scalars::update_fields().with_scalars(values).columns(lens)?.collect()
+            }
+            Rows::Text(texts) => {
+                rerun::TextLog::update_fields().with_many_text(texts).columns_of_unit_batches()?.collect()
+            }
+        };
+        self.rec.send_columns(entity, times, columns)?;
+        Ok(())
+    }
+
+    /// Sends every buffered step to the sinks and flushes them (a missing live viewer does not fail it).
+    pub fn flush(&mut self) -> Result<()> {
+        self.send_pending()?;
+        if let Err(e) = self.rec.flush_with_timeout(std::time::Duration::from_secs(2)) {
+            eprintln!("warning: the recording could not be flushed to every sink: {e}");
+        }
+        Ok(())
+    }
+
+    /// The input: the point cloud placed on its table in world coordinates (no points for empty looks).
+    pub fn log_observation(&mut self, obs: &Observation) -> Result<()> {
         let cloud = obs.detection().and_then(|d| {
             let table = self.house.table(d.table)?;
             let points = d.points.as_ref()?;
@@ -114,18 +258,14 @@ impl MemoryRecorder {
                 .collect();
             Some((world, d.class))
         });
-        match cloud {
-            Some((world, class)) => self.rec.log(
-                "world/observations",
-                &rerun::Points3D::new(world).with_radii([0.002]).with_colors([class_color(class)]),
-            )?,
-            None => self.rec.log("world/observations", &rerun::Clear::flat())?,
-        }
+        let (world, class) = cloud.unwrap_or_default();
+        let n = world.len();
+        self.push_points("world/observations".into(), world, vec![0.002; n], vec![class_color(class); n], vec![]);
         Ok(())
     }
 
     /// Ground truth (simulated sessions): every object seen so far, where it is now.
-    pub fn log_truth(&self, truth: &[TruthEntry]) -> Result<()> {
+    pub fn log_truth(&mut self, truth: &[TruthEntry]) -> Result<()> {
         let (mut positions, mut labels) = (vec![], vec![]);
         for entry in truth {
             let TruthEntry::Object { object, class, table, offset, mesh } = entry else { continue };
@@ -133,24 +273,25 @@ impl MemoryRecorder {
             positions.push(table.to_world([offset[0], offset[1], SLOT_HEIGHT]).map(|v| v as f32));
             labels.push(format!("true {object}: {class} {mesh}"));
         }
-        self.rec.log(
-            "world/truth",
-            &rerun::Points3D::new(positions)
-                .with_radii([0.012])
-                .with_colors([rerun::Color::from_rgb(255, 255, 255)])
-                .with_labels(labels),
-        )?;
+        let n = positions.len();
+        self.push_points(
+            "world/truth".into(),
+            positions,
+            vec![0.012; n],
+            vec![rerun::Color::from_rgb(255, 255, 255); n],
+            labels,
+        );
         Ok(())
     }
 
     /// One estimator's memory after the step, under `root` ("" for a single estimator). With `truth`,
     /// the paper's matching is drawn as error lines from each true object to its slot.
     pub fn log_memory(&mut self, root: &str, step: &Step, truth: Option<&[TruthEntry]>) -> Result<()> {
-        let rec = &self.rec;
         let k = step.hypotheses.len();
         if self.series_named.insert(root.to_string()) {
             let names: Vec<String> = (0..k).map(|s| format!("slot {s}")).collect();
-            rec.log_static(under(root, "memory/confidence_by_slot"), &rerun::SeriesLines::new().with_names(names))?;
+            self.rec
+                .log_static(under(root, "memory/confidence_by_slot"), &rerun::SeriesLines::new().with_names(names))?;
         }
 
         // Instance k of the slots entity is slot k, at every step: select it to follow one slot.
@@ -166,13 +307,10 @@ impl MemoryRecorder {
             colors.push(if used { class_color(h.class()) } else { rerun::Color::from_rgb(170, 170, 170) });
             labels.push(if used { slot_label(h, updated == Some(h.slot)) } else { String::new() });
         }
-        rec.log(
-            under(root, "world/slots"),
-            &rerun::Points3D::new(positions).with_radii(radii).with_colors(colors).with_labels(labels),
-        )?;
+        self.push_points(under(root, "world/slots"), positions, radii, colors, labels);
 
         if let Some(truth) = truth {
-            let lines: Vec<[[f32; 3]; 2]> = score(&step.hypotheses, truth)
+            let lines: Vec<Vec<[f32; 3]>> = score(&step.hypotheses, truth)
                 .iter()
                 .filter_map(|s| {
                     let TruthEntry::Object { table, offset, .. } = truth.iter().find(|e| e.object() == s.object)?
@@ -181,32 +319,78 @@ impl MemoryRecorder {
                     };
                     let from = self.house.table(*table)?.to_world([offset[0], offset[1], SLOT_HEIGHT]);
                     let to = slot_position(&self.house, step.hypotheses.iter().find(|h| h.slot == s.slot)?)?;
-                    Some([from.map(|v| v as f32), to])
+                    Some(vec![from.map(|v| v as f32), to])
                 })
                 .collect();
-            rec.log(
+            let red = rerun::Color::from_rgb(229, 57, 53);
+            self.push(
                 under(root, "world/errors"),
-                &rerun::LineStrips3D::new(lines).with_colors([rerun::Color::from_rgb(229, 57, 53)]),
-            )?;
+                || Rows::Strips { lens: vec![], strips: vec![], colors: vec![] },
+                |rows| {
+                    if let Rows::Strips { lens, strips, colors } = rows {
+                        lens.push(lines.len());
+                        colors.extend(std::iter::repeat_n(red, lines.len()));
+                        strips.extend(lines);
+                    }
+                },
+            );
         }
 
         let confidence: Vec<f64> = step.hypotheses.iter().map(|h| h.confidence).collect();
-        rec.log(under(root, "memory/confidence"), &rerun::BarChart::new(confidence.clone()))?;
-        rec.log(under(root, "memory/confidence_by_slot"), &rerun::Scalars::new(confidence))?;
+        let bars = |v: Vec<f64>| {
+            move |rows: &mut Rows| {
+                if let Rows::Bars(all) = rows {
+                    all.push(v);
+                }
+            }
+        };
+        self.push(under(root, "memory/confidence"), || Rows::Bars(vec![]), bars(confidence.clone()));
+        self.push(
+            under(root, "memory/confidence_by_slot"),
+            || Rows::Scalars { lens: vec![], values: vec![] },
+            |rows| {
+                if let Rows::Scalars { lens, values } = rows {
+                    lens.push(confidence.len());
+                    values.extend(&confidence);
+                }
+            },
+        );
         if !step.attention.is_empty() {
-            rec.log(under(root, "memory/attention"), &rerun::BarChart::new(step.attention.clone()))?;
+            self.push(under(root, "memory/attention"), || Rows::Bars(vec![]), bars(step.attention.clone()));
         }
         if !step.attention_raw.is_empty() {
-            rec.log(under(root, "memory/attention_raw"), &rerun::BarChart::new(step.attention_raw.clone()))?;
+            self.push(under(root, "memory/attention_raw"), || Rows::Bars(vec![]), bars(step.attention_raw.clone()));
         }
-        rec.log(under(root, "memory/relevance"), &rerun::Scalars::single(step.relevance))?;
-        rec.log(under(root, "memory/updates"), &rerun::TextLog::new(update_line(step, updated)))?;
+        let relevance = step.relevance;
+        self.push(
+            under(root, "memory/relevance"),
+            || Rows::Scalars { lens: vec![], values: vec![] },
+            |rows| {
+                if let Rows::Scalars { lens, values } = rows {
+                    lens.push(1);
+                    values.push(relevance);
+                }
+            },
+        );
+        let line = update_line(step, updated);
+        self.push(
+            under(root, "memory/updates"),
+            || Rows::Text(vec![]),
+            |rows| {
+                if let Rows::Text(all) = rows {
+                    all.push(line);
+                }
+            },
+        );
         Ok(())
     }
 
     /// A fetch plan: the way on the floor (at knee height, so that it clears the tables' legs in the
     /// view) and a markdown list of the visits, under `plans/fetch/{class}` (or `plans/slot/{k}`).
     pub fn log_fetch_plan(&self, root: &str, plan: &FetchPlan) -> Result<()> {
+        // At the current step (time is per thread: set it on the thread that logs).
+        self.rec.set_time_sequence("step", self.now.0);
+        self.rec.set_duration_secs("time", self.now.1);
         let name = match (plan.class, plan.visits.first()) {
             (Some(c), _) => format!("plans/fetch/{}", c.name()),
             (None, Some(v)) => format!("plans/slot/{}", v.slot),
@@ -243,7 +427,10 @@ impl MemoryRecorder {
     /// Flushes and closes the recording: the file sink writes its footer when the stream goes.
     /// A live viewer that is missing or slow never fails this (PITFALLS.md: a gRPC sink to nowhere
     /// makes flushing fail after a few seconds).
-    pub fn finish(self) {
+    pub fn finish(mut self) {
+        if let Err(e) = self.send_pending() {
+            eprintln!("warning: recording the last steps failed: {e:#}");
+        }
         let MemoryRecorder { rec, .. } = self;
         if let Err(e) = rec.flush_with_timeout(std::time::Duration::from_secs(2)) {
             eprintln!("warning: the recording could not be flushed to every sink: {e}");

@@ -163,7 +163,7 @@ fn a_recording_still_being_written_has_a_finalised_copy() {
         let step = est.observe(&s.obs);
         recorder.log_memory("", &step, None).unwrap();
     }
-    recorder.stream().flush_blocking().unwrap();
+    recorder.flush().unwrap();
     let growing = std::fs::read(&path).unwrap();
     assert!(RawRrdManifest::from_rrd_bytes(&growing).unwrap().is_empty(), "no footer while the stream lives");
     let copy = recording::finalised_copy(&path).unwrap();
