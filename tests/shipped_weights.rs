@@ -4,8 +4,6 @@
 //! models/weights/README.md), far above chance (1/8 table accuracy): a regression in the model code, the
 //! checkpoint format or the simulator that the weights were trained on fails it.
 
-use std::path::PathBuf;
-
 use candle_core::Device;
 use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainTask, Validation, validate};
@@ -16,8 +14,7 @@ const EPISODES: u64 = 48;
 const SEED: u64 = 1;
 
 fn household_accuracy(config: Configuration) -> Option<[f64; 3]> {
-    let name = format!("household-{}.safetensors", config.to_string().to_lowercase());
-    let weights = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/weights").join(name);
+    let weights = TrainTask::Household(config).shipped_weights();
     if !weights.exists() {
         return None;
     }
@@ -48,7 +45,7 @@ const FLOOR_A: [f64; 3] = [0.70, 0.765, 0.82];
 
 #[test]
 fn shipped_clustering_normal_weights_keep_their_quality() {
-    let weights = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/weights/clustering-normal.safetensors");
+    let weights = TrainTask::Clustering(ClusteringVariant::Normal).shipped_weights();
     let (net, _, _) = checkpoint::load(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
     let task = TrainTask::Clustering(ClusteringVariant::Normal);
     let mut spec = task.spec();

@@ -29,6 +29,7 @@ use axum::http::StatusCode;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
+use obm_models::obm::train::TrainTask;
 use obm_models::obm::{ObmNet, checkpoint};
 use obm_world::sim::Configuration;
 use rand::Rng;
@@ -65,17 +66,11 @@ impl ServerConfig {
             data_dir,
             recordings: None,
             token: None,
-            weights_dir: shipped_weights_dir(),
+            weights_dir: checkpoint::shipped_weights_dir(),
             queue: 256,
             durability: Durability::Process,
         }
     }
-}
-
-/// The repository's models/weights, wherever the binary runs from inside the checkout.
-pub fn shipped_weights_dir() -> PathBuf {
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights");
-    if repo.exists() { repo } else { PathBuf::from("models/weights") }
 }
 
 /// A session behind its lock; `None` once deleted (a request that raced the delete gets 404).
@@ -158,7 +153,7 @@ impl AppState {
         if let Some(net) = nets.get(&config) {
             return Ok(net.clone());
         }
-        let path = self.config.weights_dir.join(format!("household-{}.safetensors", config.to_string().to_lowercase()));
+        let path = self.config.weights_dir.join(TrainTask::Household(config).weights_file());
         if !path.exists() {
             return Err(ApiError::invalid(
                 "no_weights",

@@ -15,7 +15,7 @@ use obm_models::obm::estimator::MemorySnapshot;
 use obm_models::obm::{ObmEstimator, ObmNet};
 use obm_viewer::recording::{self, Sinks};
 use obm_viewer::{MemoryRecorder, memory_blueprint};
-use obm_world::sim::Configuration;
+use obm_world::sim::{Configuration, HouseholdConfig};
 use obm_world::{House, ObjectClass, Observation};
 use serde::{Deserialize, Serialize};
 
@@ -28,8 +28,6 @@ pub const MAX_POINTS: usize = 4096;
 pub const TABLE_MARGIN: f64 = 0.1;
 /// A memory snapshot every this many observations bounds the replay on restart.
 pub const SNAPSHOT_EVERY: u64 = 256;
-/// Observation times count simulation steps of 1/60 s (docs/dataset.md); recordings show seconds.
-const SECONDS_PER_T: f64 = 1.0 / 60.0;
 
 /// What a session was created with (stored, so that a restart rebuilds the same session).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -208,7 +206,9 @@ impl Session {
         self.memory = memory;
         for (obs, step) in batch.iter().zip(steps) {
             if let Some(rec) = &mut self.recorder {
-                rec.begin_step(self.accepted, obs.t() as f64 * SECONDS_PER_T);
+                // `t` counts the simulator's observation steps (docs/dataset.md); recordings show seconds.
+                let seconds = HouseholdConfig::new(self.spec.config).dynamics.seconds_per_observation();
+                rec.begin_step(self.accepted, obs.t() as f64 * seconds);
                 // A recording that cannot be written never costs an observation.
                 let logged = rec.log_observation(obs).and_then(|_| rec.log_memory("", step, None));
                 if let Err(e) = logged {

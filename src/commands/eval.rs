@@ -11,7 +11,7 @@ use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::oracle::Oracle;
 use obm_world::episode::{Split, Task};
-use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec, household};
+use obm_world::sim::{HouseholdConfig, TaskSpec, household};
 use rayon::prelude::*;
 
 use super::ModelName;
@@ -38,24 +38,12 @@ pub struct EvalArgs {
     pub json: Option<PathBuf>,
 }
 
-/// Where `obm train` puts, and `obm eval` finds, the shipped household weights.
-pub fn shipped_weights(config: Configuration) -> PathBuf {
-    let file = format!("household-{}.safetensors", config.to_string().to_lowercase());
-    // The repository's copy, wherever the command runs from inside the checkout.
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/weights").join(&file);
-    if root.exists() { root } else { PathBuf::from("models/weights").join(file) }
-}
-
 /// Clustering and tracking: the error measures of SPEC.md, for OBM-Net.
 fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
     if args.model != ModelName::Obm {
         bail!("the oracle is defined for the household task only");
     }
-    let weights = args.weights.clone().unwrap_or_else(|| {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("models/weights")
-            .join(format!("{}.safetensors", task.weights_name()))
-    });
+    let weights = args.weights.clone().unwrap_or_else(|| task.shipped_weights());
     let (net, _, _) = checkpoint::load(&weights, &candle_core::Device::Cpu)
         .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?;
     let mut spec = task.spec();
@@ -125,7 +113,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         sim_config.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability: p };
     }
-    let weights = args.weights.clone().unwrap_or_else(|| shipped_weights(args.target.config));
+    let weights = args.weights.clone().unwrap_or_else(|| TrainTask::Household(args.target.config).shipped_weights());
     // Loaded once; every episode gets a fresh memory over the same (shared) weights.
     let net = match args.model {
         ModelName::Obm => Some(

@@ -10,6 +10,7 @@ use clap::Args;
 use obm_models::Estimator;
 use obm_models::fetch;
 use obm_models::obm::ObmEstimator;
+use obm_models::obm::train::TrainTask;
 use obm_models::oracle::Oracle;
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
 use obm_viewer::{MemoryRecorder, memory_blueprint};
@@ -17,7 +18,6 @@ use obm_world::episode::{Episode, Split, Task};
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 
 use super::ModelName;
-use super::eval::shipped_weights;
 
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
@@ -110,7 +110,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let house = episode.house.clone().context("the episode has no house")?;
     let config = episode.config.unwrap_or(args.config);
-    let weights = args.weights.clone().unwrap_or_else(|| shipped_weights(config));
+    let weights = args.weights.clone().unwrap_or_else(|| TrainTask::Household(config).shipped_weights());
 
     let mut models = vec![args.model];
     models.extend(args.compare.filter(|m| *m != args.model));
@@ -127,8 +127,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let rec = recording::open(&id, &sinks, memory_blueprint(&roots))?;
     let mut recorder = MemoryRecorder::new(rec, &house)?;
 
-    let dynamics = HouseholdConfig::new(config).dynamics;
-    let seconds_per_step = dynamics.dt * f64::from(dynamics.substeps);
+    let seconds_per_step = HouseholdConfig::new(config).dynamics.seconds_per_observation();
     let started = Instant::now();
     let mut last = vec![None; estimators.len()];
     for (i, step) in episode.steps.iter().enumerate() {

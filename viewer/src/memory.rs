@@ -428,14 +428,9 @@ impl MemoryRecorder {
     /// A live viewer that is missing or slow never fails this (PITFALLS.md: a gRPC sink to nowhere
     /// makes flushing fail after a few seconds).
     pub fn finish(mut self) {
-        if let Err(e) = self.send_pending() {
+        if let Err(e) = self.flush() {
             eprintln!("warning: recording the last steps failed: {e:#}");
         }
-        let MemoryRecorder { rec, .. } = self;
-        if let Err(e) = rec.flush_with_timeout(std::time::Duration::from_secs(2)) {
-            eprintln!("warning: the recording could not be flushed to every sink: {e}");
-        }
-        drop(rec);
     }
 }
 

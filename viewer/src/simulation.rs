@@ -115,7 +115,7 @@ pub fn log_household_episode(rec: &RecordingStream, sim: &SimulatedEpisode, dyna
         }
     }
 
-    let seconds_per_step = dynamics.dt * f64::from(dynamics.substeps);
+    let seconds_per_step = dynamics.seconds_per_observation();
     let mut path: Vec<[f32; 3]> = Vec::new();
     for (step, (frame, ep_step)) in sim.frames.iter().zip(steps).enumerate() {
         rec.set_time_sequence("step", step as i64);

@@ -13,6 +13,14 @@ use serde::{Deserialize, Serialize};
 
 use super::{ObmConfig, ObmNet};
 
+/// The repository's `models/weights`, where `obm train` writes and everything else finds the shipped
+/// checkpoints: this crate's `weights/` in the checkout it was built from, else `models/weights`
+/// below the working directory (a binary moved away from its checkout).
+pub fn shipped_weights_dir() -> PathBuf {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights");
+    if repo.exists() { repo } else { PathBuf::from("models/weights") }
+}
+
 /// What is written beside the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {

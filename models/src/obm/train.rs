@@ -65,6 +65,16 @@ impl TrainTask {
         }
     }
 
+    /// The file of the task's weights: `household-a.safetensors`.
+    pub fn weights_file(&self) -> String {
+        format!("{}.safetensors", self.weights_name())
+    }
+
+    /// The task's shipped weights (see [`checkpoint::shipped_weights_dir`]).
+    pub fn shipped_weights(&self) -> PathBuf {
+        checkpoint::shipped_weights_dir().join(self.weights_file())
+    }
+
     /// The observation counts validation reports at.
     pub fn report_steps(&self) -> Vec<usize> {
         match self {

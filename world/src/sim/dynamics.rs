@@ -138,6 +138,13 @@ pub struct DynamicsParams {
     pub teleport: TeleportSchedule,
 }
 
+impl DynamicsParams {
+    /// Simulated seconds between two observations (the clock `t` counts observations).
+    pub fn seconds_per_observation(&self) -> f64 {
+        self.dt * f64::from(self.substeps)
+    }
+}
+
 impl Default for DynamicsParams {
     fn default() -> Self {
         DynamicsParams {
