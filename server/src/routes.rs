@@ -82,23 +82,34 @@ fn step_view(step: &Step, seq: u64, t: u64, house: &House) -> StepView {
     }
 }
 
-/// Runs model work for one session off the async threads, within the server's bound of queued work.
+/// Runs model work off the async threads, within the server's bound of queued work (503 beyond it).
+async fn off_runtime<T: Send + 'static>(
+    app: &AppState,
+    work: impl FnOnce(&AppState) -> Result<T, ApiError> + Send + 'static,
+) -> Result<T, ApiError> {
+    let permit = app.work.clone().try_acquire_owned().map_err(|_| ApiError::busy())?;
+    let app = app.clone();
+    tokio::task::spawn_blocking(move || {
+        let _permit = permit;
+        work(&app)
+    })
+    .await
+    .map_err(ApiError::internal)?
+}
+
+/// Runs work on one session (under its lock, so each session steps strictly in order) off the runtime.
 async fn with_session<T: Send + 'static>(
     app: &AppState,
     id: &str,
     work: impl FnOnce(&mut Session, &AppState) -> Result<T, ApiError> + Send + 'static,
 ) -> Result<T, ApiError> {
     let session = app.session(id)?;
-    let permit = app.work.clone().try_acquire_owned().map_err(|_| ApiError::busy())?;
-    let app = app.clone();
-    tokio::task::spawn_blocking(move || {
-        let _permit = permit;
+    off_runtime(app, move |app| {
         let mut guard = session.lock().unwrap_or_else(|p| p.into_inner());
         let s = guard.as_mut().ok_or_else(|| ApiError::not_found("session"))?;
-        work(s, &app)
+        work(s, app)
     })
     .await
-    .map_err(ApiError::internal)?
 }
 
 pub async fn create_session(
@@ -119,15 +130,9 @@ pub async fn create_session(
         None => obm_world::sim::household::default_house(),
     };
     let spec = SessionSpec { name: req.name, model, config, house };
-    let permit = app.work.clone().try_acquire_owned().map_err(|_| ApiError::busy())?;
-    let app2 = app.clone();
     let tables = spec.house.tables.len();
-    let id = tokio::task::spawn_blocking(move || {
-        let _permit = permit;
-        app2.create(spec).map(|(id, _)| id)
-    })
-    .await
-    .map_err(ApiError::internal)??;
+    // Loading a configuration's weights the first time is model work too.
+    let id = off_runtime(&app, move |app| app.create(spec).map(|(id, _)| id)).await?;
     let body = json!({ "id": id, "model": "obm", "config": config.to_string(), "tables": tables });
     Ok((StatusCode::CREATED, Json(body)).into_response())
 }
