@@ -27,6 +27,37 @@ impl Hypothesis {
     pub fn class(&self) -> Option<ObjectClass> {
         (!self.class_probs.is_empty()).then(|| ObjectClass::ALL[argmax(&self.class_probs)])
     }
+
+    /// A slot that believes nothing: no confidence, every table equally likely.
+    pub fn unused(slot: usize, tables: usize) -> Self {
+        Hypothesis {
+            slot,
+            confidence: 0.0,
+            table_probs: vec![1.0 / tables.max(1) as f64; tables],
+            offset: [0.0; 2],
+            class_probs: vec![],
+        }
+    }
+
+    /// A slot sure of its table (`table` is an index in the house's table order), without classes.
+    pub fn on_table(slot: usize, confidence: f64, table: usize, tables: usize, offset: [f64; 2]) -> Self {
+        let mut table_probs = vec![0.0; tables];
+        table_probs[table] = 1.0;
+        Hypothesis { slot, confidence, table_probs, offset, class_probs: vec![] }
+    }
+}
+
+/// Completes `hypotheses` (slots 0..n) with unused slots up to `slots`.
+pub fn pad_slots(hypotheses: &mut Vec<Hypothesis>, slots: usize, tables: usize) {
+    for slot in hypotheses.len()..slots {
+        hypotheses.push(Hypothesis::unused(slot, tables));
+    }
+}
+
+/// Normalises `weights` into confidences that sum to 1 (all zero when they sum to zero).
+pub fn shares(weights: &[f64]) -> Vec<f64> {
+    let total: f64 = weights.iter().sum();
+    weights.iter().map(|w| if total > 0.0 { w / total } else { 0.0 }).collect()
 }
 
 /// The index of the largest value (the first of ties).
@@ -53,4 +84,15 @@ pub trait Estimator {
 
     /// A short name for reports ("obm", "oracle", ...).
     fn name(&self) -> &str;
+}
+
+/// A boxed estimator is an estimator (methods chosen by name at run time).
+impl<E: Estimator + ?Sized> Estimator for Box<E> {
+    fn observe(&mut self, obs: &Observation) -> Step {
+        (**self).observe(obs)
+    }
+
+    fn name(&self) -> &str {
+        (**self).name()
+    }
 }

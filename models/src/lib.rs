@@ -2,14 +2,23 @@
 //!
 //! Every method implements [`Estimator`]: observations in, hypotheses (slots) out, with the
 //! introspection the debugger shows. [`obm`] is OBM-Net in candle; [`oracle`] the upper bound that knows
-//! identities and dynamics; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object.
+//! identities and dynamics; [`clustering`], [`strands`], [`ds_slam`] and the data-association filters of
+//! [`tracker`] the hand-built baselines of the paper's comparison, all reachable by name through
+//! [`methods`]; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object.
 
+pub mod clustering;
+pub mod ds_slam;
 pub mod estimator;
 pub mod features;
 pub mod fetch;
+pub mod methods;
 pub mod metrics;
 pub mod obm;
 pub mod optim;
 pub mod oracle;
+pub mod report;
+pub mod segment;
+pub mod strands;
+pub mod tracker;
 
 pub use estimator::{Estimator, Hypothesis, Step};

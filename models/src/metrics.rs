@@ -53,12 +53,63 @@ pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore
         .collect()
 }
 
-/// Running sums of table accuracy and position error at one report step.
+/// GOSPA's cut-off: an object further than this from every slot (or on another table) counts as
+/// missed. Half a table, the paper's wrong-table penalty.
+pub const GOSPA_CUTOFF: f64 = WRONG_TABLE_PENALTY;
+/// GOSPA's order p (1: errors add up in metres, like the paper's position error).
+pub const GOSPA_ORDER: f64 = 1.0;
+/// GOSPA's alpha = 2: the version that splits into localisation, missed and false-object costs.
+pub const GOSPA_ALPHA: f64 = 2.0;
+
+/// The GOSPA distance (Rahmathullah, Garcia-Fernandez and Svensson, 2017) between the true objects and
+/// the slots the paper's matching uses (the J most confident, J = the number of true objects), with
+/// the base distance "offset distance on the same table, the cut-off on another table". Unlike the
+/// paper's matching, GOSPA assigns one-to-one: a slot that stands for two objects pays for one.
+pub fn gospa(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> f64 {
+    use pathfinding::kuhn_munkres::kuhn_munkres_min;
+    use pathfinding::matrix::Matrix;
+
+    let objects: Vec<(u32, [f64; 2])> = truth
+        .iter()
+        .filter_map(|t| match t {
+            TruthEntry::Object { table, offset, .. } => Some((*table, *offset)),
+            _ => None,
+        })
+        .collect();
+    let mut by_confidence: Vec<&Hypothesis> = hypotheses.iter().collect();
+    by_confidence.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+    let used = &by_confidence[..objects.len().min(by_confidence.len())];
+    let (c, p) = (GOSPA_CUTOFF, GOSPA_ORDER);
+    let unassigned = objects.len().abs_diff(used.len()) as f64 * c.powf(p) / GOSPA_ALPHA;
+    if objects.is_empty() || used.is_empty() {
+        return unassigned.powf(1.0 / p);
+    }
+    // Rows must not outnumber columns; the cost is symmetric in the two sets.
+    let cost = |(table, offset): &(u32, [f64; 2]), h: &Hypothesis| {
+        let d = if h.table() == *table { (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) } else { c };
+        d.min(c).powf(p)
+    };
+    const SCALE: f64 = 1e9;
+    let weights = if objects.len() <= used.len() {
+        Matrix::from_fn(objects.len(), used.len(), |(i, j)| (cost(&objects[i], used[j]) * SCALE).round() as i64)
+    } else {
+        Matrix::from_fn(used.len(), objects.len(), |(j, i)| (cost(&objects[i], used[j]) * SCALE).round() as i64)
+    };
+    let (total, _) = kuhn_munkres_min(&weights);
+    (total as f64 / SCALE + unassigned).powf(1.0 / p)
+}
+
+/// Running sums of table accuracy, position error and GOSPA at one report step.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Tally {
     pub objects: usize,
     pub correct: usize,
     pub position_error_sum: f64,
+    /// Scenes (episode steps) whose GOSPA is summed.
+    #[serde(default)]
+    pub scenes: usize,
+    #[serde(default)]
+    pub gospa_sum: f64,
 }
 
 impl Tally {
@@ -74,6 +125,13 @@ impl Tally {
         self.objects += other.objects;
         self.correct += other.correct;
         self.position_error_sum += other.position_error_sum;
+        self.scenes += other.scenes;
+        self.gospa_sum += other.gospa_sum;
+    }
+
+    /// Mean GOSPA per scene.
+    pub fn gospa(&self) -> f64 {
+        self.gospa_sum / self.scenes.max(1) as f64
     }
 
     pub fn table_accuracy(&self) -> f64 {
@@ -117,6 +175,8 @@ impl HouseholdReport {
         let scores = score(hypotheses, truth);
         if let Some((_, tally)) = self.at.iter_mut().find(|(s, _)| *s == count) {
             tally.add(&scores);
+            tally.scenes += 1;
+            tally.gospa_sum += gospa(hypotheses, truth);
         }
         for s in &scores {
             let since = since_seen(s.object);
@@ -151,6 +211,7 @@ impl HouseholdReport {
             "episodes": self.episodes,
             "table_accuracy": by_step(&|t| t.table_accuracy()),
             "position_error": by_step(&|t| t.position_error()),
+            "gospa": by_step(&|t| t.gospa()),
             "objects": by_step(&|t| t.objects as f64),
             "recovery": self.recovery.iter().enumerate().map(|(since, t)| serde_json::json!({
                 "steps_since_seen": since, "objects": t.objects, "table_accuracy": t.table_accuracy(),
@@ -319,6 +380,41 @@ mod tests {
         // Nearest: 0 and 0.3 (both to slot 0); one-to-one: slot 0 -> point 0, slot 1 -> point 1.
         assert!((s.nearest_sum - 0.3).abs() < 1e-9);
         assert!((s.matched_sum - 0.1f64.hypot(0.3)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_recovery_curve_is_made_of_the_tables_matches() {
+        let hs = vec![hyp(0, 0.5, 2, [0.01, 0.0]), hyp(1, 0.3, 5, [0.0, 0.05])];
+        let t = vec![truth(3, 2, [0.0, 0.0]), truth(9, 7, [0.1, 0.1])];
+        let mut report = HouseholdReport::new();
+        // One scored step: the objects of the curve are exactly the objects of the table at 10.
+        report.add(10, &hs, &t, |o| if o == 3 { 0 } else { 4 });
+        let at10 = *report.tally(10).unwrap();
+        let mut curve = Tally::default();
+        for bucket in &report.recovery {
+            curve.merge(bucket);
+        }
+        assert_eq!((curve.objects, curve.correct), (at10.objects, at10.correct));
+        assert_eq!(report.recovery[0].correct, 1);
+        assert_eq!(report.recovery[4].correct, 0);
+        assert_eq!(report.recovery[4].objects, 1);
+    }
+
+    #[test]
+    fn gospa_charges_the_cutoff_for_wrong_tables_and_assigns_one_to_one() {
+        let t = vec![truth(3, 2, [0.0, 0.0]), truth(9, 2, [0.1, 0.0])];
+        // Both slots on the right table: the distances add up.
+        let hs = vec![hyp(0, 0.5, 2, [0.01, 0.0]), hyp(1, 0.5, 2, [0.1, 0.02])];
+        assert!((gospa(&hs, &t) - 0.03).abs() < 1e-6);
+        // One slot on a wrong table: it pays the cut-off.
+        let hs = vec![hyp(0, 0.5, 2, [0.01, 0.0]), hyp(1, 0.5, 4, [0.1, 0.0])];
+        assert!((gospa(&hs, &t) - (0.01 + GOSPA_CUTOFF)).abs() < 1e-6);
+        // Two slots at one object: the paper's matching forgives it, GOSPA does not.
+        let hs = vec![hyp(0, 0.5, 2, [0.0, 0.0]), hyp(1, 0.5, 2, [0.0, 0.0])];
+        assert!((gospa(&hs, &t) - 0.1).abs() < 1e-6);
+        assert!(score(&hs, &t).iter().all(|s| s.correct_table));
+        // Nothing believed: every object is missed, at c / alpha each.
+        assert!((gospa(&[], &t) - GOSPA_CUTOFF).abs() < 1e-12);
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! `obm eval`: the paper's household metrics for one estimator, printed as the paper's table and
 //! optionally written as JSON.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -9,19 +9,23 @@ use obm_models::metrics::{HouseholdReport, evaluate_household};
 use obm_models::obm::ObmEstimator;
 use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainTask, Validation, validate};
-use obm_models::oracle::Oracle;
 use obm_world::episode::{Split, Task};
 use obm_world::sim::{HouseholdConfig, TaskSpec, household};
 use rayon::prelude::*;
 
-use super::ModelName;
+use std::time::Duration;
+
+use obm_models::methods::{self, Method, SimulatedContext};
+use obm_models::report::{GospaSettings, HouseholdComparison, MethodResult};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     #[command(flatten)]
     pub target: super::TaskArgs,
-    #[arg(long, value_enum, default_value = "obm")]
-    pub model: ModelName,
+    /// The methods to evaluate on the same episodes (comma-separated, or `all`): obm, oracle,
+    /// clustering, strands, ds-slam, daf, jpda.
+    #[arg(long, value_delimiter = ',', default_value = "obm")]
+    pub model: Vec<String>,
     /// OBM-Net checkpoint (default: the shipped weights of the task and configuration).
     #[arg(long)]
     pub weights: Option<PathBuf>,
@@ -36,12 +40,16 @@ pub struct EvalArgs {
     /// Also write the results as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write the comparison report (household: markdown table, JSON, object-recovery plot) into this
+    /// directory, as `household-CONFIG.{md,json}` and `recovery-CONFIG.png`.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
 }
 
 /// Clustering and tracking: the error measures of SPEC.md, for OBM-Net.
 fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
-    if args.model != ModelName::Obm {
-        bail!("the oracle is defined for the household task only");
+    if args.model.iter().any(|m| m != "obm") {
+        bail!("only OBM-Net is evaluated on the clustering and tracking tasks so far");
     }
     let weights = args.weights.clone().unwrap_or_else(|| task.shipped_weights());
     let (net, _, _) = checkpoint::load(&weights, &candle_core::Device::Cpu)
@@ -113,65 +121,129 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         sim_config.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability: p };
     }
+    let methods: Vec<Method> = if args.model.is_empty() {
+        vec![Method::Obm]
+    } else if args.model.iter().any(|m| m == "all") {
+        Method::ALL.to_vec()
+    } else {
+        args.model.iter().map(|m| m.parse::<Method>().map_err(anyhow::Error::msg)).collect::<Result<_>>()?
+    };
     let weights = args.weights.clone().unwrap_or_else(|| TrainTask::Household(args.target.config).shipped_weights());
     // Loaded once; every episode gets a fresh memory over the same (shared) weights.
-    let net = match args.model {
-        ModelName::Obm => Some(
+    let net = if methods.contains(&Method::Obm) {
+        Some(
             ObmEstimator::from_checkpoint(&weights)
                 .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?
                 .net()
                 .clone(),
-        ),
-        ModelName::Oracle => None,
+        )
+    } else {
+        None
     };
     let started = std::time::Instant::now();
-    let report = (0..args.episodes)
+    let empty = || methods.iter().map(|_| (HouseholdReport::new(), Duration::ZERO)).collect::<Vec<_>>();
+    let results = (0..args.episodes)
         .into_par_iter()
         .map(|i| {
             let sim = household::generate(&sim_config, Split::Test, args.seed, i);
-            let episodes = std::slice::from_ref(&sim.episode);
-            match args.model {
-                ModelName::Oracle => {
-                    evaluate_household(episodes, |ep| Oracle::new(ep, &sim.frames, sim_config.dynamics, 10))
-                }
-                ModelName::Obm => evaluate_household(episodes, |_| {
-                    let net = net.clone().expect("loaded above");
-                    ObmEstimator::on_cpu(net).expect("a fresh memory")
-                }),
-            }
+            let context = SimulatedContext { episode: &sim.episode, config: &sim_config, frames: &sim.frames };
+            methods
+                .iter()
+                .map(|&method| {
+                    let clock = std::time::Instant::now();
+                    let report = evaluate_household(std::slice::from_ref(&sim.episode), |_| {
+                        methods::household_estimator(method, &context, net.as_ref()).expect("a fresh estimator")
+                    });
+                    (report, clock.elapsed())
+                })
+                .collect::<Vec<_>>()
         })
-        .reduce(HouseholdReport::new, |a, b| a.merge(&b));
-    let model = args.model.name();
+        .reduce(empty, |a, b| a.into_iter().zip(b).map(|((ra, ta), (rb, tb))| (ra.merge(&rb), ta + tb)).collect());
+    let elapsed = started.elapsed();
     println!(
         "household, configuration {}, {} test episodes (seed {}, unseen meshes), {:.1} s",
         args.target.config,
-        report.episodes,
+        args.episodes,
         args.seed,
-        started.elapsed().as_secs_f64()
+        elapsed.as_secs_f64()
     );
-    println!("| method | table accuracy 10 / 25 / 50 | position error 10 / 25 / 50 |");
-    println!("|---|---|---|");
-    let t = |s| report.tally(s).copied().unwrap_or_default();
-    println!(
-        "| {model} | {:.3} {:.3} {:.3} | {:.3} {:.3} {:.3} |",
-        t(10).table_accuracy(),
-        t(25).table_accuracy(),
-        t(50).table_accuracy(),
-        t(10).position_error(),
-        t(25).position_error(),
-        t(50).position_error()
-    );
+    println!("| method | table accuracy 10 / 25 / 50 | position error 10 / 25 / 50 | GOSPA 10 / 25 / 50 | time |");
+    println!("|---|---|---|---|---|");
+    for (method, (report, time)) in methods.iter().zip(&results) {
+        let t = |s| report.tally(s).copied().unwrap_or_default();
+        println!(
+            "| {method} | {:.3} {:.3} {:.3} | {:.3} {:.3} {:.3} | {:.3} {:.3} {:.3} | {:.1} s |",
+            t(10).table_accuracy(),
+            t(25).table_accuracy(),
+            t(50).table_accuracy(),
+            t(10).position_error(),
+            t(25).position_error(),
+            t(50).position_error(),
+            t(10).gospa(),
+            t(25).gospa(),
+            t(50).gospa(),
+            time.as_secs_f64(),
+        );
+    }
     if let Some(path) = &args.json {
-        let mut json = report.to_json();
-        json["model"] = serde_json::json!(model);
-        json["config"] = serde_json::json!(args.target.config.to_string());
-        json["seed"] = serde_json::json!(args.seed);
-        if args.model == ModelName::Obm {
-            json["weights"] = serde_json::json!(weights.display().to_string());
-        }
+        let runs: Vec<serde_json::Value> = methods
+            .iter()
+            .zip(&results)
+            .map(|(method, (report, _))| {
+                let mut json = report.to_json();
+                json["model"] = serde_json::json!(method.name());
+                json["config"] = serde_json::json!(args.target.config.to_string());
+                json["seed"] = serde_json::json!(args.seed);
+                if *method == Method::Obm {
+                    json["weights"] = serde_json::json!(weights.display().to_string());
+                }
+                json
+            })
+            .collect();
+        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
         std::fs::write(path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
         println!("wrote {}", path.display());
     }
+    if let Some(dir) = &args.report {
+        let comparison = HouseholdComparison {
+            config: args.target.config.to_string(),
+            episodes: args.episodes,
+            seed: args.seed,
+            command: command_line(),
+            weights: weights.display().to_string(),
+            gospa: GospaSettings::default(),
+            seconds: elapsed.as_secs_f64(),
+            methods: methods
+                .iter()
+                .zip(&results)
+                .map(|(m, (report, time))| MethodResult::from_report(m.name(), report, time.as_secs_f64()))
+                .collect(),
+        };
+        write_report(dir, &comparison)?;
+    }
+    Ok(())
+}
+
+/// How this process was invoked, with the binary named `obm`.
+fn command_line() -> String {
+    std::iter::once("obm".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ")
+}
+
+fn write_report(dir: &Path, comparison: &HouseholdComparison) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let stem = format!("household-{}", comparison.config);
+    let md = dir.join(format!("{stem}.md"));
+    std::fs::write(&md, comparison.markdown()).with_context(|| format!("cannot write {}", md.display()))?;
+    let json = dir.join(format!("{stem}.json"));
+    std::fs::write(&json, serde_json::to_string_pretty(comparison)?)
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    let png = dir.join(format!("recovery-{}.png", comparison.config));
+    obm_viewer::plots::recovery_plot(
+        &png,
+        &format!("Object recovery, household configuration {}", comparison.config),
+        &comparison.methods,
+    )?;
+    println!("wrote {}, {} and {}", md.display(), json.display(), png.display());
     Ok(())
 }

@@ -9,9 +9,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::Estimator;
 use obm_models::fetch;
+use obm_models::methods::{self, SimulatedContext};
 use obm_models::obm::ObmEstimator;
 use obm_models::obm::train::TrainTask;
-use obm_models::oracle::Oracle;
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
 use obm_viewer::{MemoryRecorder, memory_blueprint};
 use obm_world::episode::{Episode, Split, Task};
@@ -65,39 +65,40 @@ fn read_episode(path: &Path, index: u64) -> Result<Episode> {
     bail!("{} holds {count} episodes; --episode {index} is out of range", path.display())
 }
 
-/// Builds an estimator of `model` for a household episode. The oracle needs the simulation trace
-/// (true identities and velocities): it is regenerated from the episode's seed and index and must
-/// reproduce the episode's observations exactly.
+/// Builds an estimator of `model` for a household episode. Every method but OBM-Net is given what the
+/// simulator knows (the true models; the oracle the trace, the clustering baseline the object counts),
+/// so the simulation is regenerated from the episode's seed and index and must reproduce the episode's
+/// observations exactly.
 fn estimator(model: ModelName, episode: &Episode, weights: &Path) -> Result<Box<dyn Estimator>> {
-    match model {
-        ModelName::Obm => Ok(Box::new(
+    if model == ModelName::Obm {
+        return Ok(Box::new(
             ObmEstimator::from_checkpoint(weights)
                 .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?,
-        )),
-        ModelName::Oracle => {
-            let config = episode.config.context("the oracle needs a simulated household episode")?;
-            let mut sim_config = HouseholdConfig::new(config);
-            sim_config.steps = episode.steps.len();
-            let sim = household::generate(&sim_config, episode.split, episode.seed, episode.episode);
-            let same = sim.episode.steps.len() == episode.steps.len()
-                && sim
-                    .episode
-                    .steps
-                    .iter()
-                    .zip(&episode.steps)
-                    .all(|(a, b)| a.obs.t() == b.obs.t() && a.observed == b.observed);
-            if !same {
-                bail!(
-                    "the oracle needs the simulation trace, and episode {} of seed {} ({}) does not regenerate \
-                     as written (simulated with other settings?)",
-                    episode.episode,
-                    episode.seed,
-                    episode.split
-                );
-            }
-            Ok(Box::new(Oracle::new(episode, &sim.frames, sim_config.dynamics, 10)))
-        }
+        ));
     }
+    let config = episode.config.with_context(|| format!("{} needs a simulated household episode", model.name()))?;
+    let mut sim_config = HouseholdConfig::new(config);
+    sim_config.steps = episode.steps.len();
+    let sim = household::generate(&sim_config, episode.split, episode.seed, episode.episode);
+    let same = sim.episode.steps.len() == episode.steps.len()
+        && sim
+            .episode
+            .steps
+            .iter()
+            .zip(&episode.steps)
+            .all(|(a, b)| a.obs.t() == b.obs.t() && a.observed == b.observed);
+    if !same {
+        bail!(
+            "{} needs what the simulator knows, and episode {} of seed {} ({}) does not regenerate as written \
+             (simulated with other settings?)",
+            model.name(),
+            episode.episode,
+            episode.seed,
+            episode.split
+        );
+    }
+    let context = SimulatedContext { episode, config: &sim_config, frames: &sim.frames };
+    Ok(methods::household_estimator(model.method(), &context, None)?)
 }
 
 pub fn run(args: &ReplayArgs) -> Result<()> {

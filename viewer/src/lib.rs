@@ -5,9 +5,11 @@
 //! - [`recording`]: the sinks (file, live viewer) and the default blueprint of memory recordings;
 //! - [`simulation`]: simulated household episodes (the house, objects moving with their meshes, the
 //!   robot's path, each observation's point cloud);
-//! - [`training`]: training scalars.
+//! - [`training`]: training scalars;
+//! - [`plots`]: static report figures (the object-recovery curve).
 
 pub mod memory;
+pub mod plots;
 pub mod recording;
 pub mod simulation;
 pub mod training;

@@ -109,6 +109,11 @@ impl House {
         self.tables.iter().find(|t| t.id == id)
     }
 
+    /// The position of table `id` in [`House::tables`] (the order of every table distribution).
+    pub fn table_index(&self, id: TableId) -> Option<usize> {
+        self.tables.iter().position(|t| t.id == id)
+    }
+
     pub fn room(&self, id: u32) -> Option<&Room> {
         self.rooms.iter().find(|r| r.id == id)
     }

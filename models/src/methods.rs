@@ -1,0 +1,123 @@
+//! Every household method of the comparison by name, and how each is built for an episode.
+//!
+//! One place decides what a method is given: OBM-Net its weights; the oracle the simulation trace (true
+//! identities and velocities); the clustering baseline the true number of objects seen so far; the
+//! data-association filters the true household models (class dynamics, teleport law, offset noise,
+//! objects per table); STRANDS and DS-SLAM only the observations.
+
+use std::fmt;
+use std::str::FromStr;
+
+use anyhow::{Context, Result, bail};
+use obm_world::MAX_OBJECTS_SEEN;
+use obm_world::episode::{Episode, TruthEntry};
+use obm_world::sim::HouseholdConfig;
+use obm_world::sim::household::Frame;
+use serde::{Deserialize, Serialize};
+
+use crate::clustering::Clustering;
+use crate::ds_slam::{DsSlam, DsSlamParams};
+use crate::estimator::Estimator;
+use crate::obm::{ObmEstimator, ObmNet};
+use crate::oracle::Oracle;
+use crate::strands::{Strands, StrandsParams};
+use crate::tracker::{Association, Tracker, TrackerParams};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    Clustering,
+    Strands,
+    DsSlam,
+    Daf,
+    Jpda,
+    Obm,
+    Oracle,
+}
+
+impl Method {
+    /// Every method, in the order of the paper's table (learned baselines aside), oracle last.
+    pub const ALL: [Method; 7] =
+        [Method::Clustering, Method::Strands, Method::DsSlam, Method::Daf, Method::Jpda, Method::Obm, Method::Oracle];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Clustering => "clustering",
+            Method::Strands => "strands",
+            Method::DsSlam => "ds-slam",
+            Method::Daf => "daf",
+            Method::Jpda => "jpda",
+            Method::Obm => "obm",
+            Method::Oracle => "oracle",
+        }
+    }
+
+    /// Whether the method needs the simulator's trace (it cannot run on a real robot's log).
+    pub fn needs_simulation(self) -> bool {
+        matches!(self, Method::Oracle | Method::Clustering)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Method::ALL.iter().copied().find(|m| m.name() == s).ok_or_else(|| {
+            let names: Vec<_> = Method::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown method {s:?} (known: {})", names.join(", "))
+        })
+    }
+}
+
+/// A simulated household episode and what the simulator knows about it.
+pub struct SimulatedContext<'a> {
+    pub episode: &'a Episode,
+    pub config: &'a HouseholdConfig,
+    /// The simulation trace (the oracle's identities and velocities).
+    pub frames: &'a [Frame],
+}
+
+/// The number of distinct objects shown after each step of an episode.
+pub fn object_counts(episode: &Episode) -> Vec<usize> {
+    episode.steps.iter().map(|s| s.truth.iter().filter(|t| matches!(t, TruthEntry::Object { .. })).count()).collect()
+}
+
+/// Builds `method` for one simulated household episode; `net` is OBM-Net's weights (shared).
+pub fn household_estimator(
+    method: Method,
+    sim: &SimulatedContext<'_>,
+    net: Option<&ObmNet>,
+) -> Result<Box<dyn Estimator + Send>> {
+    let house = sim.episode.house.as_ref().context("a household episode has a house")?;
+    let slots = MAX_OBJECTS_SEEN;
+    Ok(match method {
+        Method::Obm => {
+            let Some(net) = net else { bail!("OBM-Net needs weights") };
+            Box::new(ObmEstimator::on_cpu(net.clone())?)
+        }
+        Method::Oracle => Box::new(Oracle::new(sim.episode, sim.frames, sim.config.dynamics, slots)),
+        Method::Clustering => Box::new(Clustering::new(house, object_counts(sim.episode), slots)),
+        Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),
+        Method::DsSlam => Box::new(DsSlam::new(house, DsSlamParams::default(), slots)),
+        Method::Daf => Box::new(Tracker::household(
+            Association::MaximumLikelihood,
+            house,
+            sim.config,
+            TrackerParams::default(),
+            slots,
+        )),
+        Method::Jpda => Box::new(Tracker::household(
+            Association::JointProbabilistic,
+            house,
+            sim.config,
+            TrackerParams::default(),
+            slots,
+        )),
+    })
+}
