@@ -16,7 +16,9 @@ use obm_world::{House, Observation};
 use crate::estimator::{Estimator, Hypothesis, Step, pad_slots, shares};
 use crate::segment::Segment;
 
-/// The tuning (docs/RESULTS.md says how it was chosen).
+/// The tuning. The defaults won a grid search on 200 training episodes of configuration A
+/// (`cargo run --release -p obm-models --example tune_baselines`, docs/results/tuning-A.txt); the
+/// threshold only orders slots, so it does not change the paper's metrics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DsSlamParams {
     /// Largest distance for a detection to confirm a landmark (metres).

@@ -14,7 +14,9 @@ use obm_world::{House, Observation};
 use crate::estimator::{Estimator, Hypothesis, Step, pad_slots, shares};
 use crate::segment::Segment;
 
-/// The tuning of the clustering (docs/RESULTS.md says how it was chosen).
+/// The tuning of the clustering. The defaults won a grid search on 200 training episodes of
+/// configuration A (`cargo run --release -p obm-models --example tune_baselines`,
+/// docs/results/tuning-A.txt).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StrandsParams {
     /// Association radius for a cluster seen at the previous observation (metres).
@@ -31,7 +33,7 @@ pub struct StrandsParams {
 
 impl Default for StrandsParams {
     fn default() -> Self {
-        StrandsParams { radius: 0.03, widening: 0.008, max_radius: 0.3, shape_tolerance: 0.02, window: 10 }
+        StrandsParams { radius: 0.03, widening: 0.012, max_radius: 0.3, shape_tolerance: 0.01, window: 20 }
     }
 }
 

@@ -95,7 +95,9 @@ pub enum Association {
     JointProbabilistic,
 }
 
-/// The parameters the paper leaves to the implementer, tuned on training episodes (docs/RESULTS.md).
+/// The parameters the paper leaves to the implementer. The defaults won a grid search on 200 training
+/// episodes of configuration A (`cargo run --release -p obm-models --example tune_baselines`,
+/// docs/results/tuning-A.txt); the gate barely matters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackerParams {
     /// Growth of each offset coordinate's variance per dynamics step: what collisions (objects stop)
@@ -109,7 +111,7 @@ pub struct TrackerParams {
 
 impl Default for TrackerParams {
     fn default() -> Self {
-        TrackerParams { process_noise: 2e-5, gate: 16.0, prune: 1e-4 }
+        TrackerParams { process_noise: 1e-4, gate: 16.0, prune: 1e-4 }
     }
 }
 
