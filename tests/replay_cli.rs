@@ -56,3 +56,15 @@ fn replay_refuses_what_it_cannot_do() {
         assert!(!rrd.exists(), "{args:?} left a recording behind");
     }
 }
+
+#[test]
+fn replay_runs_the_baselines_too() {
+    let rrd = scratch("baselines.rrd");
+    let out =
+        obm(&["replay", "--episode", "2", "--model", "daf", "--compare", "ds-slam", "--out", rrd.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("through daf and ds-slam: 50 steps"), "{out:?}");
+    let e = entities(&rrd);
+    for path in ["/daf/world/slots", "/ds-slam/world/slots"] {
+        assert!(e.iter().any(|x| x == path), "{path} in {e:?}");
+    }
+}

@@ -96,3 +96,31 @@ fn a_missing_checkpoint_is_a_clear_error() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot load OBM-Net from /nonexistent/w.safetensors"));
 }
+
+#[test]
+fn eval_all_writes_the_comparison_report() {
+    let dir = scratch("report");
+    let out = obm(&["eval", "--model", "all", "--episodes", "12", "--seed", "3", "--report", dir.to_str().unwrap()]);
+    let table = String::from_utf8_lossy(&out.stdout);
+    for method in ["clustering", "strands", "ds-slam", "daf", "jpda", "obm", "oracle"] {
+        assert!(table.contains(&format!("| {method} |")), "{method} missing:\n{table}");
+    }
+    let md = std::fs::read_to_string(dir.join("household-A.md")).unwrap();
+    assert!(md.contains("| daf |") && md.contains("0.959 0.807 0.670"), "the paper's DAF row beside ours:\n{md}");
+    let report: obm_models::report::HouseholdComparison =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("household-A.json")).unwrap()).unwrap();
+    assert_eq!(report.methods.len(), 7);
+    assert_eq!(report.episodes, 12);
+    let png = std::fs::read(dir.join("recovery-A.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn unknown_methods_are_a_clear_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["eval", "--model", "daf,kalman", "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown method \"kalman\" (known: clustering"), "{out:?}");
+}

@@ -6,6 +6,7 @@
 //! [`tracker`] the hand-built baselines of the paper's comparison, all reachable by name through
 //! [`methods`]; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object.
 
+pub mod batch_clustering;
 pub mod clustering;
 pub mod ds_slam;
 pub mod estimator;

@@ -259,6 +259,24 @@ pub fn evaluate_household<E: Estimator>(episodes: &[Episode], mut make: impl FnM
     report
 }
 
+/// Runs `estimator` (fresh per episode) over vector-task episodes and reports the errors at `steps`.
+pub fn evaluate_vector<E: Estimator>(
+    episodes: &[Episode],
+    steps: &[usize],
+    mut make: impl FnMut(&Episode) -> E,
+) -> VectorReport {
+    let mut report = VectorReport::new(steps);
+    for ep in episodes {
+        let mut est = make(ep);
+        for (t, step) in ep.steps.iter().enumerate() {
+            let out = est.observe(&step.obs);
+            report.add(t + 1, &out.hypotheses, &step.truth);
+        }
+        report.episodes += 1;
+    }
+    report
+}
+
 /// The errors of one step of a vector task (clustering, tracking), over the J most confident slots
 /// (J = the number of true points so far).
 #[derive(Debug, Clone, Copy, PartialEq)]

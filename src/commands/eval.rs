@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use obm_models::metrics::{HouseholdReport, evaluate_household};
+use obm_models::batch_clustering::{BatchClustering, BatchKind};
+use obm_models::metrics::{HouseholdReport, VectorReport, evaluate_household, evaluate_vector};
 use obm_models::obm::ObmEstimator;
 use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainTask, Validation, validate};
@@ -22,8 +23,8 @@ use obm_models::report::{GospaSettings, HouseholdComparison, MethodResult};
 pub struct EvalArgs {
     #[command(flatten)]
     pub target: super::TaskArgs,
-    /// The methods to evaluate on the same episodes (comma-separated, or `all`): obm, oracle,
-    /// clustering, strands, ds-slam, daf, jpda.
+    /// The methods to evaluate on the same episodes (comma-separated, or `all`). Household: obm,
+    /// oracle, clustering, strands, ds-slam, daf, jpda; clustering task: obm, kmeans, gmm.
     #[arg(long, value_delimiter = ',', default_value = "obm")]
     pub model: Vec<String>,
     /// OBM-Net checkpoint (default: the shipped weights of the task and configuration).
@@ -46,14 +47,33 @@ pub struct EvalArgs {
     pub report: Option<PathBuf>,
 }
 
-/// Clustering and tracking: the error measures of SPEC.md, for OBM-Net.
-fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
-    if args.model.iter().any(|m| m != "obm") {
-        bail!("only OBM-Net is evaluated on the clustering and tracking tasks so far");
+/// The methods of the vector tasks: OBM-Net, and on the clustering task the batch references.
+fn vector_methods(args: &EvalArgs, task: &TrainTask) -> Result<Vec<&'static str>> {
+    let known: &[&'static str] = match task {
+        TrainTask::Clustering(_) => &["obm", "kmeans", "gmm"],
+        _ => &["obm"],
+    };
+    if args.model.iter().any(|m| m == "all") {
+        return Ok(known.to_vec());
     }
+    args.model
+        .iter()
+        .map(|m| {
+            known.iter().copied().find(|k| k == m).with_context(|| {
+                format!(
+                    "method {m:?} is not evaluated on the {} task (known: {})",
+                    task.weights_name(),
+                    known.join(", ")
+                )
+            })
+        })
+        .collect()
+}
+
+/// Clustering and tracking: the error measures of SPEC.md, for OBM-Net and the batch references.
+fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
+    let methods = vector_methods(args, &task)?;
     let weights = args.weights.clone().unwrap_or_else(|| task.shipped_weights());
-    let (net, _, _) = checkpoint::load(&weights, &candle_core::Device::Cpu)
-        .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?;
     let mut spec = task.spec();
     let longest = task.report_steps().into_iter().max().unwrap_or(1);
     match &mut spec {
@@ -63,17 +83,40 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
     }
     let started = std::time::Instant::now();
     let episodes = spec.generate_range(Split::Test, args.seed, 0..args.episodes);
-    let Validation::Vector(report) = validate(&net, &task, &episodes, &candle_core::Device::Cpu)? else {
-        bail!("{} is not a model of a vector task", weights.display());
-    };
+    let steps = task.report_steps();
+    let mut reports = Vec::new();
+    for &method in &methods {
+        let report = match method {
+            "obm" => {
+                let (net, _, _) = checkpoint::load(&weights, &candle_core::Device::Cpu)
+                    .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?;
+                let Validation::Vector(report) = validate(&net, &task, &episodes, &candle_core::Device::Cpu)? else {
+                    bail!("{} is not a model of a vector task", weights.display());
+                };
+                report
+            }
+            name => {
+                let kind = if name == "kmeans" { BatchKind::KMeans } else { BatchKind::GaussianMixture };
+                episodes
+                    .par_iter()
+                    .map(|ep| {
+                        evaluate_vector(std::slice::from_ref(ep), &steps, |ep| {
+                            let counts = ep.steps.iter().map(|s| s.truth.len()).collect();
+                            BatchClustering::new(kind, counts, obm_world::MAX_OBJECTS_SEEN)
+                        })
+                    })
+                    .reduce(|| VectorReport::new(&steps), |a, b| a.merge(&b))
+            }
+        };
+        reports.push(report);
+    }
     println!(
         "{}, {} test episodes (seed {}), {:.1} s",
         task.weights_name(),
-        report.episodes,
+        args.episodes,
         args.seed,
         started.elapsed().as_secs_f64()
     );
-    let steps = task.report_steps();
     let header: Vec<String> = steps.iter().map(|s| s.to_string()).collect();
     println!(
         "| method | error {} | matched error {} | matched MSE {} |",
@@ -82,24 +125,40 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
         header.join(" / ")
     );
     println!("|---|---|---|---|");
-    let col = |f: &dyn Fn((f64, f64, f64)) -> f64| {
-        steps.iter().map(|&s| format!("{:.3}", f(report.errors(s).unwrap_or_default()))).collect::<Vec<_>>().join(" ")
-    };
-    println!("| obm | {} | {} | {} |", col(&|e| e.0), col(&|e| e.1), col(&|e| e.2));
-    if let Some(path) = &args.json {
-        let by = |f: &dyn Fn((f64, f64, f64)) -> f64| {
-            serde_json::Value::Object(
-                steps
-                    .iter()
-                    .map(|&s| (s.to_string(), serde_json::json!(f(report.errors(s).unwrap_or_default()))))
-                    .collect(),
-            )
+    for (method, report) in methods.iter().zip(&reports) {
+        let col = |f: &dyn Fn((f64, f64, f64)) -> f64| {
+            steps
+                .iter()
+                .map(|&s| format!("{:.3}", f(report.errors(s).unwrap_or_default())))
+                .collect::<Vec<_>>()
+                .join(" ")
         };
-        let json = serde_json::json!({
-            "model": "obm", "task": task.weights_name(), "episodes": report.episodes, "seed": args.seed,
-            "weights": weights.display().to_string(),
-            "error": by(&|e| e.0), "matched_error": by(&|e| e.1), "matched_mse": by(&|e| e.2),
-        });
+        println!("| {method} | {} | {} | {} |", col(&|e| e.0), col(&|e| e.1), col(&|e| e.2));
+    }
+    if let Some(path) = &args.json {
+        let runs: Vec<serde_json::Value> = methods
+            .iter()
+            .zip(&reports)
+            .map(|(method, report)| {
+                let by = |f: &dyn Fn((f64, f64, f64)) -> f64| {
+                    serde_json::Value::Object(
+                        steps
+                            .iter()
+                            .map(|&s| (s.to_string(), serde_json::json!(f(report.errors(s).unwrap_or_default()))))
+                            .collect(),
+                    )
+                };
+                let mut json = serde_json::json!({
+                    "model": method, "task": task.weights_name(), "episodes": report.episodes, "seed": args.seed,
+                    "error": by(&|e| e.0), "matched_error": by(&|e| e.1), "matched_mse": by(&|e| e.2),
+                });
+                if *method == "obm" {
+                    json["weights"] = serde_json::json!(weights.display().to_string());
+                }
+                json
+            })
+            .collect();
+        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
         std::fs::write(path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
         println!("wrote {}", path.display());
