@@ -10,6 +10,8 @@ use obm_models::metrics::{HouseholdReport, VectorReport, evaluate_household, eva
 use obm_models::obm::ObmEstimator;
 use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainTask, Validation, validate};
+use obm_models::tracker::Association;
+use obm_models::tracker::constant_velocity::ConstantVelocityTracker;
 use obm_world::episode::{Split, Task};
 use obm_world::sim::{HouseholdConfig, TaskSpec, household};
 use rayon::prelude::*;
@@ -24,7 +26,8 @@ pub struct EvalArgs {
     #[command(flatten)]
     pub target: super::TaskArgs,
     /// The methods to evaluate on the same episodes (comma-separated, or `all`). Household: obm,
-    /// oracle, clustering, strands, ds-slam, daf, jpda; clustering task: obm, kmeans, gmm.
+    /// oracle, clustering, strands, ds-slam, daf, jpda; clustering task: obm, kmeans, gmm; tracking
+    /// task: obm, daf, jpda.
     #[arg(long, value_delimiter = ',', default_value = "obm")]
     pub model: Vec<String>,
     /// OBM-Net checkpoint (default: the shipped weights of the task and configuration).
@@ -51,10 +54,16 @@ pub struct EvalArgs {
 fn vector_methods(args: &EvalArgs, task: &TrainTask) -> Result<Vec<&'static str>> {
     let known: &[&'static str] = match task {
         TrainTask::Clustering(_) => &["obm", "kmeans", "gmm"],
-        _ => &["obm"],
+        TrainTask::Tracking => &["obm", "daf", "jpda"],
+        TrainTask::Household(_) => &["obm"],
     };
     if args.model.iter().any(|m| m == "all") {
-        return Ok(known.to_vec());
+        // OBM-Net takes part when there are weights for the task.
+        let weights = args.weights.clone().unwrap_or_else(|| task.shipped_weights());
+        if !weights.exists() {
+            eprintln!("no OBM-Net weights at {}: evaluating the other methods", weights.display());
+        }
+        return Ok(known.iter().copied().filter(|&m| m != "obm" || weights.exists()).collect());
     }
     args.model
         .iter()
@@ -94,6 +103,20 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
                     bail!("{} is not a model of a vector task", weights.display());
                 };
                 report
+            }
+            "daf" | "jpda" => {
+                let TaskSpec::Tracking(config) = &spec else { bail!("{method} runs on the tracking task") };
+                let config = *config;
+                let association =
+                    if method == "daf" { Association::MaximumLikelihood } else { Association::JointProbabilistic };
+                episodes
+                    .par_iter()
+                    .map(|ep| {
+                        evaluate_vector(std::slice::from_ref(ep), &steps, |_| {
+                            ConstantVelocityTracker::new(association, config, obm_world::MAX_OBJECTS_SEEN)
+                        })
+                    })
+                    .reduce(|| VectorReport::new(&steps), |a, b| a.merge(&b))
             }
             name => {
                 let kind = if name == "kmeans" { BatchKind::KMeans } else { BatchKind::GaussianMixture };

@@ -166,7 +166,8 @@ fn tracking_matches_the_spec() {
         "velocity sigma {}",
         velocity.std()
     );
-    assert!((noise.std() - 0.5).abs() < 0.05, "observation sigma {}", noise.std());
+    assert!((noise.std() - c.observation_sigma).abs() < 0.1 * c.observation_sigma, "observation sigma {}", noise.std());
+    assert_eq!(c.observation_sigma, 0.2, "the calibrated noise (docs/dataset.md)");
 }
 
 #[test]

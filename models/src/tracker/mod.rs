@@ -13,8 +13,12 @@
 //! follows, its direction along each axis, its table and its offset with an isotropic variance. The
 //! household never says which class it saw, so a new track starts with every class motion and
 //! direction at its prior, and its detections tell them apart.
+//!
+//! [`constant_velocity`] holds the same two filters for the illustrative tracking task (linear-Gaussian
+//! constant-velocity targets), built on the same associators.
 
 pub mod associator;
+pub mod constant_velocity;
 pub mod hypothesiser;
 pub mod initiator;
 pub mod predictor;

@@ -3,9 +3,11 @@
 //!
 //! Initial positions ~ N(0, 1.5^2), velocities ~ N(0, 0.02^2) per axis; the process noise is Stone Soup's
 //! `ConstantVelocity(noise_diff_coeff = 1e-4)` with dt = 1 (per axis, covariance
-//! q [[1/3, 1/2], [1/2, 1]]). The paper does not give the observation noise; we use sigma 0.5 per axis,
-//! which puts a filter with the true models near the paper's JPDA errors. The truth is the current
-//! position of every object observed so far.
+//! q [[1/3, 1/2], [1/2, 1]]). The paper does not give the observation noise; we use sigma 0.2 per axis,
+//! calibrated so that JPDA with the true models lands near the paper's JPDA errors (ours .163 / .153 /
+//! .132 / .138 matched MSE at 10 / 20 / 30 / 40 observations on 1,000 test episodes, the paper's .316 /
+//! .157 / .142 / .141; sigma 0.5 gave .61 / .56 / .60 / .65: `cargo run --release -p obm-models --example
+//! calibrate_tracking`). The truth is the current position of every object observed so far.
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -33,7 +35,7 @@ impl Default for TrackingConfig {
             position_sigma: 1.5,
             velocity_sigma: 0.02,
             process_noise: 1e-4,
-            observation_sigma: 0.5,
+            observation_sigma: 0.2,
         }
     }
 }
