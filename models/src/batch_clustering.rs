@@ -13,7 +13,7 @@ use linfa_clustering::{GaussianMixtureModel, KMeans};
 use ndarray::{Array2, Axis};
 use obm_world::Observation;
 
-use crate::estimator::{Estimator, Hypothesis, Step};
+use crate::estimator::{Estimator, Hypothesis, Step, pad_slots};
 
 /// Which batch method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,15 +94,7 @@ impl Estimator for BatchClustering {
                 class_probs: vec![],
             })
             .collect();
-        for slot in hypotheses.len()..self.slots {
-            hypotheses.push(Hypothesis {
-                slot,
-                confidence: 0.0,
-                table_probs: vec![],
-                offset: [0.0; 2],
-                class_probs: vec![],
-            });
-        }
+        pad_slots(&mut hypotheses, self.slots, 0);
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 

@@ -51,11 +51,6 @@ impl Method {
             Method::Oracle => "oracle",
         }
     }
-
-    /// Whether the method needs the simulator's trace (it cannot run on a real robot's log).
-    pub fn needs_simulation(self) -> bool {
-        matches!(self, Method::Oracle | Method::Clustering)
-    }
 }
 
 impl fmt::Display for Method {

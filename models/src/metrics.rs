@@ -26,11 +26,17 @@ pub struct ObjectScore {
     pub position_error: f64,
 }
 
-/// Matches every true object to a slot and scores it.
-pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore> {
+/// The `n` most confident slots, most confident first: the slots every measure here evaluates.
+fn most_confident(hypotheses: &[Hypothesis], n: usize) -> Vec<&Hypothesis> {
     let mut by_confidence: Vec<&Hypothesis> = hypotheses.iter().collect();
     by_confidence.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
-    let used = &by_confidence[..truth.len().min(by_confidence.len())];
+    by_confidence.truncate(n);
+    by_confidence
+}
+
+/// Matches every true object to a slot and scores it.
+pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore> {
+    let used = most_confident(hypotheses, truth.len());
     truth
         .iter()
         .filter_map(|entry| {
@@ -76,9 +82,7 @@ pub fn gospa(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> f64 {
             _ => None,
         })
         .collect();
-    let mut by_confidence: Vec<&Hypothesis> = hypotheses.iter().collect();
-    by_confidence.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
-    let used = &by_confidence[..objects.len().min(by_confidence.len())];
+    let used = most_confident(hypotheses, objects.len());
     let (c, p) = (GOSPA_CUTOFF, GOSPA_ORDER);
     let unassigned = objects.len().abs_diff(used.len()) as f64 * c.powf(p) / GOSPA_ALPHA;
     if objects.is_empty() || used.is_empty() {
@@ -298,9 +302,7 @@ pub fn vector_score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> VectorSc
             _ => None,
         })
         .collect();
-    let mut by_confidence: Vec<&Hypothesis> = hypotheses.iter().collect();
-    by_confidence.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
-    let used = &by_confidence[..points.len().min(by_confidence.len())];
+    let used = most_confident(hypotheses, points.len());
     let dist = |p: &[f64; 2], h: &Hypothesis| (p[0] - h.offset[0]).hypot(p[1] - h.offset[1]);
     let mut score = VectorScore { points: points.len(), nearest_sum: 0.0, matched_sum: 0.0, matched_sq_sum: 0.0 };
     if points.is_empty() || used.is_empty() {

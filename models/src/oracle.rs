@@ -11,7 +11,8 @@ use obm_world::sim::dynamics::{DynamicsParams, TeleportSchedule};
 use obm_world::sim::household::Frame;
 use obm_world::{House, ObjectId, Observation, TableId};
 
-use crate::estimator::{Estimator, Hypothesis, Step};
+use crate::estimator::{Estimator, Hypothesis, Step, pad_slots};
+use crate::tracker::predictor::bounce;
 
 /// What the oracle remembers of one object.
 #[derive(Debug, Clone, Copy)]
@@ -74,7 +75,7 @@ impl Oracle {
         for (a, x) in offset.iter_mut().enumerate() {
             let lim = (table.half_size()[a] - b.radius).max(0.0);
             let travel = b.velocity[a] * self.dynamics.speed_scale * self.dynamics.dt * n as f64;
-            *x = reflect(b.offset[a] + travel, lim);
+            *x = bounce(b.offset[a] + travel, lim).0;
         }
         let jumps = if b.teleports {
             match self.dynamics.teleport {
@@ -89,22 +90,9 @@ impl Oracle {
             0
         };
         let tables = self.house.tables.len() as u64;
-        let index = self.house.tables.iter().position(|t| t.id == b.table).expect("known table") as u64;
+        let index = self.house.table_index(b.table).expect("known table") as u64;
         (self.house.tables[((index + jumps) % tables) as usize].id, offset)
     }
-}
-
-/// Folds a coordinate into [-lim, lim] as bounces off the edges would.
-fn reflect(x: f64, lim: f64) -> f64 {
-    if lim <= 0.0 {
-        return 0.0;
-    }
-    if x.abs() <= lim {
-        return x;
-    }
-    let period = 4.0 * lim;
-    let y = (x + lim).rem_euclid(period);
-    if y <= 2.0 * lim { y - lim } else { 3.0 * lim - y }
 }
 
 impl Estimator for Oracle {
@@ -130,38 +118,15 @@ impl Estimator for Oracle {
             .enumerate()
             .map(|(slot, b)| {
                 let (table, offset) = self.predict(b, t - b.seen_at);
-                let mut table_probs = vec![0.0; tables];
-                table_probs[self.house.tables.iter().position(|x| x.id == table).expect("known table")] = 1.0;
-                Hypothesis { slot, confidence: 1.0 / known, table_probs, offset, class_probs: vec![] }
+                let index = self.house.table_index(table).expect("known table");
+                Hypothesis::on_table(slot, 1.0 / known, index, tables, offset)
             })
             .collect();
-        for slot in hypotheses.len()..self.slots {
-            hypotheses.push(Hypothesis {
-                slot,
-                confidence: 0.0,
-                table_probs: vec![1.0 / tables as f64; tables],
-                offset: [0.0; 2],
-                class_probs: vec![],
-            });
-        }
+        pad_slots(&mut hypotheses, self.slots, tables);
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 
     fn name(&self) -> &str {
         "oracle"
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::reflect;
-
-    #[test]
-    fn reflection_bounces_between_the_edges() {
-        assert_eq!(reflect(0.05, 0.1), 0.05);
-        assert!((reflect(0.12, 0.1) - 0.08).abs() < 1e-12);
-        assert!((reflect(-0.13, 0.1) + 0.07).abs() < 1e-12);
-        assert!((reflect(0.45, 0.1) - 0.05).abs() < 1e-12);
-        assert!((reflect(0.25, 0.1) + 0.05).abs() < 1e-12);
     }
 }

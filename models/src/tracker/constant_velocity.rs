@@ -13,7 +13,7 @@ use obm_world::sim::TrackingConfig;
 use super::Association;
 use super::associator::{self, Target};
 use super::hypothesiser::SingleHypothesis;
-use crate::estimator::{Estimator, Hypothesis, Step, shares};
+use crate::estimator::{Estimator, Hypothesis, Step, pad_slots, shares};
 
 /// One axis of a track: mean [position, velocity] and covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -193,15 +193,7 @@ impl Estimator for ConstantVelocityTracker {
                 class_probs: vec![],
             })
             .collect();
-        for slot in hypotheses.len()..self.slots {
-            hypotheses.push(Hypothesis {
-                slot,
-                confidence: 0.0,
-                table_probs: vec![],
-                offset: [0.0; 2],
-                class_probs: vec![],
-            });
-        }
+        pad_slots(&mut hypotheses, self.slots, 0);
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 

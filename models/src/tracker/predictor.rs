@@ -195,6 +195,9 @@ mod tests {
         assert!((x - 0.08).abs() < 1e-12 && flipped);
         let (x, flipped) = bounce(0.45, 0.1);
         assert!((x - 0.05).abs() < 1e-12 && !flipped);
+        // The oracle's predictions use the same fold.
+        assert!((bounce(-0.13, 0.1).0 + 0.07).abs() < 1e-12);
+        assert!((bounce(0.25, 0.1).0 + 0.05).abs() < 1e-12);
     }
 
     #[test]
