@@ -5,8 +5,8 @@
 //! checkpoint format or the simulator that the weights were trained on fails it.
 
 use candle_core::Device;
-use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainTask, Validation, validate};
+use obm_models::obm::{ObmNet, checkpoint};
 use obm_world::episode::Split;
 use obm_world::sim::{ClusteringVariant, Configuration, HouseholdConfig, TaskSpec};
 
@@ -18,7 +18,7 @@ fn household_accuracy(config: Configuration) -> Option<[f64; 3]> {
     if !weights.exists() {
         return None;
     }
-    let (net, _, _) = checkpoint::load(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
+    let (net, _, _) = checkpoint::load::<ObmNet>(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
     let episodes = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, SEED, 0..EPISODES);
     let Validation::Household(report) =
         validate(&net, &TrainTask::Household(config), &episodes, &Device::Cpu).expect("validation runs")
@@ -46,7 +46,7 @@ const FLOOR_A: [f64; 3] = [0.70, 0.765, 0.82];
 #[test]
 fn shipped_clustering_normal_weights_keep_their_quality() {
     let weights = TrainTask::Clustering(ClusteringVariant::Normal).shipped_weights();
-    let (net, _, _) = checkpoint::load(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
+    let (net, _, _) = checkpoint::load::<ObmNet>(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
     let task = TrainTask::Clustering(ClusteringVariant::Normal);
     let mut spec = task.spec();
     if let TaskSpec::Clustering(c) = &mut spec {

@@ -1,11 +1,12 @@
 //! Every household method of the comparison by name, and how each is built for an episode.
 //!
-//! One place decides what a method is given: OBM-Net its weights; the oracle the simulation trace (true
+//! One place decides what a method is given: OBM-Net and the learned baselines their weights; the oracle the simulation trace (true
 //! identities and velocities); the clustering baseline the true number of objects seen so far; the
 //! data-association filters the true household models (class dynamics, teleport law, offset noise,
 //! objects per table); STRANDS and DS-SLAM only the observations.
 
 use std::fmt;
+use std::path::Path;
 use std::str::FromStr;
 
 use anyhow::{Context, Result, bail};
@@ -18,7 +19,8 @@ use serde::{Deserialize, Serialize};
 use crate::clustering::Clustering;
 use crate::ds_slam::{DsSlam, DsSlamParams};
 use crate::estimator::Estimator;
-use crate::obm::{ObmEstimator, ObmNet};
+use crate::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter};
+use crate::obm::{LearnedEstimator, ObmNet, checkpoint};
 use crate::oracle::Oracle;
 use crate::strands::{Strands, StrandsParams};
 use crate::tracker::{Association, Tracker, TrackerParams};
@@ -31,14 +33,35 @@ pub enum Method {
     DsSlam,
     Daf,
     Jpda,
+    SetTransformer,
+    Lstm,
     Obm,
     Oracle,
 }
 
 impl Method {
-    /// Every method, in the order of the paper's table (learned baselines aside), oracle last.
-    pub const ALL: [Method; 7] =
-        [Method::Clustering, Method::Strands, Method::DsSlam, Method::Daf, Method::Jpda, Method::Obm, Method::Oracle];
+    /// Every method, in the order of the paper's table, oracle last.
+    pub const ALL: [Method; 9] = [
+        Method::Clustering,
+        Method::Strands,
+        Method::DsSlam,
+        Method::Daf,
+        Method::Jpda,
+        Method::SetTransformer,
+        Method::Lstm,
+        Method::Obm,
+        Method::Oracle,
+    ];
+
+    /// The learned model behind the method, if it is one (it needs weights).
+    pub fn learned(self) -> Option<LearnedKind> {
+        match self {
+            Method::Obm => Some(LearnedKind::Obm),
+            Method::Lstm => Some(LearnedKind::Lstm),
+            Method::SetTransformer => Some(LearnedKind::SetTransformer),
+            _ => None,
+        }
+    }
 
     pub fn name(self) -> &'static str {
         match self {
@@ -47,6 +70,8 @@ impl Method {
             Method::DsSlam => "ds-slam",
             Method::Daf => "daf",
             Method::Jpda => "jpda",
+            Method::SetTransformer => "set-transformer",
+            Method::Lstm => "lstm",
             Method::Obm => "obm",
             Method::Oracle => "oracle",
         }
@@ -83,19 +108,57 @@ pub fn object_counts(episode: &Episode) -> Vec<usize> {
     episode.steps.iter().map(|s| s.truth.iter().filter(|t| matches!(t, TruthEntry::Object { .. })).count()).collect()
 }
 
-/// Builds `method` for one simulated household episode; `net` is OBM-Net's weights (shared).
+/// The learned models' weights, loaded once and shared by every episode's fresh memory.
+#[derive(Debug, Clone, Default)]
+pub struct LearnedWeights {
+    pub obm: Option<ObmNet>,
+    pub lstm: Option<LstmNet>,
+    pub set_transformer: Option<SetTransformerNet>,
+}
+
+impl LearnedWeights {
+    /// Loads the checkpoint of a `kind` model.
+    pub fn load(&mut self, kind: LearnedKind, weights: &Path) -> Result<()> {
+        fn read<M: SlotFilter>(weights: &Path) -> Result<M> {
+            let (net, _, _) = checkpoint::load::<M>(weights, &candle_core::Device::Cpu)
+                .with_context(|| format!("cannot load {} from {}", M::KIND, weights.display()))?;
+            Ok(net)
+        }
+        match kind {
+            LearnedKind::Obm => self.obm = Some(read(weights)?),
+            LearnedKind::Lstm => self.lstm = Some(read(weights)?),
+            LearnedKind::SetTransformer => self.set_transformer = Some(read(weights)?),
+        }
+        Ok(())
+    }
+
+    /// A fresh memory over the loaded weights of `kind`.
+    pub fn estimator(&self, kind: LearnedKind) -> Result<Box<dyn Estimator + Send>> {
+        fn fresh<M: SlotFilter>(net: &Option<M>) -> Result<Box<dyn Estimator + Send>> {
+            let Some(net) = net else { bail!("{} needs weights", M::KIND) };
+            Ok(Box::new(LearnedEstimator::on_cpu(net.clone())?))
+        }
+        match kind {
+            LearnedKind::Obm => fresh(&self.obm),
+            LearnedKind::Lstm => fresh(&self.lstm),
+            LearnedKind::SetTransformer => fresh(&self.set_transformer),
+        }
+    }
+}
+
+/// Builds `method` for one simulated household episode; learned methods take their (shared) weights
+/// from `weights`.
 pub fn household_estimator(
     method: Method,
     sim: &SimulatedContext<'_>,
-    net: Option<&ObmNet>,
+    weights: &LearnedWeights,
 ) -> Result<Box<dyn Estimator + Send>> {
     let house = sim.episode.house.as_ref().context("a household episode has a house")?;
     let slots = MAX_OBJECTS_SEEN;
     Ok(match method {
-        Method::Obm => {
-            let Some(net) = net else { bail!("OBM-Net needs weights") };
-            Box::new(ObmEstimator::on_cpu(net.clone())?)
-        }
+        Method::Obm => weights.estimator(LearnedKind::Obm)?,
+        Method::Lstm => weights.estimator(LearnedKind::Lstm)?,
+        Method::SetTransformer => weights.estimator(LearnedKind::SetTransformer)?,
         Method::Oracle => Box::new(Oracle::new(sim.episode, sim.frames, sim.config.dynamics, slots)),
         Method::Clustering => Box::new(Clustering::new(house, object_counts(sim.episode), slots)),
         Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),

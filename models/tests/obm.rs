@@ -6,7 +6,8 @@ use obm_models::Estimator;
 use obm_models::features::EpisodeBatch;
 use obm_models::obm::loss::{LossWeights, StepTruth, step_loss};
 use obm_models::obm::{
-    BatchTensors, EncodedStep, ObmConfig, ObmEstimator, build, checkpoint, parameter_count, suppress,
+    BatchTensors, EncodedStep, ObmConfig, ObmEstimator, ObmNet, SlotFilter, build, checkpoint, parameter_count,
+    suppress,
 };
 use obm_models::optim::AdamW;
 use obm_world::Episode;
@@ -155,9 +156,9 @@ fn a_checkpoint_round_trip_gives_identical_outputs() {
     let (net, varmap) = build(c, 5, &Device::Cpu).unwrap();
     let dir = std::env::temp_dir().join(format!("obm-ckpt-{}", std::process::id()));
     let path = dir.join("m.safetensors");
-    let meta = checkpoint::CheckpointMeta { model: "obm".into(), config: c, training: serde_json::json!({"seed": 5}) };
+    let meta = checkpoint::CheckpointMeta::new::<ObmNet>(&c, serde_json::json!({"seed": 5})).unwrap();
     checkpoint::save(&varmap, &meta, &path).unwrap();
-    let (loaded, _, loaded_meta) = checkpoint::load(&path, &Device::Cpu).unwrap();
+    let (loaded, _, loaded_meta) = checkpoint::load::<ObmNet>(&path, &Device::Cpu).unwrap();
     assert_eq!(loaded_meta, meta);
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(2, 6), &c.dims).unwrap(), &Device::Cpu).unwrap();
     let (x, y) = (net.unroll(&b, |_| None).unwrap(), loaded.unroll(&b, |_| None).unwrap());

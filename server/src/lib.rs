@@ -160,7 +160,7 @@ impl AppState {
                 format!("no OBM-Net weights for configuration {config} ({} is missing)", path.display()),
             ));
         }
-        let (net, _, _) = checkpoint::load(&path, &candle_core::Device::Cpu)
+        let (net, _, _) = checkpoint::load::<ObmNet>(&path, &candle_core::Device::Cpu)
             .map_err(|e| ApiError::internal(format!("cannot load {}: {e:#}", path.display())))?;
         nets.insert(config, net.clone());
         Ok(net)

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::batch_clustering::{BatchClustering, BatchKind};
+use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter};
 use obm_models::metrics::{HouseholdReport, VectorReport, evaluate_household, evaluate_vector};
-use obm_models::obm::ObmEstimator;
-use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainTask, Validation, validate};
+use obm_models::obm::{ObmNet, checkpoint};
 use obm_models::tracker::Association;
 use obm_models::tracker::constant_velocity::ConstantVelocityTracker;
 use obm_world::episode::{Split, Task};
@@ -18,19 +18,21 @@ use rayon::prelude::*;
 
 use std::time::Duration;
 
-use obm_models::methods::{self, Method, SimulatedContext};
+use obm_models::methods::{self, LearnedWeights, Method, SimulatedContext};
 use obm_models::report::{GospaSettings, HouseholdComparison, MethodResult};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     #[command(flatten)]
     pub target: super::TaskArgs,
-    /// The methods to evaluate on the same episodes (comma-separated, or `all`). Household: obm,
-    /// oracle, clustering, strands, ds-slam, daf, jpda; clustering task: obm, kmeans, gmm; tracking
-    /// task: obm, daf, jpda.
+    /// The methods to evaluate on the same episodes (comma-separated, or `all`: every method, the
+    /// learned ones that have weights). Household: obm, lstm, set-transformer, oracle, clustering,
+    /// strands, ds-slam, daf, jpda; clustering task: obm, lstm, set-transformer, kmeans, gmm; tracking
+    /// task: obm, lstm, set-transformer, daf, jpda.
     #[arg(long, value_delimiter = ',', default_value = "obm")]
     pub model: Vec<String>,
-    /// OBM-Net checkpoint (default: the shipped weights of the task and configuration).
+    /// Checkpoint of the learned method evaluated (only with one learned method; default: the shipped
+    /// weights of each learned method for the task and configuration).
     #[arg(long)]
     pub weights: Option<PathBuf>,
     #[arg(long, default_value_t = 1000)]
@@ -50,39 +52,75 @@ pub struct EvalArgs {
     pub report: Option<PathBuf>,
 }
 
-/// The methods of the vector tasks: OBM-Net, and on the clustering task the batch references.
+/// The methods of the vector tasks: the learned models, and the task's references.
 fn vector_methods(args: &EvalArgs, task: &TrainTask) -> Result<Vec<&'static str>> {
     let known: &[&'static str] = match task {
-        TrainTask::Clustering(_) => &["obm", "kmeans", "gmm"],
-        TrainTask::Tracking => &["obm", "daf", "jpda"],
+        TrainTask::Clustering(_) => &["obm", "lstm", "set-transformer", "kmeans", "gmm"],
+        TrainTask::Tracking => &["obm", "lstm", "set-transformer", "daf", "jpda"],
         TrainTask::Household(_) => &["obm"],
     };
     if args.model.iter().any(|m| m == "all") {
-        // OBM-Net takes part when there are weights for the task.
-        let weights = args.weights.clone().unwrap_or_else(|| task.shipped_weights());
-        if !weights.exists() {
-            eprintln!("no OBM-Net weights at {}: evaluating the other methods", weights.display());
-        }
-        return Ok(known.iter().copied().filter(|&m| m != "obm" || weights.exists()).collect());
-    }
-    args.model
-        .iter()
-        .map(|m| {
-            known.iter().copied().find(|k| k == m).with_context(|| {
-                format!(
-                    "method {m:?} is not evaluated on the {} task (known: {})",
-                    task.weights_name(),
-                    known.join(", ")
-                )
+        Ok(known.to_vec())
+    } else {
+        args.model
+            .iter()
+            .map(|m| {
+                known.iter().copied().find(|k| k == m).with_context(|| {
+                    format!(
+                        "method {m:?} is not evaluated on the {} task (known: {})",
+                        task.weights_name(),
+                        known.join(", ")
+                    )
+                })
             })
-        })
-        .collect()
+            .collect()
+    }
+}
+
+/// The checkpoint of each learned method to evaluate. With `all`, a learned method without shipped
+/// weights is left out (and said so); named explicitly, it must have them.
+fn learned_weights(args: &EvalArgs, task: TrainTask, learned: &[LearnedKind]) -> Result<Vec<(LearnedKind, PathBuf)>> {
+    if args.weights.is_some() && learned.len() != 1 {
+        bail!("--weights names the checkpoint of one learned method, and {} are evaluated", learned.len());
+    }
+    let all = args.model.iter().any(|m| m == "all");
+    let mut found = Vec::new();
+    for &kind in learned {
+        let path = args.weights.clone().unwrap_or_else(|| task.shipped_weights_of(kind));
+        if all && !path.exists() {
+            eprintln!("no {kind} weights at {}: evaluating the other methods", path.display());
+            continue;
+        }
+        found.push((kind, path));
+    }
+    Ok(found)
+}
+
+/// A learned model's errors on vector episodes.
+fn validate_learned<M: SlotFilter>(
+    weights: &Path,
+    task: &TrainTask,
+    episodes: &[obm_world::episode::Episode],
+) -> Result<VectorReport> {
+    let device = candle_core::Device::Cpu;
+    let (net, _, _) = checkpoint::load::<M>(weights, &device)
+        .with_context(|| format!("cannot load {} from {}", M::KIND, weights.display()))?;
+    let Validation::Vector(report) = validate(&net, task, episodes, &device)? else {
+        bail!("{} is not a model of a vector task", weights.display());
+    };
+    Ok(report)
 }
 
 /// Clustering and tracking: the error measures of SPEC.md, for OBM-Net and the batch references.
 fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
-    let methods = vector_methods(args, &task)?;
-    let weights = args.weights.clone().unwrap_or_else(|| task.shipped_weights());
+    let requested = vector_methods(args, &task)?;
+    let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.parse().ok()).collect();
+    let weights = learned_weights(args, task, &learned)?;
+    let methods: Vec<&str> = requested
+        .into_iter()
+        .filter(|m| m.parse::<LearnedKind>().is_err() || weights.iter().any(|w| w.0.name() == *m))
+        .collect();
+    let weights_of = |m: &str| weights.iter().find(|w| w.0.name() == m).map(|w| w.1.clone());
     let mut spec = task.spec();
     let longest = task.report_steps().into_iter().max().unwrap_or(1);
     match &mut spec {
@@ -96,13 +134,13 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
     let mut reports = Vec::new();
     for &method in &methods {
         let report = match method {
-            "obm" => {
-                let (net, _, _) = checkpoint::load(&weights, &candle_core::Device::Cpu)
-                    .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?;
-                let Validation::Vector(report) = validate(&net, &task, &episodes, &candle_core::Device::Cpu)? else {
-                    bail!("{} is not a model of a vector task", weights.display());
-                };
-                report
+            "obm" | "lstm" | "set-transformer" => {
+                let path = weights_of(method).context("a learned method has weights")?;
+                match method.parse::<LearnedKind>().map_err(anyhow::Error::msg)? {
+                    LearnedKind::Obm => validate_learned::<ObmNet>(&path, &task, &episodes)?,
+                    LearnedKind::Lstm => validate_learned::<LstmNet>(&path, &task, &episodes)?,
+                    LearnedKind::SetTransformer => validate_learned::<SetTransformerNet>(&path, &task, &episodes)?,
+                }
             }
             "daf" | "jpda" => {
                 let TaskSpec::Tracking(config) = &spec else { bail!("{method} runs on the tracking task") };
@@ -175,8 +213,8 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
                     "model": method, "task": task.weights_name(), "episodes": report.episodes, "seed": args.seed,
                     "error": by(&|e| e.0), "matched_error": by(&|e| e.1), "matched_mse": by(&|e| e.2),
                 });
-                if *method == "obm" {
-                    json["weights"] = serde_json::json!(weights.display().to_string());
+                if let Some(path) = weights_of(method) {
+                    json["weights"] = serde_json::json!(path.display().to_string());
                 }
                 json
             })
@@ -210,18 +248,16 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         args.model.iter().map(|m| m.parse::<Method>().map_err(anyhow::Error::msg)).collect::<Result<_>>()?
     };
-    let weights = args.weights.clone().unwrap_or_else(|| TrainTask::Household(args.target.config).shipped_weights());
+    let learned: Vec<LearnedKind> = methods.iter().filter_map(|m| m.learned()).collect();
+    let weights = learned_weights(args, TrainTask::Household(args.target.config), &learned)?;
+    let methods: Vec<Method> =
+        methods.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
     // Loaded once; every episode gets a fresh memory over the same (shared) weights.
-    let net = if methods.contains(&Method::Obm) {
-        Some(
-            ObmEstimator::from_checkpoint(&weights)
-                .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?
-                .net()
-                .clone(),
-        )
-    } else {
-        None
-    };
+    let mut nets = LearnedWeights::default();
+    for (kind, path) in &weights {
+        nets.load(*kind, path)?;
+    }
+    let weights_of = |m: Method| weights.iter().find(|w| Some(w.0) == m.learned()).map(|w| w.1.clone());
     let started = std::time::Instant::now();
     let empty = || methods.iter().map(|_| (HouseholdReport::new(), Duration::ZERO)).collect::<Vec<_>>();
     let results = (0..args.episodes)
@@ -234,7 +270,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 .map(|&method| {
                     let clock = std::time::Instant::now();
                     let report = evaluate_household(std::slice::from_ref(&sim.episode), |_| {
-                        methods::household_estimator(method, &context, net.as_ref()).expect("a fresh estimator")
+                        methods::household_estimator(method, &context, &nets).expect("a fresh estimator")
                     });
                     (report, clock.elapsed())
                 })
@@ -276,8 +312,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 json["model"] = serde_json::json!(method.name());
                 json["config"] = serde_json::json!(args.target.config.to_string());
                 json["seed"] = serde_json::json!(args.seed);
-                if *method == Method::Obm {
-                    json["weights"] = serde_json::json!(weights.display().to_string());
+                if let Some(path) = weights_of(*method) {
+                    json["weights"] = serde_json::json!(path.display().to_string());
                 }
                 json
             })
@@ -293,7 +329,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             episodes: args.episodes,
             seed: args.seed,
             command: command_line(),
-            weights: weights.display().to_string(),
+            weights: weights.iter().map(|w| w.1.display().to_string()).collect::<Vec<_>>().join(", "),
             gospa: GospaSettings::default(),
             seconds: elapsed.as_secs_f64(),
             methods: methods

@@ -45,6 +45,10 @@ pub enum ModelName {
     Daf,
     /// Joint probabilistic data association with the true household models.
     Jpda,
+    /// The paper's LSTM baseline from a checkpoint.
+    Lstm,
+    /// The paper's online Set Transformer baseline from a checkpoint.
+    SetTransformer,
 }
 
 impl ModelName {
@@ -57,6 +61,8 @@ impl ModelName {
             ModelName::DsSlam => Method::DsSlam,
             ModelName::Daf => Method::Daf,
             ModelName::Jpda => Method::Jpda,
+            ModelName::Lstm => Method::Lstm,
+            ModelName::SetTransformer => Method::SetTransformer,
         }
     }
 

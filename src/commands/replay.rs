@@ -9,8 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::Estimator;
 use obm_models::fetch;
-use obm_models::methods::{self, SimulatedContext};
-use obm_models::obm::ObmEstimator;
+use obm_models::methods::{self, LearnedWeights, SimulatedContext};
 use obm_models::obm::train::TrainTask;
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
 use obm_viewer::{MemoryRecorder, memory_blueprint};
@@ -38,7 +37,8 @@ pub struct ReplayArgs {
     /// A second estimator, recorded beside the first under its own entity root.
     #[arg(long, value_enum)]
     pub compare: Option<ModelName>,
-    /// OBM-Net checkpoint (default: the shipped weights of the episode's configuration).
+    /// Checkpoint of `--model` when it is learned (default: the shipped weights of that model and the
+    /// episode's configuration; a learned `--compare` always uses its shipped weights).
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// The recording to write.
@@ -65,16 +65,15 @@ fn read_episode(path: &Path, index: u64) -> Result<Episode> {
     bail!("{} holds {count} episodes; --episode {index} is out of range", path.display())
 }
 
-/// Builds an estimator of `model` for a household episode. Every method but OBM-Net is given what the
-/// simulator knows (the true models; the oracle the trace, the clustering baseline the object counts),
-/// so the simulation is regenerated from the episode's seed and index and must reproduce the episode's
-/// observations exactly.
+/// Builds an estimator of `model` for a household episode. A learned model reads only its weights;
+/// every other method is given what the simulator knows (the true models; the oracle the trace, the
+/// clustering baseline the object counts), so the simulation is regenerated from the episode's seed and
+/// index and must reproduce the episode's observations exactly.
 fn estimator(model: ModelName, episode: &Episode, weights: &Path) -> Result<Box<dyn Estimator>> {
-    if model == ModelName::Obm {
-        return Ok(Box::new(
-            ObmEstimator::from_checkpoint(weights)
-                .with_context(|| format!("cannot load OBM-Net from {}", weights.display()))?,
-        ));
+    if let Some(kind) = model.method().learned() {
+        let mut loaded = LearnedWeights::default();
+        loaded.load(kind, weights)?;
+        return Ok(loaded.estimator(kind)?);
     }
     let config = episode.config.with_context(|| format!("{} needs a simulated household episode", model.name()))?;
     let mut sim_config = HouseholdConfig::new(config);
@@ -98,7 +97,7 @@ fn estimator(model: ModelName, episode: &Episode, weights: &Path) -> Result<Box<
         );
     }
     let context = SimulatedContext { episode, config: &sim_config, frames: &sim.frames };
-    Ok(methods::household_estimator(model.method(), &context, None)?)
+    Ok(methods::household_estimator(model.method(), &context, &LearnedWeights::default())?)
 }
 
 pub fn run(args: &ReplayArgs) -> Result<()> {
@@ -111,13 +110,20 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let house = episode.house.clone().context("the episode has no house")?;
     let config = episode.config.unwrap_or(args.config);
-    let weights = args.weights.clone().unwrap_or_else(|| TrainTask::Household(config).shipped_weights());
+    let task = TrainTask::Household(config);
 
     let mut models = vec![args.model];
     models.extend(args.compare.filter(|m| *m != args.model));
     let names: Vec<&str> = models.iter().map(|m| m.name()).collect();
-    let mut estimators =
-        models.iter().map(|&m| estimator(m, &episode, &weights)).collect::<Result<Vec<Box<dyn Estimator>>>>()?;
+    let mut estimators = models
+        .iter()
+        .enumerate()
+        .map(|(i, &m)| {
+            let shipped = || m.method().learned().map(|k| task.shipped_weights_of(k)).unwrap_or_default();
+            let weights = args.weights.clone().filter(|_| i == 0).unwrap_or_else(shipped);
+            estimator(m, &episode, &weights)
+        })
+        .collect::<Result<Vec<Box<dyn Estimator>>>>()?;
 
     let sinks = Sinks { file: args.out.clone(), connect: args.connect.clone() };
     if sinks.file.is_none() && sinks.connect.is_none() {

@@ -1,10 +1,12 @@
-//! `obm train`: trains OBM-Net with a progress bar; checkpoints are resumable with `--resume`.
+//! `obm train`: trains OBM-Net (or a learned baseline) with a progress bar; checkpoints are resumable
+//! with `--resume`.
 
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use obm_models::learned::LearnedKind;
 use obm_models::obm::train::{TrainConfig, TrainTask, Validation, train};
 use obm_world::episode::Task;
 
@@ -12,6 +14,10 @@ use obm_world::episode::Task;
 pub struct TrainArgs {
     #[command(flatten)]
     pub target: super::TaskArgs,
+    /// The learned model: obm (OBM-Net), or the paper's learned baselines lstm and set-transformer
+    /// (trained with the same data, losses and schedule).
+    #[arg(long, default_value = "obm")]
+    pub model: LearnedKind,
     /// Iterations (default: household 4500, clustering and tracking 1500).
     #[arg(long)]
     pub iterations: Option<u64>,
@@ -59,6 +65,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
         Task::Tracking => TrainConfig::vector(TrainTask::Tracking),
         Task::Kitchen => bail!("training on the kitchen scenario is not implemented yet"),
     };
+    config = config.with_model(args.model);
     config.iterations = args.iterations.unwrap_or(config.iterations);
     config.batch = args.batch.unwrap_or(config.batch);
     config.lr = args.lr;
@@ -78,7 +85,7 @@ fn show(figures: &[(String, f64)]) -> String {
 
 pub fn run(args: &TrainArgs) -> Result<()> {
     let config = config_of(args)?;
-    let name = config.task.weights_name();
+    let name = config.weights_name();
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("models/weights/{name}.safetensors")));
     if out.exists() && !args.resume && !args.force {
         bail!(

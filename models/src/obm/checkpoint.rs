@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::{ObmConfig, ObmNet};
+use crate::learned::SlotFilter;
 
 /// The repository's `models/weights`, where `obm train` writes and everything else finds the shipped
 /// checkpoints: this crate's `weights/` in the checkout it was built from, else `models/weights`
@@ -24,10 +24,29 @@ pub fn shipped_weights_dir() -> PathBuf {
 /// What is written beside the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
+    /// The model's kind: "obm", "lstm", "set-transformer".
     pub model: String,
-    pub config: ObmConfig,
+    /// The model's architecture (its `Config`, which depends on the kind).
+    pub config: serde_json::Value,
     /// Free-form description of the training run (task, configuration, command, seed, progress).
     pub training: serde_json::Value,
+}
+
+impl CheckpointMeta {
+    pub fn new<M: SlotFilter>(config: &M::Config, training: serde_json::Value) -> Result<Self> {
+        Ok(CheckpointMeta { model: M::KIND.name().into(), config: serde_json::to_value(config)?, training })
+    }
+
+    /// The architecture, if the checkpoint holds an `M`.
+    pub fn config_of<M: SlotFilter>(&self) -> Result<M::Config> {
+        anyhow::ensure!(
+            self.model == M::KIND.name(),
+            "the checkpoint holds a {} model, not {}",
+            self.model,
+            M::KIND.name()
+        );
+        serde_json::from_value(self.config.clone()).context("the checkpoint's architecture is unreadable")
+    }
 }
 
 /// `weights.safetensors` -> `weights.json`.
@@ -55,17 +74,20 @@ pub fn load_meta(weights: &Path) -> Result<CheckpointMeta> {
     serde_json::from_str(&text).with_context(|| format!("{} is not a checkpoint description", path.display()))
 }
 
-/// Loads a checkpoint: the architecture from the JSON, then the weights into a freshly built model.
-pub fn load(weights: &Path, device: &Device) -> Result<(ObmNet, VarMap, CheckpointMeta)> {
+/// Loads a checkpoint of an `M`: the architecture from the JSON, then the weights into a freshly built
+/// model.
+pub fn load<M: SlotFilter>(weights: &Path, device: &Device) -> Result<(M, VarMap, CheckpointMeta)> {
     let meta = load_meta(weights)?;
+    let config = meta.config_of::<M>().with_context(|| format!("cannot load {}", weights.display()))?;
     let mut varmap = VarMap::new();
-    let net = ObmNet::new(meta.config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+    let net = M::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
     varmap.load(weights).with_context(|| format!("cannot load weights from {}", weights.display()))?;
     Ok((net, varmap, meta))
 }
 
 /// Initialises every variable from `seed`, visiting them in name order (the VarMap is a HashMap):
-/// dense and GRU weights U(-1/sqrt(fan_in), 1/sqrt(fan_in)), biases 0, slot embeddings N(0, 0.1^2).
+/// dense and recurrent weights U(-1/sqrt(fan_in), 1/sqrt(fan_in)), biases 0, layer-norm gains 1,
+/// learned embeddings (`*.init`: slots, the Set Transformer's observation token) N(0, 0.1^2).
 pub fn seeded_init(varmap: &VarMap, seed: u64) -> candle_core::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let data = varmap.data().lock().expect("varmap lock");
@@ -75,11 +97,13 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> candle_core::Result<()> {
         let var = &data[name];
         let shape = var.shape().clone();
         let n = shape.elem_count();
-        let values: Vec<f32> = if name.ends_with("slots.init") {
+        let values: Vec<f32> = if name.ends_with(".init") {
             let normal = Normal::new(0.0f32, 0.1).expect("valid normal");
             (0..n).map(|_| normal.sample(&mut rng)).collect()
         } else if name.contains("bias") {
             vec![0.0; n]
+        } else if name.contains("norm") && name.ends_with("weight") {
+            vec![1.0; n]
         } else {
             let fan_in = *shape.dims().last().unwrap_or(&1) as f32;
             let bound = 1.0 / fan_in.sqrt();

@@ -1,5 +1,6 @@
-//! OBM-Net as an [`Estimator`]: one session's memory, stepped one observation at a time with the same
-//! [`ObmNet::step`] training uses (batch of one, no exploration noise, no autograd graph kept).
+//! A learned model as an [`Estimator`]: one session's memory, stepped one observation at a time with the
+//! same [`SlotFilter::step`] training uses (batch of one, no exploration noise, no autograd graph kept).
+//! [`ObmEstimator`] is OBM-Net's, with the snapshots the server stores.
 
 use std::path::Path;
 
@@ -7,28 +8,31 @@ use anyhow::Result;
 use candle_core::{D, Device, Tensor};
 use obm_world::Observation;
 
-use super::{EncodedStep, ObmNet, SlotState, StepOutput, checkpoint};
+use super::{ObmNet, SlotFilter, SlotState, StepOutput, checkpoint};
 use crate::estimator::{Estimator, Hypothesis, Step};
 use crate::features::{FeatureError, observation_features};
 
 /// Cloning is cheap (the weights are shared; the memory is a few kilobytes), which lets a caller step
 /// a copy and keep it only if everything went well.
 #[derive(Clone)]
-pub struct ObmEstimator {
-    net: ObmNet,
-    state: SlotState,
+pub struct LearnedEstimator<M: SlotFilter> {
+    net: M,
+    state: M::State,
     device: Device,
     last: Option<Step>,
 }
 
-impl ObmEstimator {
-    pub fn new(net: ObmNet, device: Device) -> Result<Self> {
+/// OBM-Net's estimator.
+pub type ObmEstimator = LearnedEstimator<ObmNet>;
+
+impl<M: SlotFilter> LearnedEstimator<M> {
+    pub fn new(net: M, device: Device) -> Result<Self> {
         let state = net.initial_state(1)?;
-        Ok(ObmEstimator { net, state, device, last: None })
+        Ok(LearnedEstimator { net, state, device, last: None })
     }
 
     /// A fresh memory over `net` on the CPU.
-    pub fn on_cpu(net: ObmNet) -> Result<Self> {
+    pub fn on_cpu(net: M) -> Result<Self> {
         Self::new(net, Device::Cpu)
     }
 
@@ -39,39 +43,34 @@ impl ObmEstimator {
         Self::new(net, device)
     }
 
-    pub fn net(&self) -> &ObmNet {
+    pub fn net(&self) -> &M {
         &self.net
     }
 
     /// Checks an observation against the model without changing the memory.
     pub fn check(&self, obs: &Observation) -> Result<(), FeatureError> {
-        observation_features(obs, &self.net.config.dims).map(|_| ())
+        observation_features(obs, &self.net.dims()).map(|_| ())
     }
 
     /// One step; errors (bad input) leave the memory unchanged.
     pub fn try_observe(&mut self, obs: &Observation) -> Result<Step> {
-        let dims = self.net.config.dims;
-        let f = observation_features(obs, &dims)?;
-        let e = if dims.is_vector() {
-            self.net.encode_vectors(&Tensor::from_slice(&f.value, (1, dims.vector), &self.device)?)?
-        } else {
-            let table = Tensor::from_slice(&f.table, (1, dims.tables), &self.device)?;
-            let offset = Tensor::from_slice(&f.offset, (1, 2), &self.device)?;
-            let clouds = usize::from(f.valid > 0.0);
-            let cloud = &f.points[..clouds * dims.points * 3];
-            let points = Tensor::from_slice(cloud, (clouds * dims.points, 3), &self.device)?;
-            let placement = Tensor::ones((1, clouds), candle_core::DType::F32, &self.device)?;
-            self.net.encode(&table, &offset, &points, &placement)?
-        };
-        let valid = Tensor::from_slice(&[f.valid], (1, 1), &self.device)?;
-        let (next, out) = self.net.step(&self.state, &EncodedStep { e, valid }, None)?;
+        let f = observation_features(obs, &self.net.dims())?;
+        let encoded = self.net.encoder().encode_one(&f, &self.device)?;
+        let (next, out) = self.net.step(&self.state, &encoded, None)?;
         // Keep no autograd history across steps.
-        self.state = SlotState { s: next.s.detach(), n: next.n.detach() };
+        self.state = M::detach(&next);
         let step = step_of(&out, 0)?;
         self.last = Some(step.clone());
         Ok(step)
     }
 
+    /// The hypotheses after the last observation (none before the first).
+    pub fn hypotheses(&self) -> &[Hypothesis] {
+        self.last.as_ref().map(|s| s.hypotheses.as_slice()).unwrap_or(&[])
+    }
+}
+
+impl LearnedEstimator<ObmNet> {
     /// The memory as plain numbers (slot states, soft counts, the last step), to store and restore.
     pub fn snapshot(&self) -> Result<MemorySnapshot> {
         Ok(MemorySnapshot {
@@ -95,11 +94,6 @@ impl ObmEstimator {
         self.last = snapshot.last.clone();
         Ok(())
     }
-
-    /// The hypotheses after the last observation (none before the first).
-    pub fn hypotheses(&self) -> &[Hypothesis] {
-        self.last.as_ref().map(|s| s.hypotheses.as_slice()).unwrap_or(&[])
-    }
 }
 
 /// The whole memory of one session, as numbers (see [`ObmEstimator::snapshot`]).
@@ -112,13 +106,13 @@ pub struct MemorySnapshot {
     pub last: Option<Step>,
 }
 
-impl Estimator for ObmEstimator {
+impl<M: SlotFilter> Estimator for LearnedEstimator<M> {
     fn observe(&mut self, obs: &Observation) -> Step {
-        self.try_observe(obs).unwrap_or_else(|e| panic!("OBM-Net cannot take {obs:?}: {e}"))
+        self.try_observe(obs).unwrap_or_else(|e| panic!("{} cannot take {obs:?}: {e}", M::KIND))
     }
 
     fn name(&self) -> &str {
-        "obm"
+        M::KIND.name()
     }
 }
 
@@ -137,6 +131,7 @@ pub fn step_of(out: &StepOutput, b: usize) -> candle_core::Result<Step> {
     let class = probs(&out.class_logits)?;
     let offset = rows(&out.offset)?;
     let vec1 = |t: &Tensor| t.get(b)?.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>();
+    let optional = |t: &Option<Tensor>| t.as_ref().map(vec1).transpose().map(Option::unwrap_or_default);
     let confidence = vec1(&out.confidence)?;
     let hypotheses = (0..confidence.len())
         .map(|k| Hypothesis {
@@ -149,8 +144,8 @@ pub fn step_of(out: &StepOutput, b: usize) -> candle_core::Result<Step> {
         .collect();
     Ok(Step {
         hypotheses,
-        attention_raw: vec1(&out.attention_raw)?,
-        attention: vec1(&out.attention)?,
+        attention_raw: optional(&out.attention_raw)?,
+        attention: optional(&out.attention)?,
         relevance: vec1(&out.relevance)?[0],
     })
 }

@@ -1,4 +1,5 @@
-//! Training OBM-Net on the simulated household, episodes generated on the fly.
+//! Training OBM-Net (and the learned baselines: the same data, losses and schedule) on the simulated
+//! household, episodes generated on the fly.
 //!
 //! The recipe follows ../shared/design/TRAINING-NOTES.md (measured to avoid slot collapse); every
 //! number is a field of [`TrainConfig`], and docs/training.md records the choices the paper leaves open:
@@ -23,8 +24,9 @@ use serde::{Deserialize, Serialize};
 use super::checkpoint::{self, CheckpointMeta};
 use super::estimator::step_of;
 use super::loss::{LossWeights, StepTruth, step_loss};
-use super::{BatchTensors, ObmConfig, ObmNet, build, parameter_count};
+use super::{BatchTensors, parameter_count};
 use crate::features::{EpisodeBatch, FeatureDims};
+use crate::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet, SlotFilter, build};
 use crate::metrics::{HouseholdReport, LastSeen, VectorReport};
 use crate::optim::AdamW;
 
@@ -70,9 +72,15 @@ impl TrainTask {
         format!("{}.safetensors", self.weights_name())
     }
 
-    /// The task's shipped weights (see [`checkpoint::shipped_weights_dir`]).
+    /// The task's shipped OBM-Net weights (see [`checkpoint::shipped_weights_dir`]).
     pub fn shipped_weights(&self) -> PathBuf {
         checkpoint::shipped_weights_dir().join(self.weights_file())
+    }
+
+    /// The task's shipped weights of a learned model: `household-a.safetensors` for OBM-Net,
+    /// `lstm-household-a.safetensors` for the LSTM, ...
+    pub fn shipped_weights_of(&self, kind: LearnedKind) -> PathBuf {
+        checkpoint::shipped_weights_dir().join(format!("{}.safetensors", kind.weights_name(&self.weights_name())))
     }
 
     /// The observation counts validation reports at.
@@ -112,7 +120,7 @@ pub struct TrainConfig {
     pub validate_every: u64,
     pub validation_episodes: u64,
     pub checkpoint_every: u64,
-    pub model: ObmConfig,
+    pub model: LearnedConfig,
 }
 
 impl TrainConfig {
@@ -141,8 +149,19 @@ impl TrainConfig {
             validate_every: 250,
             validation_episodes: 64,
             checkpoint_every: 100,
-            model: ObmConfig::default(),
+            model: LearnedKind::Obm.default_config(FeatureDims::default()),
         }
+    }
+
+    /// The same recipe for another learned model (its default architecture for the task).
+    pub fn with_model(mut self, kind: LearnedKind) -> Self {
+        self.model = kind.default_config(self.task.dims());
+        self
+    }
+
+    /// The name of the weights this run writes: `household-a`, `lstm-household-a`, ...
+    pub fn weights_name(&self) -> String {
+        self.model.kind().weights_name(&self.task.weights_name())
     }
 
     /// The illustrative tasks: TRAINING-NOTES' measured recipe (batch 64, the paper's L_obj weighting).
@@ -153,7 +172,7 @@ impl TrainConfig {
         c.iterations = 1500;
         c.share_cap = false;
         c.validation_episodes = 256;
-        c.model.dims = task.dims();
+        c.model = LearnedKind::Obm.default_config(task.dims());
         c
     }
 
@@ -248,11 +267,11 @@ impl Validation {
 }
 
 /// Metrics of a model on episodes, batched inference without noise.
-pub fn validate(net: &ObmNet, task: &TrainTask, episodes: &[Episode], device: &Device) -> Result<Validation> {
+pub fn validate<M: SlotFilter>(net: &M, task: &TrainTask, episodes: &[Episode], device: &Device) -> Result<Validation> {
     let mut household = HouseholdReport::new();
     let mut vector = VectorReport::new(&task.report_steps());
     for chunk in episodes.chunks(64) {
-        let batch = EpisodeBatch::from_episodes(chunk, &net.config.dims)?;
+        let batch = EpisodeBatch::from_episodes(chunk, &net.dims())?;
         let tensors = BatchTensors::new(&batch, device)?;
         let outputs = net.unroll(&tensors, |_| None)?;
         let mut last_seen = vec![LastSeen::default(); chunk.len()];
@@ -260,7 +279,7 @@ pub fn validate(net: &ObmNet, task: &TrainTask, episodes: &[Episode], device: &D
             for (b, ep) in chunk.iter().enumerate() {
                 let step = step_of(out, b)?;
                 let truth = &ep.steps[t].truth;
-                if net.config.dims.is_vector() {
+                if net.dims().is_vector() {
                     vector.add(t + 1, &step.hypotheses, truth);
                 } else {
                     last_seen[b].record(t, ep.steps[t].observed);
@@ -271,7 +290,7 @@ pub fn validate(net: &ObmNet, task: &TrainTask, episodes: &[Episode], device: &D
         household.episodes += chunk.len();
         vector.episodes += chunk.len();
     }
-    Ok(if net.config.dims.is_vector() { Validation::Vector(vector) } else { Validation::Household(household) })
+    Ok(if net.dims().is_vector() { Validation::Vector(vector) } else { Validation::Household(household) })
 }
 
 /// The held-out episodes validation uses (test split: unseen meshes; a seed of its own). Vector tasks
@@ -293,16 +312,33 @@ pub fn train(
     weights: &PathBuf,
     resume: bool,
     command: &str,
+    on_progress: impl FnMut(&Progress),
+) -> Result<Validation> {
+    anyhow::ensure!(config.model.dims() == config.task.dims(), "the model's dimensions do not fit the task");
+    match config.model {
+        LearnedConfig::Obm(c) => train_model::<super::ObmNet>(c, config, weights, resume, command, on_progress),
+        LearnedConfig::Lstm(c) => train_model::<LstmNet>(c, config, weights, resume, command, on_progress),
+        LearnedConfig::SetTransformer(c) => {
+            train_model::<SetTransformerNet>(c, config, weights, resume, command, on_progress)
+        }
+    }
+}
+
+fn train_model<M: SlotFilter>(
+    model: M::Config,
+    config: &TrainConfig,
+    weights: &PathBuf,
+    resume: bool,
+    command: &str,
     mut on_progress: impl FnMut(&Progress),
 ) -> Result<Validation> {
     let device = Device::Cpu;
-    anyhow::ensure!(config.model.dims == config.task.dims(), "the model's dimensions do not fit the task");
-    let (net, varmap) = build(config.model, config.seed, &device)?;
+    let (net, varmap) = build::<M>(model, config.seed, &device)?;
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
     let mut start = 0;
     if resume && weights.exists() {
         let meta = checkpoint::load_meta(weights)?;
-        anyhow::ensure!(meta.config == config.model, "the checkpoint's architecture differs from this run's");
+        anyhow::ensure!(meta.config_of::<M>()? == model, "the checkpoint's architecture differs from this run's");
         let mut vm = varmap.clone();
         vm.load(weights).with_context(|| format!("cannot resume from {}", weights.display()))?;
         opt.load(&weights.with_extension("optimizer.safetensors"))?;
@@ -314,7 +350,7 @@ pub fn train(
     // Episodes are generated on a thread of their own while the model trains.
     let (tx, rx) = mpsc::sync_channel::<(u64, EpisodeBatch)>(2);
     let producer_config = config.clone();
-    let dims = config.model.dims;
+    let dims = config.model.dims();
     std::thread::spawn(move || {
         let spec = producer_config.task.spec();
         for it in start..producer_config.iterations {
@@ -337,7 +373,7 @@ pub fn train(
         let tensors = BatchTensors::new(&batch, &device)?;
         // Exploration noise from a stream per iteration, so a resumed run draws what the original would.
         let mut noise_rng = ChaCha8Rng::seed_from_u64(config.seed ^ it.wrapping_mul(0x6A09_E667_F3BC_C909));
-        let k = config.model.slots;
+        let k = config.model.slots();
         let outputs = net.unroll(&tensors, |_| {
             (scale > 0.0).then(|| gumbel(&mut noise_rng, batch.batch, k, scale, &device)).transpose().ok().flatten()
         })?;
@@ -377,10 +413,9 @@ pub fn train(
             last_report = Some(report);
         }
         if iteration % config.checkpoint_every == 0 || last {
-            let meta = CheckpointMeta {
-                model: "obm".into(),
-                config: config.model,
-                training: serde_json::json!({
+            let meta = CheckpointMeta::new::<M>(
+                &model,
+                serde_json::json!({
                     "task": config.task,
                     "command": command,
                     "seed": config.seed,
@@ -389,7 +424,7 @@ pub fn train(
                     "train_config": config,
                     "last_validation": progress.validation,
                 }),
-            };
+            )?;
             checkpoint::save(&varmap, &meta, weights)?;
             opt.save(&weights.with_extension("optimizer.safetensors"))?;
         }

@@ -1,0 +1,254 @@
+//! The learned slot filters: OBM-Net ([`crate::obm`]) and the paper's learned baselines, an [`lstm`] and
+//! an online [`set_transformer`]. All three read observations through the same [`ObservationEncoder`],
+//! emit the same [`StepOutput`] (K slots with table, offset, class and a confidence that sums to 1), and
+//! so share the losses, the training loop, checkpoints and the [`LearnedEstimator`] of
+//! [`crate::obm`]: only the recurrent step differs, behind [`SlotFilter`].
+
+pub mod encoder;
+pub mod lstm;
+pub mod set_transformer;
+
+use std::fmt;
+use std::str::FromStr;
+
+use candle_core::{DType, Device, Result, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+pub use encoder::{EncodedStep, INPUT_SCALE, Mlp2, ObservationEncoder};
+pub use lstm::{LstmConfig, LstmNet};
+pub use set_transformer::{SetTransformerConfig, SetTransformerNet};
+
+use crate::features::{EpisodeBatch, FeatureDims};
+use crate::obm::ObmConfig;
+
+/// What one step produced, per session and slot.
+#[derive(Debug, Clone)]
+pub struct StepOutput {
+    /// [B, K, tables]
+    pub table_logits: Tensor,
+    /// [B, K, 2], in metres (table frame).
+    pub offset: Tensor,
+    /// [B, K, classes]
+    pub class_logits: Tensor,
+    /// [B, K], sums to 1 over K.
+    pub confidence: Tensor,
+    /// [B, K] before suppression (OBM-Net only: the baselines have no slot attention).
+    pub attention_raw: Option<Tensor>,
+    /// [B, K] after suppression (OBM-Net only).
+    pub attention: Option<Tensor>,
+    /// [B, 1]: how much the observation changed the memory (the baselines: 1 for a detection, 0 for an
+    /// empty look, as they have no gate).
+    pub relevance: Tensor,
+}
+
+/// A learned filter over K slots: one recurrent step, batched for training (autograd) and used with a
+/// batch of one for inference, with no second copy of the math.
+pub trait SlotFilter: Clone + Send + Sync + 'static {
+    type Config: Copy + PartialEq + fmt::Debug + Serialize + DeserializeOwned;
+    /// The recurrent memory of a batch of sessions.
+    type State: Clone + Send;
+    /// The model's kind.
+    const KIND: LearnedKind;
+
+    fn new(config: Self::Config, vb: VarBuilder) -> Result<Self>;
+    fn config(&self) -> &Self::Config;
+    fn dims(&self) -> FeatureDims;
+    fn slots(&self) -> usize;
+    fn encoder(&self) -> &ObservationEncoder;
+    /// The memory before any observation, for `batch` sessions.
+    fn initial_state(&self, batch: usize) -> Result<Self::State>;
+    /// One step for a batch of sessions. `gumbel` [B, K] is exploration noise for models that attend
+    /// over slots (ignored by the others). Returns the memory for the next step and this step's outputs.
+    fn step(
+        &self,
+        state: &Self::State,
+        obs: &EncodedStep,
+        gumbel: Option<&Tensor>,
+    ) -> Result<(Self::State, StepOutput)>;
+    /// The state without its autograd history (inference keeps no graph across steps).
+    fn detach(state: &Self::State) -> Self::State;
+
+    /// Runs the filter over whole episodes. `gumbel(t)` gives the noise of step `t`, if any.
+    fn unroll(&self, batch: &BatchTensors, mut gumbel: impl FnMut(usize) -> Option<Tensor>) -> Result<Vec<StepOutput>> {
+        let mut state = self.initial_state(batch.batch)?;
+        let mut outputs = Vec::with_capacity(batch.steps);
+        for (t, obs) in self.encoder().encode_batch(batch)?.iter().enumerate() {
+            let noise = gumbel(t);
+            let (next, out) = self.step(&state, obs, noise.as_ref())?;
+            outputs.push(out);
+            state = next;
+        }
+        Ok(outputs)
+    }
+}
+
+/// The learned models by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LearnedKind {
+    Obm,
+    Lstm,
+    SetTransformer,
+}
+
+impl LearnedKind {
+    pub const ALL: [LearnedKind; 3] = [LearnedKind::Obm, LearnedKind::Lstm, LearnedKind::SetTransformer];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LearnedKind::Obm => "obm",
+            LearnedKind::Lstm => "lstm",
+            LearnedKind::SetTransformer => "set-transformer",
+        }
+    }
+
+    /// The name of this model's weights for a task: OBM-Net's are the task's (`household-a`), the
+    /// baselines' carry their name in front (`lstm-household-a`).
+    pub fn weights_name(self, task_weights: &str) -> String {
+        match self {
+            LearnedKind::Obm => task_weights.to_string(),
+            other => format!("{}-{task_weights}", other.name()),
+        }
+    }
+
+    /// This model's default architecture for a task's dimensions.
+    pub fn default_config(self, dims: FeatureDims) -> LearnedConfig {
+        match self {
+            LearnedKind::Obm => LearnedConfig::Obm(ObmConfig { dims, ..ObmConfig::default() }),
+            LearnedKind::Lstm => LearnedConfig::Lstm(LstmConfig { dims, ..LstmConfig::default() }),
+            LearnedKind::SetTransformer => {
+                LearnedConfig::SetTransformer(SetTransformerConfig { dims, ..SetTransformerConfig::default() })
+            }
+        }
+    }
+}
+
+impl fmt::Display for LearnedKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for LearnedKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        LearnedKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown learned model {s:?} (known: obm, lstm, set-transformer)"))
+    }
+}
+
+/// The architecture of any learned model (what a training run builds).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LearnedConfig {
+    Obm(ObmConfig),
+    Lstm(LstmConfig),
+    SetTransformer(SetTransformerConfig),
+}
+
+impl LearnedConfig {
+    pub fn kind(&self) -> LearnedKind {
+        match self {
+            LearnedConfig::Obm(_) => LearnedKind::Obm,
+            LearnedConfig::Lstm(_) => LearnedKind::Lstm,
+            LearnedConfig::SetTransformer(_) => LearnedKind::SetTransformer,
+        }
+    }
+
+    pub fn dims(&self) -> FeatureDims {
+        match self {
+            LearnedConfig::Obm(c) => c.dims,
+            LearnedConfig::Lstm(c) => c.dims,
+            LearnedConfig::SetTransformer(c) => c.dims,
+        }
+    }
+
+    pub fn slots(&self) -> usize {
+        match self {
+            LearnedConfig::Obm(c) => c.slots,
+            LearnedConfig::Lstm(c) => c.slots,
+            LearnedConfig::SetTransformer(c) => c.slots,
+        }
+    }
+}
+
+/// The per-slot outputs every model decodes, from rows [B * K, tables + 2 + classes]:
+/// (table logits [B, K, tables], offset [B, K, 2] in metres, class logits [B, K, classes]).
+pub fn split_slot_outputs(y: &Tensor, b: usize, k: usize, dims: FeatureDims) -> Result<(Tensor, Tensor, Tensor)> {
+    let table_logits = y.narrow(1, 0, dims.tables)?.reshape((b, k, dims.tables))?;
+    // Household offsets are centimetres (scaled like the inputs); vector tasks' points are ~1.
+    let position_scale = if dims.is_vector() { 1.0 } else { INPUT_SCALE };
+    let offset = (y.narrow(1, dims.tables, 2)? / position_scale)?.reshape((b, k, 2))?;
+    let class_logits = y.narrow(1, dims.tables + 2, dims.classes)?.reshape((b, k, dims.classes))?;
+    Ok((table_logits, offset, class_logits))
+}
+
+/// The width of one slot's decoded outputs (table logits, offset, class logits).
+pub fn slot_output_width(dims: FeatureDims) -> usize {
+    dims.tables + 2 + dims.classes
+}
+
+/// An [`EpisodeBatch`] as tensors on a device.
+pub struct BatchTensors {
+    pub batch: usize,
+    pub steps: usize,
+    /// [B*T, tables], [B*T, 2], [B*T*P, 3], [B, T]
+    pub obs_table: Tensor,
+    pub obs_offset: Tensor,
+    pub obs_points: Tensor,
+    pub obs_valid: Tensor,
+    /// [B*T, clouds]: which cloud belongs to which observation.
+    pub placement: Tensor,
+    /// [B*T, vector]: values of vector observations.
+    pub obs_value: Tensor,
+    /// [B, T, J, tables], [B, T, J, 2], [B, T, J, classes], [B, T, J]
+    pub truth_table: Tensor,
+    pub truth_offset: Tensor,
+    pub truth_class: Tensor,
+    pub truth_mask: Tensor,
+}
+
+impl BatchTensors {
+    pub fn new(b: &EpisodeBatch, device: &Device) -> Result<Self> {
+        let (n, t, d) = (b.batch, b.steps, b.dims);
+        let j = d.objects;
+        let v = |data: &[f32], shape: &[usize]| Tensor::from_slice(data, shape, device);
+        let clouds = b.cloud_index.len();
+        let mut placement = vec![0f32; n * t * clouds];
+        for (c, &i) in b.cloud_index.iter().enumerate() {
+            placement[i * clouds + c] = 1.0;
+        }
+        Ok(BatchTensors {
+            batch: n,
+            steps: t,
+            obs_table: v(&b.obs_table, &[n * t, d.tables])?,
+            obs_offset: v(&b.obs_offset, &[n * t, 2])?,
+            obs_points: v(&b.obs_points, &[clouds * d.points, 3])?,
+            obs_valid: v(&b.obs_valid, &[n, t])?,
+            placement: v(&placement, &[n * t, clouds])?,
+            obs_value: v(&b.obs_value, &[n * t, d.vector])?,
+            truth_table: v(&b.truth_table, &[n, t, j, d.tables])?,
+            truth_offset: v(&b.truth_offset, &[n, t, j, 2])?,
+            truth_class: v(&b.truth_class, &[n, t, j, d.classes])?,
+            truth_mask: v(&b.truth_mask, &[n, t, j])?,
+        })
+    }
+}
+
+/// The number of scalar parameters in a VarMap.
+pub fn parameter_count(varmap: &VarMap) -> usize {
+    varmap.all_vars().iter().map(|v| v.elem_count()).sum()
+}
+
+/// Builds a model with its variables initialised from `seed` (candle's CPU RNG cannot be seeded).
+pub fn build<M: SlotFilter>(config: M::Config, seed: u64, device: &Device) -> Result<(M, VarMap)> {
+    let varmap = VarMap::new();
+    let net = M::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+    crate::obm::checkpoint::seeded_init(&varmap, seed)?;
+    Ok((net, varmap))
+}
