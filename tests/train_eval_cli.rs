@@ -102,17 +102,87 @@ fn eval_all_writes_the_comparison_report() {
     let dir = scratch("report");
     let out = obm(&["eval", "--model", "all", "--episodes", "12", "--seed", "3", "--report", dir.to_str().unwrap()]);
     let table = String::from_utf8_lossy(&out.stdout);
-    for method in ["clustering", "strands", "ds-slam", "daf", "jpda", "obm", "oracle"] {
+    for method in ["clustering", "strands", "ds-slam", "daf", "jpda", "set-transformer", "lstm", "obm", "oracle"] {
         assert!(table.contains(&format!("| {method} |")), "{method} missing:\n{table}");
     }
     let md = std::fs::read_to_string(dir.join("household-A.md")).unwrap();
     assert!(md.contains("| daf |") && md.contains("0.959 0.807 0.670"), "the paper's DAF row beside ours:\n{md}");
     let report: obm_models::report::HouseholdComparison =
         serde_json::from_str(&std::fs::read_to_string(dir.join("household-A.json")).unwrap()).unwrap();
-    assert_eq!(report.methods.len(), 7);
+    // Every method of the paper's table: the learned baselines' weights are shipped.
+    assert_eq!(report.methods.len(), 9);
     assert_eq!(report.episodes, 12);
     let png = std::fs::read(dir.join("recovery-A.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn learned_baselines_train_and_evaluate_through_the_cli() {
+    for model in ["lstm", "set-transformer"] {
+        let weights = scratch(&format!("{model}.safetensors"));
+        let w = weights.to_str().unwrap();
+        obm(&[
+            "train",
+            "--model",
+            model,
+            "--config",
+            "A",
+            "--batch",
+            "2",
+            "--iterations",
+            "2",
+            "--validate-every",
+            "2",
+            "--out",
+            w,
+        ]);
+        let meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap();
+        assert_eq!(meta["model"], model);
+        let params = meta["training"]["parameters"].as_u64().unwrap();
+        assert!((40_000..=60_000).contains(&params), "{model}: {params} parameters");
+        let out = obm(&["eval", "--model", model, "--weights", w, "--episodes", "4"]);
+        assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("| {model} |")));
+        // A baseline's checkpoint is not OBM-Net's.
+        let wrong = Command::new(env!("CARGO_BIN_EXE_obm"))
+            .args(["eval", "--model", "obm", "--weights", w, "--episodes", "1"])
+            .output()
+            .unwrap();
+        assert!(!wrong.status.success());
+        let stderr = String::from_utf8_lossy(&wrong.stderr);
+        assert!(stderr.contains(&format!("holds a {model} model, not obm")), "{stderr}");
+    }
+}
+
+#[test]
+fn fetch_eval_plays_queries_and_refuses_methods_without_classes() {
+    let json = scratch("fetch.json");
+    obm(&[
+        "eval",
+        "--task",
+        "fetch",
+        "--model",
+        "oracle",
+        "--episodes",
+        "30",
+        "--seed",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["queries"], 30);
+    // The oracle knows where every seen object is and of what class: it nearly always finds one.
+    let success = report["success_rate"].as_f64().unwrap();
+    assert!(success >= 0.8, "oracle fetch success {success}");
+    let visits = report["mean_visits"].as_f64().unwrap();
+    assert!((1.0..=10.0).contains(&visits), "{visits}");
+    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["eval", "--task", "fetch", "--model", "daf", "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("daf predicts no classes"));
 }
 
 #[test]

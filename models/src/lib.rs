@@ -12,6 +12,7 @@ pub mod ds_slam;
 pub mod estimator;
 pub mod features;
 pub mod fetch;
+pub mod fetch_trial;
 pub mod learned;
 pub mod methods;
 pub mod metrics;

@@ -121,7 +121,7 @@ impl LearnedWeights {
     pub fn load(&mut self, kind: LearnedKind, weights: &Path) -> Result<()> {
         fn read<M: SlotFilter>(weights: &Path) -> Result<M> {
             let (net, _, _) = checkpoint::load::<M>(weights, &candle_core::Device::Cpu)
-                .with_context(|| format!("cannot load {} from {}", M::KIND, weights.display()))?;
+                .with_context(|| format!("cannot load {} from {}", M::KIND.title(), weights.display()))?;
             Ok(net)
         }
         match kind {
@@ -135,7 +135,7 @@ impl LearnedWeights {
     /// A fresh memory over the loaded weights of `kind`.
     pub fn estimator(&self, kind: LearnedKind) -> Result<Box<dyn Estimator + Send>> {
         fn fresh<M: SlotFilter>(net: &Option<M>) -> Result<Box<dyn Estimator + Send>> {
-            let Some(net) = net else { bail!("{} needs weights", M::KIND) };
+            let Some(net) = net else { bail!("{} needs weights", M::KIND.title()) };
             Ok(Box::new(LearnedEstimator::on_cpu(net.clone())?))
         }
         match kind {

@@ -1,6 +1,6 @@
 //! The oracle: the upper bound of the paper's table. It knows which object every observation shows and
-//! each object's true dynamics (its class's motion, its direction, the teleport law), but ignores
-//! collisions, as in the paper.
+//! each object's true dynamics (its class's motion, its direction, the teleport law) and class, but
+//! ignores collisions, as in the paper.
 //!
 //! After observing an object it believes the observed table and offset; later it predicts the motion
 //! along the object's axis with bounces at the table edge, and the most likely number of teleports
@@ -9,7 +9,7 @@
 use obm_world::episode::Episode;
 use obm_world::sim::dynamics::{DynamicsParams, TeleportSchedule};
 use obm_world::sim::household::Frame;
-use obm_world::{House, ObjectId, Observation, TableId};
+use obm_world::{House, ObjectClass, ObjectId, Observation, TableId};
 
 use crate::estimator::{Estimator, Hypothesis, Step, pad_slots};
 use crate::tracker::predictor::bounce;
@@ -18,6 +18,7 @@ use crate::tracker::predictor::bounce;
 #[derive(Debug, Clone, Copy)]
 struct Belief {
     object: ObjectId,
+    class: ObjectClass,
     table: TableId,
     offset: [f64; 2],
     velocity: [f64; 2],
@@ -27,8 +28,8 @@ struct Belief {
 }
 
 /// What the oracle is told about the object an observation shows: its id, its velocity in its table's
-/// frame, its footprint radius and whether its class teleports.
-type Identity = (ObjectId, [f64; 2], f64, bool);
+/// frame, its footprint radius, whether its class teleports, and its class.
+type Identity = (ObjectId, [f64; 2], f64, bool, ObjectClass);
 
 pub struct Oracle {
     house: House,
@@ -53,7 +54,8 @@ impl Oracle {
                 step.observed.map(|id| {
                     let o = &frame.objects[id as usize];
                     let teleports = config.dynamics_of(o.class).is_some_and(|d| d.teleports);
-                    (id, frame.velocities[id as usize], f64::from(lib.get(o.mesh).footprint_radius), teleports)
+                    let radius = f64::from(lib.get(o.mesh).footprint_radius);
+                    (id, frame.velocities[id as usize], radius, teleports, o.class)
                 })
             })
             .collect();
@@ -98,11 +100,11 @@ impl Oracle {
 impl Estimator for Oracle {
     fn observe(&mut self, obs: &Observation) -> Step {
         let t = self.step;
-        if let (Some(d), Some(Some((id, velocity, radius, teleports)))) =
+        if let (Some(d), Some(Some((id, velocity, radius, teleports, class)))) =
             (obs.detection(), self.identities.get(t as usize).copied())
         {
             let belief =
-                Belief { object: id, table: d.table, offset: d.offset, velocity, radius, teleports, seen_at: t };
+                Belief { object: id, class, table: d.table, offset: d.offset, velocity, radius, teleports, seen_at: t };
             match self.beliefs.iter_mut().find(|b| b.object == id) {
                 Some(b) => *b = belief,
                 None => self.beliefs.push(belief),
@@ -119,7 +121,9 @@ impl Estimator for Oracle {
             .map(|(slot, b)| {
                 let (table, offset) = self.predict(b, t - b.seen_at);
                 let index = self.house.table_index(table).expect("known table");
-                Hypothesis::on_table(slot, 1.0 / known, index, tables, offset)
+                let mut h = Hypothesis::on_table(slot, 1.0 / known, index, tables, offset);
+                h.class_probs = ObjectClass::ALL.iter().map(|&c| if c == b.class { 1.0 } else { 0.0 }).collect();
+                h
             })
             .collect();
         pad_slots(&mut hypotheses, self.slots, tables);

@@ -12,8 +12,8 @@ use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::obm::{ObmNet, checkpoint};
 use obm_models::tracker::Association;
 use obm_models::tracker::constant_velocity::ConstantVelocityTracker;
-use obm_world::episode::{Split, Task};
-use obm_world::sim::{HouseholdConfig, TaskSpec, household};
+use obm_world::episode::Split;
+use obm_world::sim::{ClusteringVariant, Configuration, HouseholdConfig, TaskSpec, household};
 use rayon::prelude::*;
 
 use std::time::Duration;
@@ -21,20 +21,43 @@ use std::time::Duration;
 use obm_models::methods::{self, LearnedWeights, Method, SimulatedContext};
 use obm_models::report::{GospaSettings, HouseholdComparison, MethodResult};
 
+/// What `obm eval` measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalTask {
+    /// The paper's household table: table accuracy, position error, GOSPA, object recovery.
+    Household,
+    /// The kitchen scenario (not evaluated yet).
+    Kitchen,
+    /// The illustrative clustering task (error to the nearest confident slot).
+    Clustering,
+    /// The illustrative tracking task (matched MSE).
+    Tracking,
+    /// The paper's fetch task after household episodes: success within 10 visits, slots visited.
+    Fetch,
+}
+
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    #[command(flatten)]
-    pub target: super::TaskArgs,
+    #[arg(long, value_enum, default_value = "household")]
+    pub task: EvalTask,
+    /// Household class configuration: A, B or C.
+    #[arg(long, default_value = "A")]
+    pub config: Configuration,
+    /// Clustering variant: normal, mixed, elongated, angular or noise.
+    #[arg(long, default_value = "normal")]
+    pub variant: ClusteringVariant,
     /// The methods to evaluate on the same episodes (comma-separated, or `all`: every method, the
     /// learned ones that have weights). Household: obm, lstm, set-transformer, oracle, clustering,
     /// strands, ds-slam, daf, jpda; clustering task: obm, lstm, set-transformer, kmeans, gmm; tracking
-    /// task: obm, lstm, set-transformer, daf, jpda.
+    /// task: obm, lstm, set-transformer, daf, jpda; fetch task: obm, lstm, set-transformer, oracle (the
+    /// methods that predict classes).
     #[arg(long, value_delimiter = ',', default_value = "obm")]
     pub model: Vec<String>,
     /// Checkpoint of the learned method evaluated (only with one learned method; default: the shipped
     /// weights of each learned method for the task and configuration).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// Test episodes (the fetch task asks one query after each).
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,
     #[arg(long, default_value_t = 1)]
@@ -79,7 +102,11 @@ fn vector_methods(args: &EvalArgs, task: &TrainTask) -> Result<Vec<&'static str>
 
 /// The checkpoint of each learned method to evaluate. With `all`, a learned method without shipped
 /// weights is left out (and said so); named explicitly, it must have them.
-fn learned_weights(args: &EvalArgs, task: TrainTask, learned: &[LearnedKind]) -> Result<Vec<(LearnedKind, PathBuf)>> {
+pub(super) fn learned_weights(
+    args: &EvalArgs,
+    task: TrainTask,
+    learned: &[LearnedKind],
+) -> Result<Vec<(LearnedKind, PathBuf)>> {
     if args.weights.is_some() && learned.len() != 1 {
         bail!("--weights names the checkpoint of one learned method, and {} are evaluated", learned.len());
     }
@@ -104,7 +131,7 @@ fn validate_learned<M: SlotFilter>(
 ) -> Result<VectorReport> {
     let device = candle_core::Device::Cpu;
     let (net, _, _) = checkpoint::load::<M>(weights, &device)
-        .with_context(|| format!("cannot load {} from {}", M::KIND, weights.display()))?;
+        .with_context(|| format!("cannot load {} from {}", M::KIND.title(), weights.display()))?;
     let Validation::Vector(report) = validate(&net, task, episodes, &device)? else {
         bail!("{} is not a model of a vector task", weights.display());
     };
@@ -228,13 +255,14 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
-    match args.target.task {
-        Task::Household => {}
-        Task::Clustering => return run_vector(args, TrainTask::Clustering(args.target.variant)),
-        Task::Tracking => return run_vector(args, TrainTask::Tracking),
-        Task::Kitchen => bail!("evaluation of the kitchen scenario is not implemented yet"),
+    match args.task {
+        EvalTask::Household => {}
+        EvalTask::Clustering => return run_vector(args, TrainTask::Clustering(args.variant)),
+        EvalTask::Tracking => return run_vector(args, TrainTask::Tracking),
+        EvalTask::Fetch => return super::fetch_eval::run(args),
+        EvalTask::Kitchen => bail!("evaluation of the kitchen scenario is not implemented yet"),
     }
-    let mut sim_config = HouseholdConfig::new(args.target.config);
+    let mut sim_config = HouseholdConfig::new(args.config);
     if let Some(p) = args.teleport_probability {
         if !(0.0..=1.0).contains(&p) {
             bail!("--teleport-probability must be in [0, 1] (got {p})");
@@ -249,7 +277,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         args.model.iter().map(|m| m.parse::<Method>().map_err(anyhow::Error::msg)).collect::<Result<_>>()?
     };
     let learned: Vec<LearnedKind> = methods.iter().filter_map(|m| m.learned()).collect();
-    let weights = learned_weights(args, TrainTask::Household(args.target.config), &learned)?;
+    let weights = learned_weights(args, TrainTask::Household(args.config), &learned)?;
     let methods: Vec<Method> =
         methods.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
     // Loaded once; every episode gets a fresh memory over the same (shared) weights.
@@ -280,7 +308,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let elapsed = started.elapsed();
     println!(
         "household, configuration {}, {} test episodes (seed {}, unseen meshes), {:.1} s",
-        args.target.config,
+        args.config,
         args.episodes,
         args.seed,
         elapsed.as_secs_f64()
@@ -310,7 +338,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .map(|(method, (report, _))| {
                 let mut json = report.to_json();
                 json["model"] = serde_json::json!(method.name());
-                json["config"] = serde_json::json!(args.target.config.to_string());
+                json["config"] = serde_json::json!(args.config.to_string());
                 json["seed"] = serde_json::json!(args.seed);
                 if let Some(path) = weights_of(*method) {
                     json["weights"] = serde_json::json!(path.display().to_string());
@@ -325,7 +353,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     }
     if let Some(dir) = &args.report {
         let comparison = HouseholdComparison {
-            config: args.target.config.to_string(),
+            config: args.config.to_string(),
             episodes: args.episodes,
             seed: args.seed,
             command: command_line(),
@@ -344,7 +372,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
 }
 
 /// How this process was invoked, with the binary named `obm`.
-fn command_line() -> String {
+pub(super) fn command_line() -> String {
     std::iter::once("obm".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ")
 }
 

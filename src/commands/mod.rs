@@ -3,6 +3,7 @@
 
 pub mod demo;
 pub mod eval;
+pub mod fetch_eval;
 pub mod load;
 pub mod replay;
 pub mod serve;

@@ -104,6 +104,15 @@ impl LearnedKind {
         }
     }
 
+    /// The model's name in prose: "OBM-Net", "LSTM", "Set Transformer".
+    pub fn title(self) -> &'static str {
+        match self {
+            LearnedKind::Obm => "OBM-Net",
+            LearnedKind::Lstm => "LSTM",
+            LearnedKind::SetTransformer => "Set Transformer",
+        }
+    }
+
     /// The name of this model's weights for a task: OBM-Net's are the task's (`household-a`), the
     /// baselines' carry their name in front (`lstm-household-a`).
     pub fn weights_name(self, task_weights: &str) -> String {

@@ -1,0 +1,226 @@
+//! The paper's fetch task, played out in the simulated house.
+//!
+//! After an episode the robot is asked for an object of a class it has seen. It follows the memory's
+//! plan ([`fetch::plan_class`]: slots of the class by confidence, ties by distance) from where it
+//! stands, and at each visit looks at the planned table while the objects keep moving. A visit finds
+//! the object when one of the requested class stands on that table within [`FOUND_RADIUS`] of the
+//! planned offset. Each visit takes one observation interval, as the robot's moves between two
+//! observations do in the episodes, so visit `i` (from 0) sees the world of frame `steps + i`: the
+//! episode is simulated [`fetch::MAX_VISITS`] steps further than the memory is shown.
+
+use std::collections::BTreeMap;
+
+use obm_world::episode::Episode;
+use obm_world::sim::household::Frame;
+use obm_world::{House, ObjectClass};
+use rand::SeedableRng;
+use rand::seq::IndexedRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::estimator::Hypothesis;
+use crate::fetch::{self, FetchPlan};
+
+/// How near the planned offset an object must stand to be found: half the 0.3 m table, the paper's
+/// wrong-table penalty (the robot looks at the spot the memory gives and sees around it).
+pub const FOUND_RADIUS: f64 = 0.15;
+
+/// What the robot is asked for and where it stands when asked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FetchQuery {
+    pub class: ObjectClass,
+    pub start: [f64; 2],
+}
+
+impl FetchQuery {
+    /// Query `index` of run `seed` after `episode`: a class drawn among the objects the episode showed
+    /// (an object drawn uniformly, so classes count as often as their objects were seen), asked where
+    /// the robot last stood. `None` when the episode showed no object.
+    pub fn draw(episode: &Episode, frames: &[Frame], seed: u64, index: u64) -> Option<FetchQuery> {
+        let mut seen: Vec<u32> = episode.steps.iter().filter_map(|s| s.observed).collect();
+        seen.sort_unstable();
+        seen.dedup();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xFE7C);
+        let &object = seen.choose(&mut rng)?;
+        let last = episode.steps.len().checked_sub(1)?;
+        let class = frames.get(last)?.objects.get(object as usize)?.class;
+        let start = episode.steps[last].robot.map(|r| [r.position[0], r.position[1]]).unwrap_or_else(|| {
+            episode.house.as_ref().and_then(|h| h.tables.first()).map_or([0.0; 2], |t| [t.pose.x, t.pose.y])
+        });
+        Some(FetchQuery { class, start })
+    }
+}
+
+/// How one query went.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FetchOutcome {
+    pub class: ObjectClass,
+    /// Visits the plan holds (at most [`fetch::MAX_VISITS`]).
+    pub planned: usize,
+    /// The visit (from 1) that found the object, if one did.
+    pub found_at: Option<usize>,
+    /// Walking distance until found (or over the whole plan).
+    pub distance: f64,
+}
+
+/// Plans with `hypotheses` and plays the plan against the world after the episode: `later[i]` is the
+/// world at visit `i`.
+pub fn play(hypotheses: &[Hypothesis], house: &House, query: &FetchQuery, later: &[Frame]) -> FetchOutcome {
+    let plan: FetchPlan = fetch::plan_class(hypotheses, house, query.class, query.start);
+    let mut outcome = FetchOutcome { class: query.class, planned: plan.visits.len(), found_at: None, distance: 0.0 };
+    for (i, visit) in plan.visits.iter().enumerate() {
+        outcome.distance += visit.distance;
+        let Some(frame) = later.get(i) else { break };
+        let found = frame.objects.iter().any(|o| {
+            o.class == query.class
+                && o.table == visit.table
+                && (o.offset[0] - visit.offset[0]).hypot(o.offset[1] - visit.offset[1]) <= FOUND_RADIUS
+        });
+        if found {
+            outcome.found_at = Some(i + 1);
+            break;
+        }
+    }
+    outcome
+}
+
+/// Success rate and visits, over queries (and per class).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FetchTally {
+    pub queries: usize,
+    pub found: usize,
+    /// Sum of the visits of the successful queries.
+    pub visits_when_found: usize,
+    /// Sum of the walking distance of the successful queries.
+    pub distance_when_found: f64,
+    /// Queries whose plan was empty (no slot believed to be of the class).
+    pub empty_plans: usize,
+}
+
+impl FetchTally {
+    pub fn add(&mut self, o: &FetchOutcome) {
+        self.queries += 1;
+        self.empty_plans += usize::from(o.planned == 0);
+        if let Some(v) = o.found_at {
+            self.found += 1;
+            self.visits_when_found += v;
+            self.distance_when_found += o.distance;
+        }
+    }
+
+    pub fn merge(&mut self, other: &FetchTally) {
+        self.queries += other.queries;
+        self.found += other.found;
+        self.visits_when_found += other.visits_when_found;
+        self.distance_when_found += other.distance_when_found;
+        self.empty_plans += other.empty_plans;
+    }
+
+    /// Share of queries that found the object within [`fetch::MAX_VISITS`] visits.
+    pub fn success_rate(&self) -> f64 {
+        self.found as f64 / self.queries.max(1) as f64
+    }
+
+    /// Mean number of slots visited by the successful queries (the paper's "hypotheses examined").
+    pub fn mean_visits(&self) -> f64 {
+        self.visits_when_found as f64 / self.found.max(1) as f64
+    }
+
+    /// Mean walking distance of the successful queries (metres).
+    pub fn mean_distance(&self) -> f64 {
+        self.distance_when_found / self.found.max(1) as f64
+    }
+}
+
+/// The fetch results of one method.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FetchReport {
+    pub all: FetchTally,
+    pub by_class: BTreeMap<String, FetchTally>,
+}
+
+impl FetchReport {
+    pub fn add(&mut self, o: &FetchOutcome) {
+        self.all.add(o);
+        self.by_class.entry(o.class.to_string()).or_default().add(o);
+    }
+
+    pub fn merge(mut self, other: &FetchReport) -> FetchReport {
+        self.all.merge(&other.all);
+        for (class, tally) in &other.by_class {
+            self.by_class.entry(class.clone()).or_default().merge(tally);
+        }
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use obm_world::episode::Split;
+    use obm_world::sim::{Configuration, HouseholdConfig, household};
+
+    /// A slot that believes exactly what frame `frame` shows of object `object`.
+    fn belief_of(frame: &Frame, house: &House, object: usize, slot: usize, confidence: f64) -> Hypothesis {
+        let o = frame.objects[object];
+        let index = house.table_index(o.table).unwrap();
+        let mut h = Hypothesis::on_table(slot, confidence, index, house.tables.len(), o.offset);
+        h.class_probs = ObjectClass::ALL.iter().map(|&c| f64::from(u8::from(c == o.class))).collect();
+        h
+    }
+
+    #[test]
+    fn a_memory_of_where_the_object_will_be_finds_it_at_the_first_visit_and_a_wrong_one_does_not() {
+        let mut config = HouseholdConfig::new(Configuration::A);
+        config.steps = 20 + fetch::MAX_VISITS;
+        let sim = household::generate(&config, Split::Test, 3, 0);
+        let house = sim.episode.house.clone().unwrap();
+        let later = &sim.frames[20..];
+        let object = 0;
+        let class = later[0].objects[object].class;
+        let query = FetchQuery { class, start: [0.0, 0.0] };
+
+        let right = vec![belief_of(&later[0], &house, object, 0, 1.0)];
+        let outcome = play(&right, &house, &query, later);
+        assert_eq!(outcome.found_at, Some(1));
+        assert_eq!(outcome.planned, 1);
+
+        // The same belief on a table where no object of the class stands is never found.
+        let empty_table = house
+            .tables
+            .iter()
+            .position(|t| later.iter().all(|f| f.objects.iter().all(|o| o.table != t.id || o.class != class)))
+            .expect("some table never holds the class");
+        let mut wrong = right[0].clone();
+        wrong.table_probs = (0..house.tables.len()).map(|i| f64::from(u8::from(i == empty_table))).collect();
+        let outcome = play(&[wrong.clone()], &house, &query, later);
+        assert_eq!(outcome.found_at, None);
+
+        // Wrong first (more confident), right second: found at the second visit.
+        wrong.confidence = 2.0;
+        let right_second = belief_of(&later[1], &house, object, 1, 1.0);
+        let outcome = play(&[wrong, right_second], &house, &query, later);
+        assert_eq!(outcome.planned, 2);
+        assert_eq!(outcome.found_at, Some(2));
+
+        let mut tally = FetchTally::default();
+        tally.add(&outcome);
+        tally.add(&FetchOutcome { class, planned: 0, found_at: None, distance: 0.0 });
+        assert_eq!((tally.success_rate(), tally.mean_visits(), tally.empty_plans), (0.5, 2.0, 1));
+    }
+
+    #[test]
+    fn queries_ask_for_a_class_the_episode_showed() {
+        let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 1, 4);
+        for i in 0..20 {
+            let q = FetchQuery::draw(&sim.episode, &sim.frames, 1, i).unwrap();
+            let shown = sim
+                .episode
+                .steps
+                .iter()
+                .filter_map(|s| s.observed)
+                .any(|o| sim.frames.last().unwrap().objects[o as usize].class == q.class);
+            assert!(shown, "query {i} asks for {:?}", q.class);
+        }
+    }
+}

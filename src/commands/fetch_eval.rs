@@ -1,0 +1,134 @@
+//! `obm eval --task fetch`: the paper's fetch task after household episodes (see
+//! `obm_models::fetch_trial`): one query per test episode, every method on the same queries.
+
+use anyhow::{Context, Result, bail};
+use obm_models::fetch::MAX_VISITS;
+use obm_models::fetch_trial::{FOUND_RADIUS, FetchQuery, FetchReport, play};
+use obm_models::learned::LearnedKind;
+use obm_models::methods::{self, LearnedWeights, Method, SimulatedContext};
+use obm_models::obm::train::TrainTask;
+use obm_world::episode::Split;
+use obm_world::sim::{HouseholdConfig, household};
+use rayon::prelude::*;
+
+use super::eval::{EvalArgs, learned_weights};
+
+/// The methods that predict classes, which a fetch query needs.
+const FETCHING: [Method; 4] = [Method::SetTransformer, Method::Lstm, Method::Obm, Method::Oracle];
+
+fn methods_of(args: &EvalArgs) -> Result<Vec<Method>> {
+    if args.model.iter().any(|m| m == "all") {
+        return Ok(FETCHING.to_vec());
+    }
+    args.model
+        .iter()
+        .map(|m| {
+            let method: Method = m.parse().map_err(anyhow::Error::msg)?;
+            if !FETCHING.contains(&method) {
+                bail!("{method} predicts no classes, and a fetch query asks for a class (fetching: obm, lstm, set-transformer, oracle)");
+            }
+            Ok(method)
+        })
+        .collect()
+}
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let requested = methods_of(args)?;
+    let task = TrainTask::Household(args.config);
+    let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.learned()).collect();
+    let weights = learned_weights(args, task, &learned)?;
+    let methods: Vec<Method> =
+        requested.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
+    let mut nets = LearnedWeights::default();
+    for (kind, path) in &weights {
+        nets.load(*kind, path)?;
+    }
+
+    // The memory sees the usual 50 steps; the world runs on for the visits.
+    let memory_steps = HouseholdConfig::new(args.config).steps;
+    let mut sim_config = HouseholdConfig::new(args.config);
+    sim_config.steps = memory_steps + MAX_VISITS;
+    let started = std::time::Instant::now();
+    let empty = || vec![FetchReport::default(); methods.len()];
+    let reports = (0..args.episodes)
+        .into_par_iter()
+        .map(|i| -> Result<Vec<FetchReport>> {
+            let sim = household::generate(&sim_config, Split::Test, args.seed, i);
+            let mut episode = sim.episode.clone();
+            episode.steps.truncate(memory_steps);
+            let (frames, later) = sim.frames.split_at(memory_steps);
+            let house = episode.house.clone().context("a household episode has a house")?;
+            let mut reports = empty();
+            let Some(query) = FetchQuery::draw(&episode, frames, args.seed, i) else { return Ok(reports) };
+            let context = SimulatedContext { episode: &episode, config: &sim_config, frames };
+            for (&method, report) in methods.iter().zip(&mut reports) {
+                let mut estimator = methods::household_estimator(method, &context, &nets)?;
+                let mut last = None;
+                for step in &episode.steps {
+                    last = Some(estimator.observe(&step.obs));
+                }
+                let hypotheses = last.map(|s| s.hypotheses).unwrap_or_default();
+                report.add(&play(&hypotheses, &house, &query, later));
+            }
+            Ok(reports)
+        })
+        .try_reduce(empty, |a, b| Ok(a.into_iter().zip(&b).map(|(a, b)| a.merge(b)).collect()))?;
+
+    println!(
+        "fetch, household configuration {}, {} queries (one after each of {} test episodes, seed {}), {:.1} s",
+        args.config,
+        reports.first().map_or(0, |r| r.all.queries),
+        args.episodes,
+        args.seed,
+        started.elapsed().as_secs_f64()
+    );
+    println!(
+        "found: an object of the class within {FOUND_RADIUS} m of a visited slot's offset on its table, \
+         within {MAX_VISITS} visits; one visit per observation interval while the objects keep moving"
+    );
+    println!("| method | success | slots visited (found) | distance walked (found) | empty plans | success by class |");
+    println!("|---|---|---|---|---|---|");
+    for (method, r) in methods.iter().zip(&reports) {
+        let by_class: Vec<String> =
+            r.by_class.iter().map(|(c, t)| format!("{c} {:.3} ({})", t.success_rate(), t.queries)).collect();
+        println!(
+            "| {method} | {:.3} | {:.2} | {:.2} m | {} | {} |",
+            r.all.success_rate(),
+            r.all.mean_visits(),
+            r.all.mean_distance(),
+            r.all.empty_plans,
+            by_class.join(", ")
+        );
+    }
+    if let Some(path) = &args.json {
+        let runs: Vec<serde_json::Value> = methods
+            .iter()
+            .zip(&reports)
+            .map(|(method, r)| {
+                let mut json = serde_json::json!({
+                    "model": method.name(),
+                    "task": "fetch",
+                    "config": args.config.to_string(),
+                    "seed": args.seed,
+                    "queries": r.all.queries,
+                    "success_rate": r.all.success_rate(),
+                    "mean_visits": r.all.mean_visits(),
+                    "mean_distance": r.all.mean_distance(),
+                    "empty_plans": r.all.empty_plans,
+                    "by_class": r.by_class.iter().map(|(c, t)| (c.clone(), serde_json::json!({
+                        "queries": t.queries, "success_rate": t.success_rate(), "mean_visits": t.mean_visits(),
+                    }))).collect::<serde_json::Map<_, _>>(),
+                });
+                if let Some((_, path)) = weights.iter().find(|w| Some(w.0) == method.learned()) {
+                    json["weights"] = serde_json::json!(path.display().to_string());
+                }
+                json
+            })
+            .collect();
+        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
+        std::fs::write(path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
