@@ -6,7 +6,7 @@
 //! A vector observation (clustering, tracking) becomes its value; its truth, the 2-D latent point in
 //! place of the offset, with no tables and no classes.
 
-use obm_world::episode::{Episode, TruthEntry};
+use obm_world::episode::{Episode, EpisodeStep, TruthEntry};
 use obm_world::{ObjectClass, Observation};
 
 /// The shapes of a household problem's features.
@@ -157,7 +157,9 @@ pub fn truth_features(truth: &[TruthEntry], dims: &FeatureDims) -> TruthFeatures
     f
 }
 
-/// A batch of episodes, flattened batch-major: index (b, t) is `b * steps + t`.
+/// A batch of episodes, flattened batch-major: index (b, t) is `b * steps + t`. Episodes shorter than
+/// the longest (the kitchen's: one observation per detected object) are padded with empty looks whose
+/// truth has no object, which no loss term but the sparsity regulariser sees.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeBatch {
     pub batch: usize,
@@ -180,7 +182,7 @@ pub struct EpisodeBatch {
 
 impl EpisodeBatch {
     pub fn from_episodes(episodes: &[Episode], dims: &FeatureDims) -> Result<EpisodeBatch, FeatureError> {
-        let steps = episodes.iter().map(|e| e.steps.len()).min().unwrap_or(0);
+        let steps = episodes.iter().map(|e| e.steps.len()).max().unwrap_or(0);
         let mut b = EpisodeBatch {
             batch: episodes.len(),
             steps,
@@ -196,8 +198,9 @@ impl EpisodeBatch {
             truth_class: Vec::new(),
             truth_mask: Vec::new(),
         };
+        let padding = EpisodeStep { obs: Observation::Empty { t: 0 }, observed: None, robot: None, truth: Vec::new() };
         for ep in episodes {
-            for step in &ep.steps[..steps] {
+            for step in ep.steps.iter().chain(std::iter::repeat(&padding)).take(steps) {
                 let o = observation_features(&step.obs, dims)?;
                 b.obs_table.extend(o.table);
                 b.obs_offset.extend(o.offset);

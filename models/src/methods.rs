@@ -179,3 +179,25 @@ pub fn household_estimator(
         )),
     })
 }
+
+/// Builds `method` for a kitchen episode (no household simulation behind it: the methods that need the
+/// true household models or the simulation trace do not run here).
+pub fn kitchen_estimator(
+    method: Method,
+    episode: &Episode,
+    weights: &LearnedWeights,
+) -> Result<Box<dyn Estimator + Send>> {
+    let house = episode.house.as_ref().context("a kitchen episode has a house")?;
+    let slots = MAX_OBJECTS_SEEN;
+    Ok(match method {
+        Method::Obm => weights.estimator(LearnedKind::Obm)?,
+        Method::Lstm => weights.estimator(LearnedKind::Lstm)?,
+        Method::SetTransformer => weights.estimator(LearnedKind::SetTransformer)?,
+        Method::Clustering => Box::new(Clustering::new(house, object_counts(episode), slots)),
+        Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),
+        Method::DsSlam => Box::new(DsSlam::new(house, DsSlamParams::default(), slots)),
+        Method::Daf | Method::Jpda | Method::Oracle => {
+            bail!("{method} needs the household simulator's models and trace, which the kitchen does not have")
+        }
+    })
+}

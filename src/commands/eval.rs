@@ -26,7 +26,7 @@ use obm_models::report::{GospaSettings, HouseholdComparison, MethodResult};
 pub enum EvalTask {
     /// The paper's household table: table accuracy, position error, GOSPA, object recovery.
     Household,
-    /// The kitchen scenario (not evaluated yet).
+    /// The real-robot style kitchen: object accuracy and position error per look and per table.
     Kitchen,
     /// The illustrative clustering task (error to the nearest confident slot).
     Clustering,
@@ -50,7 +50,7 @@ pub struct EvalArgs {
     /// learned ones that have weights). Household: obm, lstm, set-transformer, oracle, clustering,
     /// strands, ds-slam, daf, jpda; clustering task: obm, lstm, set-transformer, kmeans, gmm; tracking
     /// task: obm, lstm, set-transformer, daf, jpda; fetch task: obm, lstm, set-transformer, oracle (the
-    /// methods that predict classes).
+    /// methods that predict classes); kitchen: obm, lstm, set-transformer, clustering, strands, ds-slam.
     #[arg(long, value_delimiter = ',', default_value = "obm")]
     pub model: Vec<String>,
     /// Checkpoint of the learned method evaluated (only with one learned method; default: the shipped
@@ -80,7 +80,7 @@ fn vector_methods(args: &EvalArgs, task: &TrainTask) -> Result<Vec<&'static str>
     let known: &[&'static str] = match task {
         TrainTask::Clustering(_) => &["obm", "lstm", "set-transformer", "kmeans", "gmm"],
         TrainTask::Tracking => &["obm", "lstm", "set-transformer", "daf", "jpda"],
-        TrainTask::Household(_) => &["obm"],
+        TrainTask::Household(_) | TrainTask::Kitchen => &["obm"],
     };
     if args.model.iter().any(|m| m == "all") {
         Ok(known.to_vec())
@@ -260,7 +260,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         EvalTask::Clustering => return run_vector(args, TrainTask::Clustering(args.variant)),
         EvalTask::Tracking => return run_vector(args, TrainTask::Tracking),
         EvalTask::Fetch => return super::fetch_eval::run(args),
-        EvalTask::Kitchen => bail!("evaluation of the kitchen scenario is not implemented yet"),
+        EvalTask::Kitchen => return super::kitchen_eval::run(args),
     }
     let mut sim_config = HouseholdConfig::new(args.config);
     if let Some(p) = args.teleport_probability {

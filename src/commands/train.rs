@@ -18,7 +18,7 @@ pub struct TrainArgs {
     /// (trained with the same data, losses and schedule).
     #[arg(long, default_value = "obm")]
     pub model: LearnedKind,
-    /// Iterations (default: household 4500, clustering and tracking 1500).
+    /// Iterations (default: household 4500, kitchen, clustering and tracking 1500).
     #[arg(long)]
     pub iterations: Option<u64>,
     /// Episodes per batch (default: household 32, clustering and tracking 64).
@@ -63,7 +63,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
         }
         Task::Clustering => TrainConfig::vector(TrainTask::Clustering(args.target.variant)),
         Task::Tracking => TrainConfig::vector(TrainTask::Tracking),
-        Task::Kitchen => bail!("training on the kitchen scenario is not implemented yet"),
+        Task::Kitchen => TrainConfig::kitchen(),
     };
     config = config.with_model(args.model);
     config.iterations = args.iterations.unwrap_or(config.iterations);
@@ -158,7 +158,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                 );
             }
         }
-        Validation::Vector(_) => println!("validation: {}", show(&report.figures())),
+        Validation::Vector(_) | Validation::Kitchen(_) => println!("validation: {}", show(&report.figures())),
     }
     println!("checkpoint: {}", out.display());
     Ok(())

@@ -16,7 +16,9 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use obm_world::episode::{Episode, Split};
-use obm_world::sim::{ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, TaskSpec, TrackingConfig};
+use obm_world::sim::{
+    ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, KitchenConfig, TaskSpec, TrackingConfig,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -27,7 +29,7 @@ use super::loss::{LossWeights, StepTruth, step_loss};
 use super::{BatchTensors, parameter_count};
 use crate::features::{EpisodeBatch, FeatureDims};
 use crate::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet, SlotFilter, build};
-use crate::metrics::{HouseholdReport, LastSeen, VectorReport};
+use crate::metrics::{HouseholdReport, KitchenReport, LastSeen, VectorReport};
 use crate::optim::AdamW;
 
 /// What to train on.
@@ -37,6 +39,8 @@ pub enum TrainTask {
     Household(Configuration),
     Clustering(ClusteringVariant),
     Tracking,
+    /// The real-robot style kitchen: 3 tables, 5 looks, bowls and mugs.
+    Kitchen,
 }
 
 impl TrainTask {
@@ -46,13 +50,14 @@ impl TrainTask {
             TrainTask::Household(c) => TaskSpec::Household(HouseholdConfig::new(c)),
             TrainTask::Clustering(v) => TaskSpec::Clustering(ClusteringConfig::new(v)),
             TrainTask::Tracking => TaskSpec::Tracking(TrackingConfig::default()),
+            TrainTask::Kitchen => TaskSpec::Kitchen(KitchenConfig::default()),
         }
     }
 
     /// The model's input and output shapes for the task.
     pub fn dims(&self) -> FeatureDims {
         match *self {
-            TrainTask::Household(_) => FeatureDims::default(),
+            TrainTask::Household(_) | TrainTask::Kitchen => FeatureDims::default(),
             TrainTask::Clustering(v) => FeatureDims::vector(v.observation_dim(), 10),
             TrainTask::Tracking => FeatureDims::vector(2, 10),
         }
@@ -64,6 +69,7 @@ impl TrainTask {
             TrainTask::Household(c) => format!("household-{}", c.to_string().to_lowercase()),
             TrainTask::Clustering(v) => format!("clustering-{v}"),
             TrainTask::Tracking => "tracking".into(),
+            TrainTask::Kitchen => "kitchen".into(),
         }
     }
 
@@ -89,6 +95,8 @@ impl TrainTask {
             TrainTask::Household(_) => crate::metrics::REPORT_STEPS.to_vec(),
             TrainTask::Clustering(_) => vec![10, 30, 50, 100],
             TrainTask::Tracking => vec![10, 20, 30, 40],
+            // Looks (time steps), not observations: see `KitchenReport`.
+            TrainTask::Kitchen => vec![1, 2, 3, 4, 5],
         }
     }
 }
@@ -162,6 +170,16 @@ impl TrainConfig {
     /// The name of the weights this run writes: `household-a`, `lstm-household-a`, ...
     pub fn weights_name(&self) -> String {
         self.model.kind().weights_name(&self.task.weights_name())
+    }
+
+    /// The kitchen: the household recipe on its short episodes (about 8 observations of up to 4 objects),
+    /// validated on more of them.
+    pub fn kitchen() -> Self {
+        let mut c = TrainConfig::household(Configuration::A);
+        c.task = TrainTask::Kitchen;
+        c.iterations = 1500;
+        c.validation_episodes = 256;
+        c
     }
 
     /// The illustrative tasks: TRAINING-NOTES' measured recipe (batch 64, the paper's L_obj weighting).
@@ -241,6 +259,7 @@ fn gumbel(rng: &mut ChaCha8Rng, b: usize, k: usize, scale: f64, device: &Device)
 pub enum Validation {
     Household(HouseholdReport),
     Vector(VectorReport),
+    Kitchen(KitchenReport),
 }
 
 impl Validation {
@@ -249,6 +268,13 @@ impl Validation {
         match self {
             Validation::Household(r) => {
                 r.at.iter().map(|(s, t)| (format!("table_accuracy_{s}"), t.table_accuracy())).collect()
+            }
+            Validation::Kitchen(r) => {
+                let last = r.last();
+                vec![
+                    ("object_accuracy".into(), last.table_accuracy()),
+                    ("position_error".into(), last.position_error()),
+                ]
             }
             Validation::Vector(r) => {
                 r.at.iter()
@@ -270,27 +296,42 @@ impl Validation {
 pub fn validate<M: SlotFilter>(net: &M, task: &TrainTask, episodes: &[Episode], device: &Device) -> Result<Validation> {
     let mut household = HouseholdReport::new();
     let mut vector = VectorReport::new(&task.report_steps());
+    let mut kitchen = KitchenReport::default();
     for chunk in episodes.chunks(64) {
         let batch = EpisodeBatch::from_episodes(chunk, &net.dims())?;
         let tensors = BatchTensors::new(&batch, device)?;
         let outputs = net.unroll(&tensors, |_| None)?;
-        let mut last_seen = vec![LastSeen::default(); chunk.len()];
-        for (t, out) in outputs.iter().enumerate() {
-            for (b, ep) in chunk.iter().enumerate() {
-                let step = step_of(out, b)?;
-                let truth = &ep.steps[t].truth;
-                if net.dims().is_vector() {
-                    vector.add(t + 1, &step.hypotheses, truth);
-                } else {
-                    last_seen[b].record(t, ep.steps[t].observed);
-                    household.add(t + 1, &step.hypotheses, truth, |o| last_seen[b].since(t, o));
+        for (b, ep) in chunk.iter().enumerate() {
+            // The episode's own steps (a batch pads shorter episodes at the end).
+            let steps: Vec<Vec<crate::Hypothesis>> = outputs
+                .iter()
+                .take(ep.steps.len())
+                .map(|out| Ok(step_of(out, b)?.hypotheses))
+                .collect::<Result<_>>()?;
+            match task {
+                TrainTask::Clustering(_) | TrainTask::Tracking => {
+                    for (t, (h, step)) in steps.iter().zip(&ep.steps).enumerate() {
+                        vector.add(t + 1, h, &step.truth);
+                    }
                 }
+                TrainTask::Household(_) => {
+                    let mut last_seen = LastSeen::default();
+                    for (t, (h, step)) in steps.iter().zip(&ep.steps).enumerate() {
+                        last_seen.record(t, step.observed);
+                        household.add(t + 1, h, &step.truth, |o| last_seen.since(t, o));
+                    }
+                }
+                TrainTask::Kitchen => kitchen.add_episode(ep, &steps),
             }
         }
         household.episodes += chunk.len();
         vector.episodes += chunk.len();
     }
-    Ok(if net.dims().is_vector() { Validation::Vector(vector) } else { Validation::Household(household) })
+    Ok(match task {
+        TrainTask::Clustering(_) | TrainTask::Tracking => Validation::Vector(vector),
+        TrainTask::Household(_) => Validation::Household(household),
+        TrainTask::Kitchen => Validation::Kitchen(kitchen),
+    })
 }
 
 /// The held-out episodes validation uses (test split: unseen meshes; a seed of its own). Vector tasks

@@ -1,0 +1,134 @@
+//! `obm eval --task kitchen`: the paper's real-robot style scenario (3 tables looked at in the order
+//! 1, 2, 3, 2, 1; bowls shift, mugs hop tables), every method on the same test episodes: object (table)
+//! accuracy and position error after each look, and per table at the end.
+
+use anyhow::{Context, Result, bail};
+use obm_models::learned::LearnedKind;
+use obm_models::methods::{self, LearnedWeights, Method};
+use obm_models::metrics::{KitchenReport, Tally, evaluate_kitchen};
+use obm_models::obm::train::TrainTask;
+use obm_world::episode::Split;
+use obm_world::sim::{KitchenConfig, TaskSpec};
+use rayon::prelude::*;
+
+use super::eval::{EvalArgs, learned_weights};
+
+/// The methods that run on kitchen episodes (no household simulation behind them).
+const KITCHEN: [Method; 6] =
+    [Method::Clustering, Method::Strands, Method::DsSlam, Method::SetTransformer, Method::Lstm, Method::Obm];
+
+fn methods_of(args: &EvalArgs) -> Result<Vec<Method>> {
+    if args.model.iter().any(|m| m == "all") {
+        return Ok(KITCHEN.to_vec());
+    }
+    args.model
+        .iter()
+        .map(|m| {
+            let method: Method = m.parse().map_err(anyhow::Error::msg)?;
+            if !KITCHEN.contains(&method) {
+                bail!("{method} does not run on the kitchen (it needs the household simulator's models)");
+            }
+            Ok(method)
+        })
+        .collect()
+}
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let requested = methods_of(args)?;
+    let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.learned()).collect();
+    let weights = learned_weights(args, TrainTask::Kitchen, &learned)?;
+    let methods: Vec<Method> =
+        requested.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
+    let mut nets = LearnedWeights::default();
+    for (kind, path) in &weights {
+        nets.load(*kind, path)?;
+    }
+    let started = std::time::Instant::now();
+    let episodes = TaskSpec::Kitchen(KitchenConfig::default()).generate_range(Split::Test, args.seed, 0..args.episodes);
+    let reports: Vec<KitchenReport> = methods
+        .iter()
+        .map(|&method| {
+            // Fail before the parallel run if the method cannot be built.
+            methods::kitchen_estimator(method, &episodes[0], &nets)?;
+            Ok(episodes
+                .par_iter()
+                .map(|ep| {
+                    evaluate_kitchen(std::slice::from_ref(ep), |ep| {
+                        methods::kitchen_estimator(method, ep, &nets).expect("checked above")
+                    })
+                })
+                .reduce(KitchenReport::default, |a, b| a.merge(&b)))
+        })
+        .collect::<Result<_>>()?;
+
+    println!(
+        "kitchen, {} test episodes (seed {}, unseen meshes), {:.1} s",
+        args.episodes,
+        args.seed,
+        started.elapsed().as_secs_f64()
+    );
+    let looks = reports.iter().map(|r| r.by_look.len()).max().unwrap_or(0);
+    let tables: Vec<u32> = reports
+        .iter()
+        .flat_map(|r| r.by_table.keys().copied())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let header: Vec<String> = (1..=looks).map(|l| l.to_string()).collect();
+    let per_table: Vec<String> = tables.iter().map(|t| format!("table {}", t + 1)).collect();
+    println!(
+        "| method | object accuracy after look {} | position error after look {} | at the end, per table: accuracy (position error) {} |",
+        header.join(" / "),
+        header.join(" / "),
+        per_table.join(" / ")
+    );
+    println!("|---|---|---|---|");
+    for (method, r) in methods.iter().zip(&reports) {
+        let col =
+            |f: &dyn Fn(&Tally) -> f64| r.by_look.iter().map(|t| format!("{:.3}", f(t))).collect::<Vec<_>>().join(" ");
+        let at_end: Vec<String> = tables
+            .iter()
+            .map(|t| {
+                let tally = r.by_table.get(t).copied().unwrap_or_default();
+                format!("{:.3} ({:.3})", tally.table_accuracy(), tally.position_error())
+            })
+            .collect();
+        println!(
+            "| {method} | {} | {} | {} |",
+            col(&|t| t.table_accuracy()),
+            col(&|t| t.position_error()),
+            at_end.join(" ")
+        );
+    }
+    if let Some(path) = &args.json {
+        let runs: Vec<serde_json::Value> = methods
+            .iter()
+            .zip(&reports)
+            .map(|(method, r)| {
+                let mut json = serde_json::json!({
+                    "model": method.name(),
+                    "task": "kitchen",
+                    "seed": args.seed,
+                    "episodes": r.episodes,
+                    "object_accuracy": r.by_look.iter().map(|t| t.table_accuracy()).collect::<Vec<_>>(),
+                    "position_error": r.by_look.iter().map(|t| t.position_error()).collect::<Vec<_>>(),
+                    "gospa": r.by_look.iter().map(|t| t.gospa()).collect::<Vec<_>>(),
+                    "by_table": r.by_table.iter().map(|(t, tally)| (t.to_string(), serde_json::json!({
+                        "objects": tally.objects,
+                        "object_accuracy": tally.table_accuracy(),
+                        "position_error": tally.position_error(),
+                    }))).collect::<serde_json::Map<_, _>>(),
+                });
+                if let Some((_, path)) = weights.iter().find(|w| Some(w.0) == method.learned()) {
+                    json["weights"] = serde_json::json!(path.display().to_string());
+                }
+                json
+            })
+            .collect();
+        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
+        std::fs::write(path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
