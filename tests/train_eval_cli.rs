@@ -186,6 +186,40 @@ fn fetch_eval_plays_queries_and_refuses_methods_without_classes() {
 }
 
 #[test]
+fn the_kitchen_trains_and_evaluates() {
+    let weights = scratch("kitchen.safetensors");
+    let w = weights.to_str().unwrap();
+    obm(&["train", "--task", "kitchen", "--batch", "2", "--iterations", "2", "--validate-every", "2", "--out", w]);
+    let json = scratch("kitchen.json");
+    let out = obm(&[
+        "eval",
+        "--task",
+        "kitchen",
+        "--model",
+        "obm,ds-slam",
+        "--weights",
+        w,
+        "--episodes",
+        "20",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| obm |") && table.contains("| ds-slam |"), "{table}");
+    let runs: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let accuracy = runs[1]["object_accuracy"].as_array().unwrap();
+    assert_eq!(accuracy.len(), 5, "one figure per look");
+    // DS-SLAM holds what it saw at the first look.
+    assert!(accuracy[0].as_f64().unwrap() > 0.9, "{accuracy:?}");
+    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["eval", "--task", "kitchen", "--model", "oracle", "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not run on the kitchen"));
+}
+
+#[test]
 fn unknown_methods_are_a_clear_error() {
     let out = Command::new(env!("CARGO_BIN_EXE_obm"))
         .args(["eval", "--model", "daf,kalman", "--episodes", "1"])

@@ -220,3 +220,35 @@ impl EpisodeBatch {
         Ok(b)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use obm_world::episode::Split;
+    use obm_world::sim::{KitchenConfig, TaskSpec};
+
+    #[test]
+    fn a_batch_pads_shorter_episodes_with_object_free_empty_looks() {
+        let spec = TaskSpec::Kitchen(KitchenConfig::default());
+        let episodes = spec.generate_range(Split::Train, 0, 0..12);
+        let lengths: Vec<usize> = episodes.iter().map(|e| e.steps.len()).collect();
+        let longest = *lengths.iter().max().unwrap();
+        assert!(lengths.iter().any(|&l| l < longest), "kitchen episodes differ in length: {lengths:?}");
+        let dims = FeatureDims::default();
+        let b = EpisodeBatch::from_episodes(&episodes, &dims).unwrap();
+        assert_eq!(b.steps, longest);
+        for (e, &len) in lengths.iter().enumerate() {
+            for t in 0..longest {
+                let i = e * longest + t;
+                let objects: f32 = b.truth_mask[i * dims.objects..(i + 1) * dims.objects].iter().sum();
+                if t >= len {
+                    assert_eq!((b.obs_valid[i], objects), (0.0, 0.0), "episode {e} step {t} is padding");
+                } else {
+                    let seen = episodes[e].steps[t].truth.len() as f32;
+                    assert_eq!(objects, seen, "episode {e} step {t} keeps its truth");
+                }
+            }
+        }
+        assert_eq!(b.cloud_index.len(), b.obs_valid.iter().filter(|&&v| v > 0.0).count());
+    }
+}

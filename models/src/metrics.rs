@@ -456,6 +456,47 @@ mod tests {
     }
 
     #[test]
+    fn the_kitchen_report_scores_each_look_after_its_last_observation_and_each_table_at_the_end() {
+        use obm_world::episode::{EpisodeStep, Split, Task};
+        use obm_world::Observation;
+        use obm_world::observation::Detection;
+        let detection = |t: u64, table: u32| Observation::Detection {
+            t,
+            detection: Detection { table, offset: [0.0, 0.0], class: None, points: None },
+        };
+        let step = |obs, truth| EpisodeStep { obs, observed: None, robot: None, truth };
+        // Look 0 shows two objects on table 0 (two observations), look 1 finds one of them on table 1.
+        let episode = Episode {
+            task: Task::Kitchen,
+            config: None,
+            variant: None,
+            split: Split::Test,
+            seed: 0,
+            episode: 0,
+            house: None,
+            steps: vec![
+                step(detection(0, 0), vec![truth(0, 0, [0.0, 0.0])]),
+                step(detection(0, 0), vec![truth(0, 0, [0.0, 0.0]), truth(1, 0, [0.1, 0.0])]),
+                step(detection(1, 1), vec![truth(0, 1, [0.0, 0.0]), truth(1, 0, [0.1, 0.0])]),
+            ],
+        };
+        // A memory that is right until the object moves, and never learns that it did.
+        let before = vec![hyp(0, 0.5, 0, [0.0, 0.0]), hyp(1, 0.5, 0, [0.1, 0.0])];
+        let steps = vec![vec![hyp(0, 1.0, 0, [0.5, 0.5])], before.clone(), before];
+        let mut report = KitchenReport::default();
+        report.add_episode(&episode, &steps);
+        assert_eq!(report.by_look.len(), 2);
+        // The first observation of look 0 is not scored (the look is not over): its slot was wrong.
+        assert_eq!((report.by_look[0].objects, report.by_look[0].correct), (2, 2));
+        assert_eq!((report.by_look[1].objects, report.by_look[1].correct), (2, 1));
+        assert_eq!(report.by_table[&1].table_accuracy(), 0.0);
+        assert_eq!(report.by_table[&0].table_accuracy(), 1.0);
+        let merged = report.clone().merge(&report);
+        assert_eq!(merged.last().objects, 4);
+        assert_eq!(merged.episodes, 2);
+    }
+
+    #[test]
     fn vector_errors_use_the_most_confident_slots() {
         let h = |slot, confidence, x: f64, y: f64| Hypothesis {
             slot,
