@@ -14,6 +14,7 @@ pub mod features;
 pub mod fetch;
 pub mod fetch_trial;
 pub mod learned;
+pub mod mesh;
 pub mod methods;
 pub mod metrics;
 pub mod obm;
