@@ -220,6 +220,25 @@ fn the_kitchen_trains_and_evaluates() {
 }
 
 #[test]
+fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
+    let json = scratch("grasp.json");
+    obm(&["eval", "--task", "grasp", "--model", "oracle", "--json", json.to_str().unwrap()]);
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["meshes"], 70, "10 unseen meshes of each of 7 classes");
+    let classes = report["by_class"].as_object().unwrap();
+    assert_eq!(classes.len(), 7);
+    for (class, t) in classes {
+        let failures: u64 = t["failures"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+        let accounted = t["held"].as_u64().unwrap() + t["no_grasp"].as_u64().unwrap() + failures;
+        assert_eq!(accounted, t["meshes"].as_u64().unwrap(), "{class}: every mesh held, failed or had no grasp");
+    }
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_obm")).args(["eval", "--task", "grasp", "--model", "obm"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no shape head yet"));
+}
+
+#[test]
 fn unknown_methods_are_a_clear_error() {
     let out = Command::new(env!("CARGO_BIN_EXE_obm"))
         .args(["eval", "--model", "daf,kalman", "--episodes", "1"])

@@ -13,6 +13,7 @@ pub mod estimator;
 pub mod features;
 pub mod fetch;
 pub mod fetch_trial;
+pub mod grasp;
 pub mod learned;
 pub mod mesh;
 pub mod methods;

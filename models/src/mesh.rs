@@ -114,7 +114,7 @@ pub fn extract(occupancy: &[f32], resolution: usize, level: f32) -> Mesh {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Occupancy of a ball of `radius` around `center` (object frame), sampled at voxel centres.

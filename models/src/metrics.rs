@@ -457,8 +457,8 @@ mod tests {
 
     #[test]
     fn the_kitchen_report_scores_each_look_after_its_last_observation_and_each_table_at_the_end() {
-        use obm_world::episode::{EpisodeStep, Split, Task};
         use obm_world::Observation;
+        use obm_world::episode::{EpisodeStep, Split, Task};
         use obm_world::observation::Detection;
         let detection = |t: u64, table: u32| Observation::Detection {
             t,

@@ -34,6 +34,8 @@ pub enum EvalTask {
     Tracking,
     /// The paper's fetch task after household episodes: success within 10 visits, slots visited.
     Fetch,
+    /// Parallel-gripper grasps planned on reconstructed meshes, checked on the true test shapes.
+    Grasp,
 }
 
 #[derive(Args, Debug)]
@@ -260,6 +262,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         EvalTask::Clustering => return run_vector(args, TrainTask::Clustering(args.variant)),
         EvalTask::Tracking => return run_vector(args, TrainTask::Tracking),
         EvalTask::Fetch => return super::fetch_eval::run(args),
+        EvalTask::Grasp => return super::grasp_eval::run(args),
         EvalTask::Kitchen => return super::kitchen_eval::run(args),
     }
     let mut sim_config = HouseholdConfig::new(args.config);

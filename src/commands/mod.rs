@@ -4,6 +4,7 @@
 pub mod demo;
 pub mod eval;
 pub mod fetch_eval;
+pub mod grasp_eval;
 pub mod kitchen_eval;
 pub mod load;
 pub mod replay;
