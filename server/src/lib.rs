@@ -19,7 +19,7 @@ pub mod store;
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::ops::Deref;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, RwLock};
 
 use anyhow::{Context, Result};
@@ -29,14 +29,15 @@ use axum::http::StatusCode;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
+use obm_models::learned::{LearnedKind, SlotFilter};
+use obm_models::obm::checkpoint;
 use obm_models::obm::train::TrainTask;
-use obm_models::obm::{ObmNet, checkpoint};
 use obm_world::sim::Configuration;
 use rand::Rng;
 use tokio::sync::Semaphore;
 
 use crate::error::ApiError;
-use crate::session::{Session, SessionSpec};
+use crate::session::{ServedModel, Session, SessionSpec};
 use crate::store::{Durability, Store};
 
 /// Largest request body accepted (413 beyond).
@@ -82,7 +83,7 @@ pub struct Inner {
     pub metrics: metrics::Metrics,
     pub work: Arc<Semaphore>,
     sessions: RwLock<HashMap<String, SessionHandle>>,
-    nets: Mutex<HashMap<Configuration, ObmNet>>,
+    nets: Mutex<HashMap<(LearnedKind, Configuration), ServedModel>>,
 }
 
 /// The server's state, shared by every handler.
@@ -115,7 +116,8 @@ impl AppState {
             let restored = serde_json::from_str::<SessionSpec>(&stored.spec)
                 .context("its stored request does not parse")
                 .and_then(|spec| {
-                    let net = app.net(spec.config).map_err(|e| anyhow::anyhow!(e.message))?;
+                    let kind = spec.model.parse::<LearnedKind>().map_err(anyhow::Error::msg)?;
+                    let net = app.net(kind, spec.config).map_err(|e| anyhow::anyhow!(e.message))?;
                     Session::restore(stored.id.clone(), spec, net, &app.store, app.recording_path(&stored.id))
                 });
             match restored {
@@ -147,28 +149,38 @@ impl AppState {
         self.config.recordings.as_ref().map(|d| d.join(format!("{id}.rrd")))
     }
 
-    /// The OBM-Net of a configuration, loaded once and shared by its sessions.
-    pub fn net(&self, config: Configuration) -> Result<ObmNet, ApiError> {
+    /// The weights of a model and configuration, loaded once and shared by their sessions.
+    pub fn net(&self, kind: LearnedKind, config: Configuration) -> Result<ServedModel, ApiError> {
         let mut nets = self.nets.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(net) = nets.get(&config) {
+        if let Some(net) = nets.get(&(kind, config)) {
             return Ok(net.clone());
         }
-        let path = self.config.weights_dir.join(TrainTask::Household(config).weights_file());
+        let file = format!("{}.safetensors", kind.weights_name(&TrainTask::Household(config).weights_name()));
+        let path = self.config.weights_dir.join(file);
         if !path.exists() {
             return Err(ApiError::invalid(
                 "no_weights",
-                format!("no OBM-Net weights for configuration {config} ({} is missing)", path.display()),
+                format!("no {} weights for configuration {config} ({} is missing)", kind.title(), path.display()),
             ));
         }
-        let (net, _, _) = checkpoint::load::<ObmNet>(&path, &candle_core::Device::Cpu)
-            .map_err(|e| ApiError::internal(format!("cannot load {}: {e:#}", path.display())))?;
-        nets.insert(config, net.clone());
+        fn load<M: SlotFilter>(path: &Path) -> Result<M, ApiError> {
+            let (net, _, _) = checkpoint::load::<M>(path, &candle_core::Device::Cpu)
+                .map_err(|e| ApiError::internal(format!("cannot load {}: {e:#}", path.display())))?;
+            Ok(net)
+        }
+        let net = match kind {
+            LearnedKind::Obm => ServedModel::Obm(load(&path)?),
+            LearnedKind::Lstm => ServedModel::Lstm(load(&path)?),
+            LearnedKind::SetTransformer => ServedModel::SetTransformer(load(&path)?),
+        };
+        nets.insert((kind, config), net.clone());
         Ok(net)
     }
 
     /// Creates and stores a session; returns its (unguessable: 128 random bits) id.
     pub fn create(&self, spec: SessionSpec) -> Result<(String, SessionHandle), ApiError> {
-        let net = self.net(spec.config)?;
+        let kind = spec.model.parse::<LearnedKind>().map_err(|e| ApiError::invalid("unknown_model", e))?;
+        let net = self.net(kind, spec.config)?;
         let id: String = format!("{:032x}", rand::rng().random::<u128>());
         let json = serde_json::to_string(&spec).map_err(ApiError::internal)?;
         let session = Session::new(id.clone(), spec, net, self.recording_path(&id))

@@ -118,8 +118,11 @@ pub async fn create_session(
 ) -> Result<Response, ApiError> {
     let Json(req) = body?;
     let model = req.model.unwrap_or_else(|| "obm".into());
-    if model != "obm" {
-        return Err(ApiError::invalid("unknown_model", format!("model {model:?} is not served (served: obm)")));
+    if model.parse::<obm_models::learned::LearnedKind>().is_err() {
+        return Err(ApiError::invalid(
+            "unknown_model",
+            format!("model {model:?} is not served (served: obm, lstm, set-transformer)"),
+        ));
     }
     let config = req.config.unwrap_or(Configuration::A);
     let house = match req.house {
@@ -129,11 +132,11 @@ pub async fn create_session(
         }
         None => obm_world::sim::household::default_house(),
     };
-    let spec = SessionSpec { name: req.name, model, config, house };
+    let spec = SessionSpec { name: req.name, model: model.clone(), config, house };
     let tables = spec.house.tables.len();
     // Loading a configuration's weights the first time is model work too.
     let id = off_runtime(&app, move |app| app.create(spec).map(|(id, _)| id)).await?;
-    let body = json!({ "id": id, "model": "obm", "config": config.to_string(), "tables": tables });
+    let body = json!({ "id": id, "model": model, "config": config.to_string(), "tables": tables });
     Ok((StatusCode::CREATED, Json(body)).into_response())
 }
 

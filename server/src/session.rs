@@ -1,4 +1,5 @@
-//! One household's live memory: its house, its OBM-Net, its log position and its recording.
+//! One household's live memory: its house, its learned filter (OBM-Net by default, or one of the
+//! paper's learned baselines), its log position and its recording.
 //!
 //! A batch of observations is checked against the house first (bad input changes nothing), stepped
 //! on a *copy* of the memory, written to the durable log, and only then does the copy replace the
@@ -10,9 +11,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use obm_models::estimator::{Hypothesis, Step};
+use obm_models::features::FeatureError;
 use obm_models::fetch::{self, FetchPlan};
+use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet};
 use obm_models::obm::estimator::MemorySnapshot;
-use obm_models::obm::{ObmEstimator, ObmNet};
+use obm_models::obm::{LearnedEstimator, ObmEstimator, ObmNet};
 use obm_viewer::recording::{self, Sinks};
 use obm_viewer::{MemoryRecorder, memory_blueprint};
 use obm_world::sim::{Configuration, HouseholdConfig};
@@ -39,6 +42,83 @@ pub struct SessionSpec {
     pub house: House,
 }
 
+/// The weights a session runs on (shared by every session of the same model and configuration).
+#[derive(Debug, Clone)]
+pub enum ServedModel {
+    Obm(ObmNet),
+    Lstm(LstmNet),
+    SetTransformer(SetTransformerNet),
+}
+
+impl ServedModel {
+    pub fn kind(&self) -> LearnedKind {
+        match self {
+            ServedModel::Obm(_) => LearnedKind::Obm,
+            ServedModel::Lstm(_) => LearnedKind::Lstm,
+            ServedModel::SetTransformer(_) => LearnedKind::SetTransformer,
+        }
+    }
+}
+
+/// A session's memory: the estimator of its model.
+#[derive(Clone)]
+enum Memory {
+    Obm(ObmEstimator),
+    Lstm(LearnedEstimator<LstmNet>),
+    SetTransformer(LearnedEstimator<SetTransformerNet>),
+}
+
+impl Memory {
+    fn new(model: ServedModel) -> anyhow::Result<Memory> {
+        Ok(match model {
+            ServedModel::Obm(net) => Memory::Obm(ObmEstimator::on_cpu(net)?),
+            ServedModel::Lstm(net) => Memory::Lstm(LearnedEstimator::on_cpu(net)?),
+            ServedModel::SetTransformer(net) => Memory::SetTransformer(LearnedEstimator::on_cpu(net)?),
+        })
+    }
+
+    fn check(&self, obs: &Observation) -> Result<(), FeatureError> {
+        match self {
+            Memory::Obm(m) => m.check(obs),
+            Memory::Lstm(m) => m.check(obs),
+            Memory::SetTransformer(m) => m.check(obs),
+        }
+    }
+
+    fn try_observe(&mut self, obs: &Observation) -> anyhow::Result<Step> {
+        match self {
+            Memory::Obm(m) => m.try_observe(obs),
+            Memory::Lstm(m) => m.try_observe(obs),
+            Memory::SetTransformer(m) => m.try_observe(obs),
+        }
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        match self {
+            Memory::Obm(m) => m.hypotheses(),
+            Memory::Lstm(m) => m.hypotheses(),
+            Memory::SetTransformer(m) => m.hypotheses(),
+        }
+    }
+
+    /// OBM-Net's memory as numbers; the baselines keep no snapshots (a restart replays their whole log).
+    fn snapshot(&self) -> anyhow::Result<Option<MemorySnapshot>> {
+        match self {
+            Memory::Obm(m) => m.snapshot().map(Some),
+            Memory::Lstm(_) | Memory::SetTransformer(_) => Ok(None),
+        }
+    }
+
+    fn restore(&mut self, snapshot: &MemorySnapshot) -> anyhow::Result<()> {
+        match self {
+            Memory::Obm(m) => m.restore(snapshot),
+            Memory::Lstm(_) | Memory::SetTransformer(_) => {
+                anyhow::bail!("only OBM-Net sessions have snapshots")
+            }
+        }
+    }
+}
+
 /// The stored form of a snapshot: the memory and the time of the last observation it covers.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct StoredSnapshot {
@@ -49,7 +129,7 @@ struct StoredSnapshot {
 pub struct Session {
     pub id: String,
     pub spec: SessionSpec,
-    memory: ObmEstimator,
+    memory: Memory,
     last_t: Option<u64>,
     /// Observations accepted so far (the next one's sequence number in the log).
     accepted: u64,
@@ -59,13 +139,17 @@ pub struct Session {
 
 impl Session {
     /// A new, empty session. `recording` is the .rrd file its steps go to, if any.
-    pub fn new(id: String, spec: SessionSpec, net: ObmNet, recording: Option<PathBuf>) -> anyhow::Result<Session> {
-        let tables = net.config.dims.tables;
+    pub fn new(id: String, spec: SessionSpec, net: ServedModel, recording: Option<PathBuf>) -> anyhow::Result<Session> {
+        let tables = match &net {
+            ServedModel::Obm(n) => n.config.dims.tables,
+            ServedModel::Lstm(n) => obm_models::learned::SlotFilter::dims(n).tables,
+            ServedModel::SetTransformer(n) => obm_models::learned::SlotFilter::dims(n).tables,
+        };
         anyhow::ensure!(
             spec.house.tables.iter().all(|t| (t.id as usize) < tables),
             "the model knows tables 0..{tables}"
         );
-        let memory = ObmEstimator::on_cpu(net)?;
+        let memory = Memory::new(net)?;
         let recorder = match &recording {
             Some(path) => {
                 let sinks = Sinks { file: Some(path.clone()), connect: None };
@@ -82,7 +166,7 @@ impl Session {
     pub fn restore(
         id: String,
         spec: SessionSpec,
-        net: ObmNet,
+        net: ServedModel,
         store: &Store,
         recording: Option<PathBuf>,
     ) -> anyhow::Result<Session> {
@@ -170,7 +254,7 @@ impl Session {
                         None => {
                             return Err(ApiError::invalid(
                                 "missing_points",
-                                at("OBM-Net needs the detection's point cloud".into()),
+                                at("the model needs the detection's point cloud".into()),
                             ));
                         }
                         Some(p) if p.len() > MAX_POINTS => {
@@ -189,7 +273,7 @@ impl Session {
     }
 
     /// Steps a copy of the memory through `batch`; a panic in the model is caught and reported.
-    fn step_copy(&self, batch: &[Observation]) -> Result<(ObmEstimator, Vec<Step>), ApiError> {
+    fn step_copy(&self, batch: &[Observation]) -> Result<(Memory, Vec<Step>), ApiError> {
         let mut copy = self.memory.clone();
         let stepped = catch_unwind(AssertUnwindSafe(|| {
             batch.iter().map(|obs| copy.try_observe(obs)).collect::<anyhow::Result<Vec<Step>>>()
@@ -202,7 +286,7 @@ impl Session {
     }
 
     /// Makes a stepped copy the session's memory and records the steps.
-    fn commit_in_memory(&mut self, memory: ObmEstimator, batch: &[Observation], steps: &[Step]) {
+    fn commit_in_memory(&mut self, memory: Memory, batch: &[Observation], steps: &[Step]) {
         self.memory = memory;
         for (obs, step) in batch.iter().zip(steps) {
             if let Some(rec) = &mut self.recorder {
@@ -240,6 +324,7 @@ impl Session {
     /// A snapshot failure is not an error of the request: the log still holds everything.
     fn save_snapshot(&self, store: &Store) {
         let saved = self.memory.snapshot().and_then(|memory| {
+            let Some(memory) = memory else { return Ok(()) };
             let json = serde_json::to_string(&StoredSnapshot { memory, last_t: self.last_t })?;
             store.save_snapshot(&self.id, self.accepted, &json)
         });

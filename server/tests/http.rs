@@ -176,7 +176,7 @@ fn bad_input_gets_its_status_and_changes_nothing() {
     assert_eq!((status, v["error"]["code"].as_str().unwrap()), (404, "not_found"));
     let (status, v) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/fetch?class=sofa"), None);
     assert_eq!((status, v["error"]["code"].as_str().unwrap()), (422, "unknown_class"));
-    let (status, _) = call(&a, "POST", &format!("{base}/v1/sessions"), Some("{\"model\": \"lstm\"}"));
+    let (status, _) = call(&a, "POST", &format!("{base}/v1/sessions"), Some("{\"model\": \"kalman\"}"));
     assert_eq!(status, 422);
 
     // The batch with one bad observation was refused whole: the next good one is step 20.
@@ -271,4 +271,44 @@ fn concurrent_sessions_give_what_sequential_ones_give() {
     });
     assert_eq!(concurrent, sequential);
     server.stop().unwrap();
+}
+
+#[test]
+fn the_learned_baselines_are_served_and_restored_by_replaying_their_log() {
+    let dir = scratch("baselines");
+    let ep = episode(4);
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    let a = agent();
+    for model in ["lstm", "set-transformer"] {
+        let body = json!({ "house": ep.house, "config": "A", "model": model }).to_string();
+        let server = start(&dir.join(model), None);
+        let (status, v) = call(&a, "POST", &format!("{}/v1/sessions", server.url()), Some(&body));
+        assert_eq!(status, 201, "{v}");
+        assert_eq!(v["model"], model);
+        let id = v["id"].as_str().unwrap().to_string();
+        let steps = observe(&a, &server.url(), &id, &obs[..20]);
+        assert_eq!(steps.len(), 20);
+        assert!(steps.iter().all(|s| s.attention.is_empty()), "{model} has no slot attention to report");
+        server.stop().unwrap();
+        // No snapshot: the restart replays the whole log through the same weights.
+        let server = start(&dir.join(model), None);
+        observe(&a, &server.url(), &id, &obs[20..]);
+        let restarted = objects(&a, &server.url(), &id);
+        let fresh = create_with(&a, &server.url(), &body);
+        observe(&a, &server.url(), &fresh, &obs);
+        assert_eq!(restarted, objects(&a, &server.url(), &fresh), "{model}: restart changed the memory");
+        server.stop().unwrap();
+    }
+    let server = start(&dir.join("unknown"), None);
+    let body = json!({ "model": "kalman" }).to_string();
+    let (status, v) = call(&a, "POST", &format!("{}/v1/sessions", server.url()), Some(&body));
+    assert_eq!(status, 422);
+    assert_eq!(v["error"]["code"], "unknown_model", "{v}");
+    server.stop().unwrap();
+}
+
+fn create_with(agent: &ureq::Agent, base: &str, body: &str) -> String {
+    let (status, v) = call(agent, "POST", &format!("{base}/v1/sessions"), Some(body));
+    assert_eq!(status, 201, "{v}");
+    v["id"].as_str().unwrap().to_string()
 }
