@@ -224,6 +224,9 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
     let json = scratch("grasp.json");
     obm(&["eval", "--task", "grasp", "--model", "oracle", "--json", json.to_str().unwrap()]);
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let again = scratch("grasp-again.json");
+    obm(&["eval", "--task", "grasp", "--model", "oracle", "--json", again.to_str().unwrap()]);
+    assert_eq!(std::fs::read_to_string(&again).unwrap(), std::fs::read_to_string(&json).unwrap(), "deterministic");
     assert_eq!(report["meshes"], 70, "10 unseen meshes of each of 7 classes");
     let classes = report["by_class"].as_object().unwrap();
     assert_eq!(classes.len(), 7);

@@ -8,7 +8,7 @@
 //! the offset of their plane (binned at [`PLANE_BIN`]), keeping groups of at least the finger pad's
 //! area.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
@@ -118,7 +118,8 @@ fn normal_bins() -> Vec<[f32; 3]> {
 
 fn patches(mesh: &Mesh, min_area: f32) -> Vec<Patch> {
     let bins = normal_bins();
-    let mut groups: HashMap<(usize, i32), Patch> = HashMap::new();
+    // Ordered, so that plans (and ties between equal patches) are the same on every run.
+    let mut groups: BTreeMap<(usize, i32), Patch> = BTreeMap::new();
     let smooth = mesh.normals.len() == mesh.vertices.len();
     for (t, (face_normal, area)) in mesh.triangles.iter().zip(mesh.triangle_normals_and_areas()) {
         if area <= 0.0 {
