@@ -1,10 +1,14 @@
 //! Estimators of the object-based memory, their training, metrics and evaluation.
 //!
 //! Every method implements [`Estimator`]: observations in, hypotheses (slots) out, with the
-//! introspection the debugger shows. [`obm`] is OBM-Net in candle; [`oracle`] the upper bound that knows
-//! identities and dynamics; [`clustering`], [`strands`], [`ds_slam`] and the data-association filters of
+//! introspection the debugger shows. [`obm`] is OBM-Net in candle (with the training, losses and
+//! checkpoints every learned model shares); [`learned`] the paper's learned baselines (LSTM, online Set
+//! Transformer) behind the same `SlotFilter` step; [`oracle`] the upper bound that knows identities,
+//! dynamics and classes; [`clustering`], [`strands`], [`ds_slam`] and the data-association filters of
 //! [`tracker`] the hand-built baselines of the paper's comparison, all reachable by name through
-//! [`methods`]; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object.
+//! [`methods`]; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object and
+//! [`fetch_trial`] plays them out in the simulated house; [`mesh`] turns occupancy grids into meshes and
+//! [`grasp`] plans parallel-gripper grasps on them.
 
 pub mod batch_clustering;
 pub mod clustering;
