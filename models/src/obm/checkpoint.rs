@@ -14,11 +14,16 @@ use serde::{Deserialize, Serialize};
 use crate::learned::SlotFilter;
 
 /// The repository's `models/weights`, where `obm train` writes and everything else finds the shipped
-/// checkpoints: this crate's `weights/` in the checkout it was built from, else `models/weights`
-/// below the working directory (a binary moved away from its checkout).
+/// checkpoints: `$OBM_WEIGHTS_DIR` if set, else `models/weights` below the working directory (the
+/// checkout `obm` runs in), else this crate's `weights/` in the checkout it was built from (tests,
+/// which run in their crate's directory). The working directory comes before the build's checkout
+/// because several checkouts may share one build (CI's clones share a target directory).
 pub fn shipped_weights_dir() -> PathBuf {
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights");
-    if repo.exists() { repo } else { PathBuf::from("models/weights") }
+    if let Some(dir) = std::env::var_os("OBM_WEIGHTS_DIR") {
+        return PathBuf::from(dir);
+    }
+    let here = PathBuf::from("models/weights");
+    if here.is_dir() { here } else { PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights") }
 }
 
 /// What is written beside the weights.
