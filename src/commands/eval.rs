@@ -125,6 +125,61 @@ pub(super) fn learned_weights(
     Ok(found)
 }
 
+/// The household-family methods to evaluate, with the learned ones' weights loaded once (shared by every
+/// episode's fresh memory): the requested methods minus learned ones `learned_weights` left out.
+pub(super) struct Loaded {
+    pub methods: Vec<Method>,
+    /// The checkpoint of each learned method kept.
+    pub weights: Vec<(LearnedKind, PathBuf)>,
+    pub nets: LearnedWeights,
+}
+
+impl Loaded {
+    pub(super) fn new(args: &EvalArgs, task: TrainTask, requested: Vec<Method>) -> Result<Loaded> {
+        let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.learned()).collect();
+        let weights = learned_weights(args, task, &learned)?;
+        let methods =
+            requested.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
+        let mut nets = LearnedWeights::default();
+        for (kind, path) in &weights {
+            nets.load(*kind, path)?;
+        }
+        Ok(Loaded { methods, weights, nets })
+    }
+
+    /// The checkpoint `method` was evaluated with, if it is learned.
+    pub(super) fn weights_of(&self, method: Method) -> Option<&PathBuf> {
+        self.weights.iter().find(|w| Some(w.0) == method.learned()).map(|w| &w.1)
+    }
+}
+
+/// The methods named by `--model` (`all`: every one of `allowed`); a method outside `allowed` is an
+/// error saying `why_not`.
+pub(super) fn methods_among(args: &EvalArgs, allowed: &[Method], why_not: &str) -> Result<Vec<Method>> {
+    if args.model.iter().any(|m| m == "all") {
+        return Ok(allowed.to_vec());
+    }
+    args.model
+        .iter()
+        .map(|m| {
+            let method: Method = m.parse().map_err(anyhow::Error::msg)?;
+            if !allowed.contains(&method) {
+                bail!("{method} {why_not}");
+            }
+            Ok(method)
+        })
+        .collect()
+}
+
+/// Writes the JSON of the evaluated runs: one object for one method, an array for several.
+pub(super) fn write_runs(path: &Path, mut runs: Vec<serde_json::Value>) -> Result<()> {
+    let json = if runs.len() == 1 { runs.remove(0) } else { serde_json::Value::Array(runs) };
+    std::fs::write(path, serde_json::to_string_pretty(&json)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
 /// A learned model's errors on vector episodes.
 fn validate_learned<M: SlotFilter>(
     weights: &Path,
@@ -248,10 +303,7 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
                 json
             })
             .collect();
-        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
-        std::fs::write(path, serde_json::to_string_pretty(&json)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("wrote {}", path.display());
+        write_runs(path, runs)?;
     }
     Ok(())
 }
@@ -279,16 +331,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         args.model.iter().map(|m| m.parse::<Method>().map_err(anyhow::Error::msg)).collect::<Result<_>>()?
     };
-    let learned: Vec<LearnedKind> = methods.iter().filter_map(|m| m.learned()).collect();
-    let weights = learned_weights(args, TrainTask::Household(args.config), &learned)?;
-    let methods: Vec<Method> =
-        methods.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
-    // Loaded once; every episode gets a fresh memory over the same (shared) weights.
-    let mut nets = LearnedWeights::default();
-    for (kind, path) in &weights {
-        nets.load(*kind, path)?;
-    }
-    let weights_of = |m: Method| weights.iter().find(|w| Some(w.0) == m.learned()).map(|w| w.1.clone());
+    let loaded = Loaded::new(args, TrainTask::Household(args.config), methods)?;
+    let (methods, nets) = (&loaded.methods, &loaded.nets);
     let started = std::time::Instant::now();
     let empty = || methods.iter().map(|_| (HouseholdReport::new(), Duration::ZERO)).collect::<Vec<_>>();
     let results = (0..args.episodes)
@@ -301,7 +345,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 .map(|&method| {
                     let clock = std::time::Instant::now();
                     let report = evaluate_household(std::slice::from_ref(&sim.episode), |_| {
-                        methods::household_estimator(method, &context, &nets).expect("a fresh estimator")
+                        methods::household_estimator(method, &context, nets).expect("a fresh estimator")
                     });
                     (report, clock.elapsed())
                 })
@@ -343,16 +387,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 json["model"] = serde_json::json!(method.name());
                 json["config"] = serde_json::json!(args.config.to_string());
                 json["seed"] = serde_json::json!(args.seed);
-                if let Some(path) = weights_of(*method) {
+                if let Some(path) = loaded.weights_of(*method) {
                     json["weights"] = serde_json::json!(path.display().to_string());
                 }
                 json
             })
             .collect();
-        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
-        std::fs::write(path, serde_json::to_string_pretty(&json)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("wrote {}", path.display());
+        write_runs(path, runs)?;
     }
     if let Some(dir) = &args.report {
         let comparison = HouseholdComparison {
@@ -360,7 +401,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             episodes: args.episodes,
             seed: args.seed,
             command: command_line(),
-            weights: weights.iter().map(|w| w.1.display().to_string()).collect::<Vec<_>>().join(", "),
+            weights: loaded.weights.iter().map(|w| w.1.display().to_string()).collect::<Vec<_>>().join(", "),
             gospa: GospaSettings::default(),
             seconds: elapsed.as_secs_f64(),
             methods: methods

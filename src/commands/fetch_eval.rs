@@ -1,48 +1,28 @@
 //! `obm eval --task fetch`: the paper's fetch task after household episodes (see
 //! `obm_models::fetch_trial`): one query per test episode, every method on the same queries.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use obm_models::fetch::MAX_VISITS;
 use obm_models::fetch_trial::{FOUND_RADIUS, FetchQuery, FetchReport, play};
-use obm_models::learned::LearnedKind;
-use obm_models::methods::{self, LearnedWeights, Method, SimulatedContext};
+use obm_models::methods::{self, Method, SimulatedContext};
 use obm_models::obm::train::TrainTask;
 use obm_world::episode::Split;
 use obm_world::sim::{HouseholdConfig, household};
 use rayon::prelude::*;
 
-use super::eval::{EvalArgs, learned_weights};
+use super::eval::{EvalArgs, Loaded, methods_among, write_runs};
 
 /// The methods that predict classes, which a fetch query needs.
 const FETCHING: [Method; 4] = [Method::SetTransformer, Method::Lstm, Method::Obm, Method::Oracle];
 
-fn methods_of(args: &EvalArgs) -> Result<Vec<Method>> {
-    if args.model.iter().any(|m| m == "all") {
-        return Ok(FETCHING.to_vec());
-    }
-    args.model
-        .iter()
-        .map(|m| {
-            let method: Method = m.parse().map_err(anyhow::Error::msg)?;
-            if !FETCHING.contains(&method) {
-                bail!("{method} predicts no classes, and a fetch query asks for a class (fetching: obm, lstm, set-transformer, oracle)");
-            }
-            Ok(method)
-        })
-        .collect()
-}
-
 pub fn run(args: &EvalArgs) -> Result<()> {
-    let requested = methods_of(args)?;
-    let task = TrainTask::Household(args.config);
-    let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.learned()).collect();
-    let weights = learned_weights(args, task, &learned)?;
-    let methods: Vec<Method> =
-        requested.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
-    let mut nets = LearnedWeights::default();
-    for (kind, path) in &weights {
-        nets.load(*kind, path)?;
-    }
+    let requested = methods_among(
+        args,
+        &FETCHING,
+        "predicts no classes, and a fetch query asks for a class (fetching: obm, lstm, set-transformer, oracle)",
+    )?;
+    let loaded = Loaded::new(args, TrainTask::Household(args.config), requested)?;
+    let (methods, nets) = (&loaded.methods, &loaded.nets);
 
     // The memory sees the usual 50 steps; the world runs on for the visits.
     let memory_steps = HouseholdConfig::new(args.config).steps;
@@ -62,7 +42,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             let Some(query) = FetchQuery::draw(&episode, frames, args.seed, i) else { return Ok(reports) };
             let context = SimulatedContext { episode: &episode, config: &sim_config, frames };
             for (&method, report) in methods.iter().zip(&mut reports) {
-                let mut estimator = methods::household_estimator(method, &context, &nets)?;
+                let mut estimator = methods::household_estimator(method, &context, nets)?;
                 let mut last = None;
                 for step in &episode.steps {
                     last = Some(estimator.observe(&step.obs));
@@ -119,16 +99,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                         "queries": t.queries, "success_rate": t.success_rate(), "mean_visits": t.mean_visits(),
                     }))).collect::<serde_json::Map<_, _>>(),
                 });
-                if let Some((_, path)) = weights.iter().find(|w| Some(w.0) == method.learned()) {
+                if let Some(path) = loaded.weights_of(*method) {
                     json["weights"] = serde_json::json!(path.display().to_string());
                 }
                 json
             })
             .collect();
-        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
-        std::fs::write(path, serde_json::to_string_pretty(&json)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("wrote {}", path.display());
+        write_runs(path, runs)?;
     }
     Ok(())
 }

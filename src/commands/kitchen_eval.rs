@@ -2,59 +2,37 @@
 //! 1, 2, 3, 2, 1; bowls shift, mugs hop tables), every method on the same test episodes: object (table)
 //! accuracy and position error after each look, and per table at the end.
 
-use anyhow::{Context, Result, bail};
-use obm_models::learned::LearnedKind;
-use obm_models::methods::{self, LearnedWeights, Method};
+use anyhow::Result;
+use obm_models::methods::{self, Method};
 use obm_models::metrics::{KitchenReport, Tally, evaluate_kitchen};
 use obm_models::obm::train::TrainTask;
 use obm_world::episode::Split;
 use obm_world::sim::{KitchenConfig, TaskSpec};
 use rayon::prelude::*;
 
-use super::eval::{EvalArgs, learned_weights};
+use super::eval::{EvalArgs, Loaded, methods_among, write_runs};
 
 /// The methods that run on kitchen episodes (no household simulation behind them).
 const KITCHEN: [Method; 6] =
     [Method::Clustering, Method::Strands, Method::DsSlam, Method::SetTransformer, Method::Lstm, Method::Obm];
 
-fn methods_of(args: &EvalArgs) -> Result<Vec<Method>> {
-    if args.model.iter().any(|m| m == "all") {
-        return Ok(KITCHEN.to_vec());
-    }
-    args.model
-        .iter()
-        .map(|m| {
-            let method: Method = m.parse().map_err(anyhow::Error::msg)?;
-            if !KITCHEN.contains(&method) {
-                bail!("{method} does not run on the kitchen (it needs the household simulator's models)");
-            }
-            Ok(method)
-        })
-        .collect()
-}
-
 pub fn run(args: &EvalArgs) -> Result<()> {
-    let requested = methods_of(args)?;
-    let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.learned()).collect();
-    let weights = learned_weights(args, TrainTask::Kitchen, &learned)?;
-    let methods: Vec<Method> =
-        requested.into_iter().filter(|m| m.learned().is_none_or(|k| weights.iter().any(|w| w.0 == k))).collect();
-    let mut nets = LearnedWeights::default();
-    for (kind, path) in &weights {
-        nets.load(*kind, path)?;
-    }
+    let requested =
+        methods_among(args, &KITCHEN, "does not run on the kitchen (it needs the household simulator's models)")?;
+    let loaded = Loaded::new(args, TrainTask::Kitchen, requested)?;
+    let (methods, nets) = (&loaded.methods, &loaded.nets);
     let started = std::time::Instant::now();
     let episodes = TaskSpec::Kitchen(KitchenConfig::default()).generate_range(Split::Test, args.seed, 0..args.episodes);
     let reports: Vec<KitchenReport> = methods
         .iter()
         .map(|&method| {
             // Fail before the parallel run if the method cannot be built.
-            methods::kitchen_estimator(method, &episodes[0], &nets)?;
+            methods::kitchen_estimator(method, &episodes[0], nets)?;
             Ok(episodes
                 .par_iter()
                 .map(|ep| {
                     evaluate_kitchen(std::slice::from_ref(ep), |ep| {
-                        methods::kitchen_estimator(method, ep, &nets).expect("checked above")
+                        methods::kitchen_estimator(method, ep, nets).expect("checked above")
                     })
                 })
                 .reduce(KitchenReport::default, |a, b| a.merge(&b)))
@@ -119,16 +97,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                         "position_error": tally.position_error(),
                     }))).collect::<serde_json::Map<_, _>>(),
                 });
-                if let Some((_, path)) = weights.iter().find(|w| Some(w.0) == method.learned()) {
+                if let Some(path) = loaded.weights_of(*method) {
                     json["weights"] = serde_json::json!(path.display().to_string());
                 }
                 json
             })
             .collect();
-        let json = if runs.len() == 1 { runs[0].clone() } else { serde_json::Value::Array(runs) };
-        std::fs::write(path, serde_json::to_string_pretty(&json)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("wrote {}", path.display());
+        write_runs(path, runs)?;
     }
     Ok(())
 }
