@@ -18,6 +18,8 @@ enum Command {
     Simulate(commands::simulate::SimulateArgs),
     /// Train OBM-Net on episodes generated on the fly; checkpoints under models/weights/.
     Train(commands::train::TrainArgs),
+    /// Train the shape head of a learned filter (a second stage on the frozen filter).
+    TrainShape(commands::train_shape::TrainShapeArgs),
     /// Evaluate an estimator with the paper's metrics on test episodes (unseen meshes).
     Eval(commands::eval::EvalArgs),
     /// Run one household episode through an estimator (or two) into a Rerun recording of the memory.
@@ -54,6 +56,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Train(args) => commands::train::run(&args),
+        Command::TrainShape(args) => commands::train_shape::run(&args),
         Command::Eval(args) => commands::eval::run(&args),
         Command::Replay(args) => commands::replay::run(&args),
         Command::Serve(args) => commands::serve::run(&args),

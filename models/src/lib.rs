@@ -8,7 +8,8 @@
 //! [`tracker`] the hand-built baselines of the paper's comparison, all reachable by name through
 //! [`methods`]; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object and
 //! [`fetch_trial`] plays them out in the simulated house; [`mesh`] turns occupancy grids into meshes and
-//! [`grasp`] plans parallel-gripper grasps on them.
+//! [`grasp`] plans parallel-gripper grasps on them; [`shape`] is the occupancy head that predicts each
+//! slot's 3D shape.
 
 pub mod batch_clustering;
 pub mod clustering;
@@ -27,6 +28,7 @@ pub mod optim;
 pub mod oracle;
 pub mod report;
 pub mod segment;
+pub mod shape;
 pub mod strands;
 pub mod tracker;
 

@@ -452,7 +452,7 @@ mod tests {
 
     fn truth(object: u32, table: u32, offset: [f64; 2]) -> TruthEntry {
         let class = ObjectClass::Plant;
-        TruthEntry::Object { object, class, table, offset, mesh: MeshId { class, index: 0 } }
+        TruthEntry::Object { object, class, table, offset, mesh: MeshId { class, index: 0 }, yaw: 0.0 }
     }
 
     #[test]

@@ -212,7 +212,7 @@ mod tests {
     fn comparison() -> HouseholdComparison {
         let truth = |object, table, offset| {
             let class = ObjectClass::Plant;
-            TruthEntry::Object { object, class, table, offset, mesh: MeshId { class, index: 0 } }
+            TruthEntry::Object { object, class, table, offset, mesh: MeshId { class, index: 0 }, yaw: 0.0 }
         };
         let hyp = |slot, confidence, table| Hypothesis::on_table(slot, confidence, table, 8, [0.0, 0.01]);
         let mut report = HouseholdReport::new();

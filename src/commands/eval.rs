@@ -36,6 +36,8 @@ pub enum EvalTask {
     Fetch,
     /// Parallel-gripper grasps planned on reconstructed meshes, checked on the true test shapes.
     Grasp,
+    /// The shape head: voxel accuracy and IoU of each true object's matched slot (unseen meshes).
+    Shape,
 }
 
 #[derive(Args, Debug)]
@@ -59,6 +61,10 @@ pub struct EvalArgs {
     /// weights of each learned method for the task and configuration).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// The shape head's checkpoint (shape and grasp tasks, one learned method; default: the shipped
+    /// head of the filter's weights, `shape-<weights>.safetensors` beside them).
+    #[arg(long)]
+    pub shape_weights: Option<PathBuf>,
     /// Test episodes (the fetch task asks one query after each).
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,
@@ -315,6 +321,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         EvalTask::Tracking => return run_vector(args, TrainTask::Tracking),
         EvalTask::Fetch => return super::fetch_eval::run(args),
         EvalTask::Grasp => return super::grasp_eval::run(args),
+        EvalTask::Shape => return super::shape_eval::run(args),
         EvalTask::Kitchen => return super::kitchen_eval::run(args),
     }
     let mut sim_config = HouseholdConfig::new(args.config);

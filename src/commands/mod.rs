@@ -9,8 +9,10 @@ pub mod kitchen_eval;
 pub mod load;
 pub mod replay;
 pub mod serve;
+pub mod shape_eval;
 pub mod simulate;
 pub mod train;
+pub mod train_shape;
 
 use clap::{Args, ValueEnum};
 use obm_models::methods::Method;

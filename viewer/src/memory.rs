@@ -268,7 +268,7 @@ impl MemoryRecorder {
     pub fn log_truth(&mut self, truth: &[TruthEntry]) -> Result<()> {
         let (mut positions, mut labels) = (vec![], vec![]);
         for entry in truth {
-            let TruthEntry::Object { object, class, table, offset, mesh } = entry else { continue };
+            let TruthEntry::Object { object, class, table, offset, mesh, .. } = entry else { continue };
             let table = self.house.table(*table).context("the truth names an unknown table")?;
             positions.push(table.to_world([offset[0], offset[1], SLOT_HEIGHT]).map(|v| v as f32));
             labels.push(format!("true {object}: {class} {mesh}"));

@@ -105,7 +105,17 @@ pub struct RobotView {
 #[serde(untagged)]
 pub enum TruthEntry {
     /// An object on a table (household and kitchen).
-    Object { object: ObjectId, class: ObjectClass, table: TableId, offset: [f64; 2], mesh: MeshId },
+    Object {
+        object: ObjectId,
+        class: ObjectClass,
+        table: TableId,
+        offset: [f64; 2],
+        mesh: MeshId,
+        /// Heading of the mesh about the vertical, relative to its table (radians; 0 in files written
+        /// before the field existed). The shape head predicts the shape as it stands on the table.
+        #[serde(default)]
+        yaw: f64,
+    },
     /// A latent point (illustrative tasks: a cluster mean, a tracked position).
     Vector { object: ObjectId, value: Vec<f64> },
 }

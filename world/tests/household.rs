@@ -131,7 +131,7 @@ fn truth_grows_monotonically_and_never_exceeds_k() {
                 }
                 // The truth is the objects' current state.
                 for entry in &step.truth {
-                    let TruthEntry::Object { object, table, offset, class, mesh } = entry else { panic!() };
+                    let TruthEntry::Object { object, table, offset, class, mesh, .. } = entry else { panic!() };
                     let o = &frame.objects[*object as usize];
                     assert_eq!((o.table, o.class, o.mesh), (*table, *class, *mesh));
                     assert!((o.offset[0] - offset[0]).abs() < 1e-6 && (o.offset[1] - offset[1]).abs() < 1e-6);

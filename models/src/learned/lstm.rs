@@ -75,6 +75,12 @@ impl SlotFilter for LstmNet {
         &self.encoder
     }
 
+    /// The LSTM keeps no state per slot: a slot's feature is the shared hidden state h, the slot's
+    /// one-hot index and the slot's decoded row (outputs and confidence logit).
+    fn slot_feature_dim(&self) -> usize {
+        self.config.hidden + self.config.slots + slot_output_width(self.config.dims) + 1
+    }
+
     fn initial_state(&self, batch: usize) -> Result<LSTMState> {
         self.lstm.zero_state(batch)
     }
@@ -86,6 +92,10 @@ impl SlotFilter for LstmNet {
         let y = self.head.forward(&next.h)?.reshape((b * k, slot_output_width(dims) + 1))?;
         let (table_logits, offset, class_logits) = split_slot_outputs(&y, b, k, dims)?;
         let confidence_logits = y.narrow(1, slot_output_width(dims), 1)?.reshape((b, k))?;
+        let hidden = next.h.unsqueeze(1)?.broadcast_as((b, k, self.config.hidden))?;
+        let index = Tensor::eye(k, y.dtype(), y.device())?.unsqueeze(0)?.broadcast_as((b, k, k))?;
+        let rows = y.reshape((b, k, slot_output_width(dims) + 1))?;
+        let slot_features = Tensor::cat(&[hidden, index, rows], 2)?;
         let out = StepOutput {
             table_logits,
             offset,
@@ -94,6 +104,7 @@ impl SlotFilter for LstmNet {
             attention_raw: None,
             attention: None,
             relevance: obs.valid.clone(),
+            slot_features,
         };
         Ok((next, out))
     }

@@ -41,6 +41,9 @@ pub struct StepOutput {
     /// [B, 1]: how much the observation changed the memory (the baselines: 1 for a detection, 0 for an
     /// empty look, as they have no gate).
     pub relevance: Tensor,
+    /// [B, K, F]: what each slot's outputs were decoded from, the hypothesis state the shape head
+    /// ([`crate::shape`]) is conditioned on (F = [`SlotFilter::slot_feature_dim`]).
+    pub slot_features: Tensor,
 }
 
 /// A learned filter over K slots: one recurrent step, batched for training (autograd) and used with a
@@ -57,6 +60,8 @@ pub trait SlotFilter: Clone + Send + Sync + 'static {
     fn dims(&self) -> FeatureDims;
     fn slots(&self) -> usize;
     fn encoder(&self) -> &ObservationEncoder;
+    /// The width F of [`StepOutput::slot_features`].
+    fn slot_feature_dim(&self) -> usize;
     /// The memory before any observation, for `batch` sessions.
     fn initial_state(&self, batch: usize) -> Result<Self::State>;
     /// One step for a batch of sessions. `gumbel` [B, K] is exploration noise for models that attend
@@ -195,6 +200,16 @@ pub fn split_slot_outputs(y: &Tensor, b: usize, k: usize, dims: FeatureDims) -> 
     let offset = (y.narrow(1, dims.tables, 2)? / position_scale)?.reshape((b, k, 2))?;
     let class_logits = y.narrow(1, dims.tables + 2, dims.classes)?.reshape((b, k, dims.classes))?;
     Ok((table_logits, offset, class_logits))
+}
+
+/// A slot's feature for the shape head: its state [B, K, D] and its decoded class distribution
+/// [B, K, classes] side by side (the class is what shapes depend on most; the head need not
+/// re-learn the decoder to find it).
+pub fn state_and_class(state: &Tensor, class_logits: &Tensor) -> Result<Tensor> {
+    if class_logits.dim(candle_core::D::Minus1)? == 0 {
+        return Ok(state.clone());
+    }
+    Tensor::cat(&[state, &candle_nn::ops::softmax(class_logits, candle_core::D::Minus1)?], 2)
 }
 
 /// The width of one slot's decoded outputs (table logits, offset, class logits).

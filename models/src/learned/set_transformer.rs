@@ -166,6 +166,11 @@ impl SlotFilter for SetTransformerNet {
         &self.encoder
     }
 
+    /// A slot's token after the attention blocks (the one decoded) and its decoded class distribution.
+    fn slot_feature_dim(&self) -> usize {
+        self.config.width + self.config.dims.classes
+    }
+
     fn initial_state(&self, batch: usize) -> Result<Tensor> {
         let (k, w) = (self.config.slots, self.config.width);
         self.init_slots.unsqueeze(0)?.broadcast_as((batch, k, w))?.contiguous()
@@ -189,6 +194,7 @@ impl SlotFilter for SetTransformerNet {
         let y = self.decoder.forward(&flat)?;
         let (table_logits, offset, class_logits) = split_slot_outputs(&y, b, k, dims)?;
         let confidence_logits = y.narrow(1, slot_output_width(dims), 1)?.reshape((b, k))?;
+        let slot_features = super::state_and_class(&slots, &class_logits)?;
         let out = StepOutput {
             table_logits,
             offset,
@@ -197,6 +203,7 @@ impl SlotFilter for SetTransformerNet {
             attention_raw: None,
             attention: None,
             relevance: obs.valid.clone(),
+            slot_features,
         };
         Ok((slots, out))
     }

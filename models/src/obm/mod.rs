@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::learned::{
     BatchTensors, EncodedStep, LearnedKind, SlotFilter, StepOutput, parameter_count, split_slot_outputs,
+    state_and_class,
 };
 pub use estimator::{LearnedEstimator, ObmEstimator};
 
@@ -131,6 +132,11 @@ impl SlotFilter for ObmNet {
         &self.encoder
     }
 
+    /// A slot's state after the update (the one decoded) and its decoded class distribution.
+    fn slot_feature_dim(&self) -> usize {
+        self.config.slot_dim + self.config.dims.classes
+    }
+
     /// The memory before any observation, for `batch` sessions.
     fn initial_state(&self, batch: usize) -> Result<SlotState> {
         let (k, d) = (self.config.slots, self.config.slot_dim);
@@ -174,11 +180,12 @@ impl SlotFilter for ObmNet {
         let out = StepOutput {
             table_logits,
             offset,
-            class_logits,
             confidence,
             attention_raw: Some(attention_raw),
             attention: Some(attention),
             relevance,
+            slot_features: state_and_class(&s, &class_logits)?,
+            class_logits,
         };
         Ok((SlotState { s: next, n }, out))
     }

@@ -240,6 +240,7 @@ pub fn truth_of(objects: &[ObjectState], seen: &[bool]) -> Vec<TruthEntry> {
             table: o.table,
             offset: o.offset.map(|v| quantize(v, 1e-6)),
             mesh: o.mesh,
+            yaw: quantize(o.yaw, 1e-6),
         })
         .collect()
 }

@@ -1,0 +1,265 @@
+//! Shape metrics: the paper's voxel accuracy and the IoU of the occupied voxels, per true object, of
+//! the slot the household matching assigns to it (the matching of [`crate::metrics::score`]: the J most
+//! confident slots, several objects may share one).
+//!
+//! Beside the head's numbers, the class template (the share of the true class's training meshes
+//! occupying each voxel, turned by the true yaw, thresholded at 1/2) says what knowing only the class
+//! and the pose would score: a head above it has learnt something about the instance.
+
+use std::collections::{BTreeMap, HashMap};
+
+use candle_core::{Device, Result, Tensor};
+use obm_world::episode::{Episode, TruthEntry};
+use obm_world::object::{MeshId, ObjectClass};
+use serde::{Deserialize, Serialize};
+
+use super::ShapeHead;
+use super::target::{aligned_occupancy, class_template, turn};
+use crate::features::EpisodeBatch;
+use crate::learned::{BatchTensors, SlotFilter};
+use crate::metrics::score;
+use crate::obm::estimator::step_of;
+
+/// One true object after some observations and the slot matched to it.
+#[derive(Debug, Clone)]
+pub struct SlotMatch {
+    /// Index of the episode in the slice given.
+    pub episode: usize,
+    /// Observations so far (the step count of the household reports).
+    pub observations: usize,
+    pub object: u32,
+    pub class: ObjectClass,
+    pub mesh: MeshId,
+    pub yaw: f64,
+    pub slot: usize,
+    /// The slot's feature, what the head is conditioned on.
+    pub feature: Vec<f32>,
+}
+
+/// Runs `net` over `episodes` (in batches, as validation does) and matches every true object to a slot
+/// after each observation count `at` accepts.
+pub fn slot_matches<M: SlotFilter>(
+    net: &M,
+    episodes: &[Episode],
+    at: impl Fn(usize) -> bool,
+    device: &Device,
+) -> anyhow::Result<Vec<SlotMatch>> {
+    let mut matches = Vec::new();
+    for (c, chunk) in episodes.chunks(64).enumerate() {
+        let batch = EpisodeBatch::from_episodes(chunk, &net.dims())?;
+        let tensors = BatchTensors::new(&batch, device)?;
+        let outputs = net.unroll(&tensors, |_| None)?;
+        for (b, episode) in chunk.iter().enumerate() {
+            for (t, (out, step)) in outputs.iter().zip(&episode.steps).enumerate() {
+                let observations = t + 1;
+                if !at(observations) || step.truth.is_empty() {
+                    continue;
+                }
+                let hypotheses = step_of(out, b)?.hypotheses;
+                let features = out.slot_features.get(b)?.to_vec2::<f32>()?;
+                let objects = step.truth.iter().filter_map(|e| match e {
+                    TruthEntry::Object { class, mesh, yaw, .. } => Some((*class, *mesh, *yaw)),
+                    TruthEntry::Vector { .. } => None,
+                });
+                for (s, (class, mesh, yaw)) in score(&hypotheses, &step.truth).into_iter().zip(objects) {
+                    matches.push(SlotMatch {
+                        episode: c * 64 + b,
+                        observations,
+                        object: s.object,
+                        class,
+                        mesh,
+                        yaw,
+                        slot: s.slot,
+                        feature: features[s.slot].clone(),
+                    });
+                }
+            }
+        }
+    }
+    Ok(matches)
+}
+
+/// Voxel accuracy and IoU of one predicted grid (probabilities, occupied from `threshold`) against the
+/// truth.
+pub fn grid_scores(predicted: &[f32], truth: &[bool], threshold: f32) -> (f64, f64) {
+    let (mut right, mut both, mut either) = (0usize, 0usize, 0usize);
+    for (&p, &t) in predicted.iter().zip(truth) {
+        let occupied = p >= threshold;
+        right += usize::from(occupied == t);
+        both += usize::from(occupied && t);
+        either += usize::from(occupied || t);
+    }
+    let iou = if either == 0 { 1.0 } else { both as f64 / either as f64 };
+    (right as f64 / truth.len() as f64, iou)
+}
+
+/// Sums over scored objects.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ShapeTally {
+    pub objects: usize,
+    pub accuracy_sum: f64,
+    pub iou_sum: f64,
+    pub template_accuracy_sum: f64,
+    pub template_iou_sum: f64,
+}
+
+impl ShapeTally {
+    fn add(&mut self, head: (f64, f64), template: (f64, f64)) {
+        self.objects += 1;
+        self.accuracy_sum += head.0;
+        self.iou_sum += head.1;
+        self.template_accuracy_sum += template.0;
+        self.template_iou_sum += template.1;
+    }
+
+    fn mean(&self, sum: f64) -> f64 {
+        if self.objects == 0 { f64::NAN } else { sum / self.objects as f64 }
+    }
+
+    pub fn accuracy(&self) -> f64 {
+        self.mean(self.accuracy_sum)
+    }
+
+    pub fn iou(&self) -> f64 {
+        self.mean(self.iou_sum)
+    }
+
+    pub fn template_accuracy(&self) -> f64 {
+        self.mean(self.template_accuracy_sum)
+    }
+
+    pub fn template_iou(&self) -> f64 {
+        self.mean(self.template_iou_sum)
+    }
+
+    fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "objects": self.objects,
+            "voxel_accuracy": self.accuracy(),
+            "iou": self.iou(),
+            "class_template_voxel_accuracy": self.template_accuracy(),
+            "class_template_iou": self.template_iou(),
+        })
+    }
+}
+
+/// Shape scores by observation count, and per class at the last count.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ShapeReport {
+    pub episodes: usize,
+    pub at: BTreeMap<usize, ShapeTally>,
+    pub per_class: BTreeMap<&'static str, ShapeTally>,
+}
+
+impl ShapeReport {
+    /// The tally at the largest observation count.
+    pub fn last(&self) -> ShapeTally {
+        self.at.values().next_back().cloned().unwrap_or_default()
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "episodes": self.episodes,
+            "at": self.at.iter().map(|(k, v)| (k.to_string(), v.to_json())).collect::<serde_json::Map<_, _>>(),
+            "per_class": self.per_class.iter().map(|(k, v)| (k.to_string(), v.to_json())).collect::<serde_json::Map<_, _>>(),
+        })
+    }
+}
+
+/// Scores `head` over `net`'s slots on `episodes` after each of `steps` observations.
+pub fn evaluate_shapes<M: SlotFilter>(
+    net: &M,
+    head: &ShapeHead,
+    episodes: &[Episode],
+    steps: &[usize],
+    device: &Device,
+) -> anyhow::Result<ShapeReport> {
+    let last = steps.iter().copied().max().unwrap_or(0);
+    let mut report = ShapeReport { episodes: episodes.len(), ..ShapeReport::default() };
+    let mut templates: HashMap<ObjectClass, Vec<f32>> = HashMap::new();
+    predict_matched(net, head, episodes, steps, device, |m, grid| {
+        let truth = aligned_occupancy(m.mesh, m.yaw);
+        let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
+        let template = turn(template, m.yaw, 0.0);
+        let head_scores = grid_scores(grid, &truth, head.config().threshold);
+        let template_scores = grid_scores(&template, &truth, 0.5);
+        report.at.entry(m.observations).or_default().add(head_scores, template_scores);
+        if m.observations == last {
+            report.per_class.entry(m.class.name()).or_default().add(head_scores, template_scores);
+        }
+    })?;
+    Ok(report)
+}
+
+/// The thresholds training chooses among.
+pub const THRESHOLD_CANDIDATES: [f32; 9] = [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5];
+
+/// The threshold among `candidates` that maximises the mean IoU of `head` on `episodes` after `steps`,
+/// with the voxel accuracy and IoU it gives.
+pub fn best_threshold<M: SlotFilter>(
+    net: &M,
+    head: &ShapeHead,
+    episodes: &[Episode],
+    steps: &[usize],
+    candidates: &[f32],
+    device: &Device,
+) -> anyhow::Result<(f32, f64, f64)> {
+    let mut sums = vec![(0.0, 0.0); candidates.len()];
+    let mut objects = 0usize;
+    predict_matched(net, head, episodes, steps, device, |m, grid| {
+        let truth = aligned_occupancy(m.mesh, m.yaw);
+        for (sum, &t) in sums.iter_mut().zip(candidates) {
+            let (accuracy, iou) = grid_scores(grid, &truth, t);
+            sum.0 += accuracy;
+            sum.1 += iou;
+        }
+        objects += 1;
+    })?;
+    let (best, sum) = candidates
+        .iter()
+        .zip(&sums)
+        .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
+        .ok_or_else(|| anyhow::anyhow!("no candidate thresholds"))?;
+    let n = objects.max(1) as f64;
+    Ok((*best, sum.0 / n, sum.1 / n))
+}
+
+/// Calls `visit` with every true object's match after `steps` and the head's grid for its slot.
+fn predict_matched<M: SlotFilter>(
+    net: &M,
+    head: &ShapeHead,
+    episodes: &[Episode],
+    steps: &[usize],
+    device: &Device,
+    mut visit: impl FnMut(&SlotMatch, &[f32]),
+) -> anyhow::Result<()> {
+    for chunk in episodes.chunks(64) {
+        let matches = slot_matches(net, chunk, |t| steps.contains(&t), device)?;
+        // One grid per distinct (episode, step, slot): several objects may share a slot.
+        let mut keys: Vec<(usize, usize, usize)> =
+            matches.iter().map(|m| (m.episode, m.observations, m.slot)).collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let mut grids = Vec::with_capacity(keys.len());
+        for part in keys.chunks(16) {
+            let firsts: Vec<&SlotMatch> = part
+                .iter()
+                .map(|key| {
+                    matches.iter().find(|m| (m.episode, m.observations, m.slot) == *key).expect("a match per key")
+                })
+                .collect();
+            grids.extend(head.grids(&feature_tensor(&firsts, device)?)?);
+        }
+        for m in &matches {
+            visit(m, &grids[keys.binary_search(&(m.episode, m.observations, m.slot)).expect("a grid per key")]);
+        }
+    }
+    Ok(())
+}
+
+/// Features [N, F] of matches, as a tensor.
+pub fn feature_tensor(matches: &[&SlotMatch], device: &Device) -> Result<Tensor> {
+    let width = matches.first().map_or(0, |m| m.feature.len());
+    let data: Vec<f32> = matches.iter().flat_map(|m| m.feature.iter().copied()).collect();
+    Tensor::from_vec(data, (matches.len(), width), device)
+}

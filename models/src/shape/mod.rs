@@ -1,0 +1,213 @@
+//! The shape head: a slot's object as a 32^3 occupancy grid, decoded by an MLP on a voxel's (x, y, z)
+//! conditioned on the slot's hypothesis state, as the paper does after Occupancy Networks (Mescheder et
+//! al. 2019).
+//!
+//! - [`ShapeHead`]: the network: the voxel's coordinates and the slot's feature
+//!   ([`crate::learned::StepOutput::slot_features`]) through a ReLU MLP to one occupancy logit.
+//! - [`target`]: the ground truth, the object's mesh as it stands on its table (turned by its yaw).
+//! - [`train`]: the second training stage. The filter is frozen: its shipped weights keep the numbers of
+//!   the household reports, and the head learns what the slot states already hold about shape.
+//! - [`eval`]: voxel accuracy and IoU of the matched slots on unseen meshes, with the class template
+//!   (the mean training shape of the true class, turned by the true yaw) as a reference.
+//!
+//! The grid is the world's (`obm_world::sim::occupancy`): x and y in [-0.08, 0.08], z in [0, 0.16]
+//! metres, in the object's table-aligned frame (origin at its footprint centre), cells x fastest.
+
+pub mod eval;
+pub mod target;
+pub mod train;
+
+use std::path::Path;
+
+use anyhow::Context;
+use candle_core::{D, DType, Device, Result, Tensor};
+use candle_nn::{Linear, Module, VarBuilder, VarMap};
+use obm_world::sim::occupancy::{GRID_HALF_EXTENT, GRID_RESOLUTION, OccupancyGrid};
+use serde::{Deserialize, Serialize};
+
+use crate::learned::LearnedKind;
+use crate::obm::checkpoint::{self, CheckpointMeta};
+
+/// The name shape-head checkpoints carry in their `model` field.
+pub const SHAPE_HEAD_MODEL: &str = "shape-head";
+
+/// The head's architecture.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ShapeHeadConfig {
+    /// The filter whose slot features the head reads.
+    pub filter: LearnedKind,
+    /// Width F of those features.
+    pub feature_dim: usize,
+    /// Width of every hidden layer.
+    pub hidden: usize,
+    /// Hidden layers after the first.
+    pub layers: usize,
+    /// The occupancy probability from which a voxel counts as occupied (in the scores and for meshes):
+    /// chosen at the end of training on the validation episodes, to maximise IoU, as Occupancy Networks
+    /// choose theirs (a head calibrated to mostly empty grids puts uncertain surfaces below 1/2).
+    #[serde(default = "half")]
+    pub threshold: f32,
+}
+
+fn half() -> f32 {
+    0.5
+}
+
+impl ShapeHeadConfig {
+    /// The default head for a filter with `feature_dim`-wide slot features.
+    pub fn for_filter(filter: LearnedKind, feature_dim: usize) -> Self {
+        ShapeHeadConfig { filter, feature_dim, hidden: 64, layers: 3, threshold: 0.5 }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ShapeHead {
+    config: ShapeHeadConfig,
+    /// (encoded x, y, z; feature) -> hidden.
+    input: Linear,
+    layers: Vec<Linear>,
+    out: Linear,
+}
+
+/// Octaves of the positional encoding.
+const FREQUENCIES: usize = 4;
+/// Width of an encoded point: (x, y, z), then sin and cos of each at every octave.
+const ENCODED_POINT: usize = 3 * (1 + 2 * FREQUENCIES);
+
+/// Grid coordinates scaled to about [-1, 1] on every axis, with sin(2^i pi x) and cos(2^i pi x) for
+/// i < [`FREQUENCIES`] (the positional encoding of NeRF): a small ReLU MLP on raw coordinates learns
+/// only smooth blobs, slowly.
+fn encode_points(points: &Tensor) -> Result<Tensor> {
+    let e = GRID_HALF_EXTENT as f64;
+    let shift = Tensor::new(&[0f32, 0.0, 1.0], points.device())?;
+    let x = (points / e)?.broadcast_sub(&shift)?;
+    let mut parts = vec![x.clone()];
+    for i in 0..FREQUENCIES {
+        let scaled = (&x * (std::f64::consts::PI * f64::from(1u32 << i)))?;
+        parts.push(scaled.sin()?);
+        parts.push(scaled.cos()?);
+    }
+    Tensor::cat(&parts, D::Minus1)
+}
+
+impl ShapeHead {
+    pub fn new(config: ShapeHeadConfig, vb: VarBuilder) -> Result<Self> {
+        let h = config.hidden;
+        Ok(ShapeHead {
+            input: candle_nn::linear(ENCODED_POINT + config.feature_dim, h, vb.pp("input"))?,
+            layers: (0..config.layers)
+                .map(|i| candle_nn::linear(h, h, vb.pp(format!("layers.{i}"))))
+                .collect::<Result<_>>()?,
+            out: candle_nn::linear(h, 1, vb.pp("out"))?,
+            config,
+        })
+    }
+
+    pub fn config(&self) -> &ShapeHeadConfig {
+        &self.config
+    }
+
+    /// Sets the occupancy threshold (see [`ShapeHeadConfig::threshold`]).
+    pub fn set_threshold(&mut self, threshold: f32) {
+        self.config.threshold = threshold;
+    }
+
+    /// Occupancy logits [N, P] at `points` [N, P, 3] (grid frame, metres) for `features` [N, F].
+    ///
+    /// The feature joins the point at the input (Occupancy Networks' simple decoder). The features are
+    /// constants here (the filter is frozen), so copying them to every point costs no reduction in the
+    /// backward pass, unlike adding a projected feature to each layer by broadcasting (measured: 4x
+    /// slower per training step in candle 0.11).
+    pub fn logits(&self, features: &Tensor, points: &Tensor) -> Result<Tensor> {
+        let (n, p, _) = points.dims3()?;
+        let f = self.config.feature_dim;
+        let per_point = features.detach().unsqueeze(1)?.broadcast_as((n, p, f))?;
+        let x =
+            Tensor::cat(&[encode_points(points)?, per_point.contiguous()?], 2)?.reshape((n * p, ENCODED_POINT + f))?;
+        let mut h = self.input.forward(&x)?.relu()?;
+        for layer in &self.layers {
+            h = layer.forward(&h)?.relu()?;
+        }
+        self.out.forward(&h)?.reshape((n, p))
+    }
+
+    /// Occupancy probabilities on the whole grid for each of `features` [N, F]: N grids of 32^3 cells,
+    /// x fastest (the world's order). Decoded a slab of z at a time to bound memory.
+    pub fn grids(&self, features: &Tensor) -> Result<Vec<Vec<f32>>> {
+        let n = features.dim(0)?;
+        let r = GRID_RESOLUTION;
+        let centres: Vec<f32> = (0..r)
+            .flat_map(|k| (0..r).flat_map(move |j| (0..r).map(move |i| (i, j, k))))
+            .flat_map(|(i, j, k)| {
+                let c = OccupancyGrid::center_of(r, i, j, k);
+                [c.x, c.y, c.z]
+            })
+            .collect();
+        let centres = Tensor::from_vec(centres, (r * r * r, 3), features.device())?;
+        let mut grids = vec![Vec::with_capacity(r * r * r); n];
+        let slab = r * r * 8;
+        for start in (0..r * r * r).step_by(slab) {
+            let points = centres.narrow(0, start, slab)?.unsqueeze(0)?.broadcast_as((n, slab, 3))?.contiguous()?;
+            let probs = candle_nn::ops::sigmoid(&self.logits(features, &points)?)?.to_vec2::<f32>()?;
+            for (grid, row) in grids.iter_mut().zip(probs) {
+                grid.extend(row);
+            }
+        }
+        Ok(grids)
+    }
+}
+
+/// Builds a head with its variables initialised from `seed`.
+pub fn build(config: ShapeHeadConfig, seed: u64, device: &Device) -> Result<(ShapeHead, VarMap)> {
+    let varmap = VarMap::new();
+    let head = ShapeHead::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+    checkpoint::seeded_init(&varmap, seed)?;
+    Ok((head, varmap))
+}
+
+/// The checkpoint description of a head.
+pub fn meta(config: &ShapeHeadConfig, training: serde_json::Value) -> anyhow::Result<CheckpointMeta> {
+    Ok(CheckpointMeta { model: SHAPE_HEAD_MODEL.into(), config: serde_json::to_value(config)?, training })
+}
+
+/// Loads a head written by `obm train-shape`.
+pub fn load(weights: &Path, device: &Device) -> anyhow::Result<(ShapeHead, CheckpointMeta)> {
+    let meta = checkpoint::load_meta(weights)?;
+    anyhow::ensure!(
+        meta.model == SHAPE_HEAD_MODEL,
+        "{} holds a {} model, not a shape head",
+        weights.display(),
+        meta.model
+    );
+    let config: ShapeHeadConfig =
+        serde_json::from_value(meta.config.clone()).context("the shape head's architecture is unreadable")?;
+    let mut varmap = VarMap::new();
+    let head = ShapeHead::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+    varmap.load(weights).with_context(|| format!("cannot load weights from {}", weights.display()))?;
+    Ok((head, meta))
+}
+
+/// The shipped head's file name for a filter's weights: `shape-household-a`, `shape-lstm-household-a`.
+pub fn weights_name(filter_weights: &str) -> String {
+    format!("shape-{filter_weights}")
+}
+
+/// Loads the filter of `kind` from `weights` and hands it to `f`: the one place the kinds are
+/// dispatched for the shape stage (training and evaluation are generic over the filter).
+pub fn with_filter<R>(kind: LearnedKind, weights: &Path, f: impl FilterFn<R>) -> anyhow::Result<R> {
+    use crate::learned::{LstmNet, SetTransformerNet};
+    let device = Device::Cpu;
+    let context = || format!("cannot load the {} filter from {}", kind.title(), weights.display());
+    match kind {
+        LearnedKind::Obm => f.call(&checkpoint::load::<crate::obm::ObmNet>(weights, &device).with_context(context)?.0),
+        LearnedKind::Lstm => f.call(&checkpoint::load::<LstmNet>(weights, &device).with_context(context)?.0),
+        LearnedKind::SetTransformer => {
+            f.call(&checkpoint::load::<SetTransformerNet>(weights, &device).with_context(context)?.0)
+        }
+    }
+}
+
+/// A computation over any filter (a closure generic over the filter type, which Rust closures cannot be).
+pub trait FilterFn<R> {
+    fn call<M: crate::learned::SlotFilter>(self, net: &M) -> anyhow::Result<R>;
+}

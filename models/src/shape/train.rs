@@ -1,0 +1,239 @@
+//! The shape head's training: a second stage on a frozen filter.
+//!
+//! Why a second stage: the filter's shipped weights stay those the household, fetch and kitchen reports
+//! measured, and the head's cost (a few hundred voxels per matched slot) stays out of the filter's
+//! training. The price: the head can only use what the slot states already keep about shape, learnt for
+//! tables, offsets and classes (docs/training.md).
+//!
+//! Each round simulates a few training episodes (training meshes), runs the frozen filter over them and
+//! matches every true object to a slot every few observations, as the metrics do; the head then takes
+//! gradient steps on random pairs of that pool, each with a sample of voxels: three quarters uniform over
+//! the grid, one quarter among the occupied voxels (so thin shapes are not drowned by empty space),
+//! importance-weighted back to uniform. Loss: binary cross-entropy on the occupancy logits.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Result;
+use candle_core::{Device, Tensor};
+use obm_world::episode::Split;
+use obm_world::object::MeshId;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::eval::{
+    ShapeReport, SlotMatch, THRESHOLD_CANDIDATES, best_threshold, evaluate_shapes, feature_tensor, slot_matches,
+};
+use super::target::{CELLS, aligned_occupancy};
+use super::{ShapeHeadConfig, build, meta};
+use crate::learned::{SlotFilter, parameter_count};
+use crate::obm::checkpoint;
+use crate::obm::train::TrainTask;
+use crate::optim::AdamW;
+use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShapeTrainConfig {
+    pub task: TrainTask,
+    pub iterations: u64,
+    /// Episodes simulated per round of the pool.
+    pub episodes_per_round: usize,
+    /// Gradient steps per round.
+    pub steps_per_round: u64,
+    /// Matched slots per gradient step.
+    pub pairs: usize,
+    /// Voxels sampled per pair.
+    pub points: usize,
+    /// Objects are matched after every `match_every`-th observation (from the 5th).
+    pub match_every: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub seed: u64,
+    pub validate_every: u64,
+    pub validation_episodes: u64,
+    pub checkpoint_every: u64,
+}
+
+impl Default for ShapeTrainConfig {
+    fn default() -> Self {
+        ShapeTrainConfig {
+            task: TrainTask::Household(obm_world::sim::Configuration::A),
+            iterations: 3000,
+            episodes_per_round: 8,
+            steps_per_round: 4,
+            pairs: 32,
+            points: 512,
+            match_every: 5,
+            lr: 1e-3,
+            weight_decay: 1e-4,
+            seed: 0,
+            validate_every: 500,
+            validation_episodes: 64,
+            checkpoint_every: 100,
+        }
+    }
+}
+
+/// Progress after every gradient step.
+#[derive(Debug, Clone)]
+pub struct ShapeProgress {
+    pub iteration: u64,
+    pub iterations: u64,
+    pub loss: f64,
+    /// Voxel accuracy on the step's sampled voxels (threshold 1/2).
+    pub sample_accuracy: f64,
+    pub pairs_per_second: f64,
+    /// Threshold, voxel accuracy and IoU at the last report step on the validation episodes, when
+    /// validated (the threshold that maximises the IoU, see [`super::ShapeHeadConfig::threshold`]).
+    pub validation: Option<(f32, f64, f64)>,
+}
+
+/// The voxel centre of a cell index (x fastest).
+fn centre(cell: usize) -> [f32; 3] {
+    let r = GRID_RESOLUTION;
+    let c = OccupancyGrid::center_of(r, cell % r, (cell / r) % r, cell / (r * r));
+    [c.x, c.y, c.z]
+}
+
+/// Points [N, P, 3], labels [N, P] and importance weights [N, P] for a minibatch of pairs.
+///
+/// Voxels are drawn from a mixture, three quarters uniform and one quarter among the occupied ones; each
+/// is weighted by uniform / mixture probability, so the weighted loss is the loss under uniform
+/// sampling (what voxel accuracy measures, and a head calibrated to it thresholds at 1/2) with less
+/// variance on the few occupied voxels.
+fn sample_voxels(
+    pairs: &[&SlotMatch],
+    points: usize,
+    truths: &mut HashMap<(MeshId, u64), (Vec<bool>, Vec<usize>)>,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> candle_core::Result<(Tensor, Tensor, Tensor)> {
+    let n = pairs.len() * points;
+    let (mut xyz, mut labels, mut weights) = (Vec::with_capacity(n * 3), Vec::with_capacity(n), Vec::with_capacity(n));
+    for m in pairs {
+        let (grid, occupied) = truths.entry((m.mesh, m.yaw.to_bits())).or_insert_with(|| {
+            let grid = aligned_occupancy(m.mesh, m.yaw);
+            let occupied = (0..CELLS).filter(|&c| grid[c]).collect();
+            (grid, occupied)
+        });
+        let share = if occupied.is_empty() { 0.0 } else { 0.25 };
+        let occupied_weight = occupied.len() as f32 / ((1.0 - share) * occupied.len() as f32 + share * CELLS as f32);
+        for p in 0..points {
+            let cell = if share > 0.0 && p % 4 == 3 {
+                occupied[rng.random_range(0..occupied.len())]
+            } else {
+                rng.random_range(0..CELLS)
+            };
+            xyz.extend(centre(cell));
+            labels.push(f32::from(u8::from(grid[cell])));
+            weights.push(if grid[cell] { occupied_weight } else { 1.0 / (1.0 - share) });
+        }
+    }
+    let shape = (pairs.len(), points);
+    Ok((
+        Tensor::from_vec(xyz, (pairs.len(), points, 3), device)?,
+        Tensor::from_vec(labels, shape, device)?,
+        Tensor::from_vec(weights, shape, device)?,
+    ))
+}
+
+/// Weighted mean binary cross-entropy of `logits` against 0/1 `labels`:
+/// max(x, 0) - x y + log(1 + e^-|x|), weighted by `weights`.
+fn bce_with_logits(logits: &Tensor, labels: &Tensor, weights: &Tensor) -> candle_core::Result<Tensor> {
+    let softplus = logits.abs()?.neg()?.exp()?.affine(1.0, 1.0)?.log()?;
+    let loss = (logits.relu()? - (logits * labels)? + softplus)?;
+    (loss * weights)?.sum_all()? / f64::from(weights.sum_all()?.to_scalar::<f32>()?)
+}
+
+/// The report steps shape validation uses (the household reports' counts).
+pub fn report_steps(task: &TrainTask) -> Vec<usize> {
+    task.report_steps()
+}
+
+/// Trains a shape head on the frozen `net` and writes it to `weights` (with `filter_weights`, the
+/// filter's checkpoint, and `command` recorded beside it). Returns the last validation.
+pub fn train_shape_head<M: SlotFilter>(
+    net: &M,
+    filter_weights: &Path,
+    config: &ShapeTrainConfig,
+    weights: &Path,
+    command: &str,
+    mut on_progress: impl FnMut(&ShapeProgress),
+) -> Result<ShapeReport> {
+    let device = Device::Cpu;
+    let head_config = ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim());
+    let (mut head, varmap) = build(head_config, config.seed, &device)?;
+    let parameters = parameter_count(&varmap);
+    let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
+    let spec = config.task.spec();
+    let validation: Vec<_> = spec.generate_range(Split::Test, 0x5EED_0BAD ^ 0x5A4E, 0..config.validation_episodes);
+    let steps = report_steps(&config.task);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5A4E_0001);
+    let mut truths = HashMap::new();
+    let mut pool: Vec<SlotMatch> = Vec::new();
+    let mut last_report = None;
+    let started = Instant::now();
+    for it in 0..config.iterations {
+        if it % config.steps_per_round == 0 {
+            let round = it / config.steps_per_round;
+            let n = config.episodes_per_round as u64;
+            let episodes: Vec<_> =
+                (round * n..(round + 1) * n).map(|i| spec.generate(Split::Train, config.seed, i)).collect();
+            let every = config.match_every.max(1);
+            pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, &device)?;
+            truths.clear();
+        }
+        anyhow::ensure!(!pool.is_empty(), "the training episodes have no objects to learn shapes from");
+        let pairs: Vec<&SlotMatch> = (0..config.pairs).map(|_| &pool[rng.random_range(0..pool.len())]).collect();
+        let (points, labels, importance) = sample_voxels(&pairs, config.points, &mut truths, &mut rng, &device)?;
+        let logits = head.logits(&feature_tensor(&pairs, &device)?, &points)?;
+        let loss = bce_with_logits(&logits, &labels, &importance)?;
+        let grads = loss.backward()?;
+        opt.apply(&grads)?;
+
+        let predicted = logits.ge(0.0)?.to_dtype(candle_core::DType::F32)?;
+        let sample_accuracy =
+            f64::from(predicted.eq(&labels)?.to_dtype(candle_core::DType::F32)?.mean_all()?.to_scalar::<f32>()?);
+        let iteration = it + 1;
+        let mut progress = ShapeProgress {
+            iteration,
+            iterations: config.iterations,
+            loss: f64::from(loss.to_scalar::<f32>()?),
+            sample_accuracy,
+            pairs_per_second: (iteration as usize * config.pairs) as f64 / started.elapsed().as_secs_f64(),
+            validation: None,
+        };
+        anyhow::ensure!(progress.loss.is_finite(), "the shape loss diverged at iteration {iteration}");
+        let last = iteration == config.iterations;
+        if iteration % config.validate_every == 0 || last {
+            let at = &steps[steps.len() - 1..];
+            let chosen = best_threshold(net, &head, &validation, at, &THRESHOLD_CANDIDATES, &device)?;
+            head.set_threshold(chosen.0);
+            progress.validation = Some(chosen);
+            if last {
+                last_report = Some(evaluate_shapes(net, &head, &validation, at, &device)?);
+            }
+        }
+        if iteration % config.checkpoint_every == 0 || last {
+            let meta = meta(
+                head.config(),
+                serde_json::json!({
+                    "task": config.task,
+                    "filter": M::KIND,
+                    "filter_weights": filter_weights.file_name().map(|f| f.to_string_lossy().into_owned()),
+                    "command": command,
+                    "seed": config.seed,
+                    "iteration": iteration,
+                    "parameters": parameters,
+                    "train_config": config,
+                    "last_validation": progress.validation.map(|(t, a, i)| serde_json::json!({"threshold": t, "voxel_accuracy": a, "iou": i})),
+                }),
+            )?;
+            checkpoint::save(&varmap, &meta, weights)?;
+        }
+        on_progress(&progress);
+    }
+    last_report.ok_or_else(|| anyhow::anyhow!("nothing to train: zero iterations"))
+}

@@ -1,0 +1,107 @@
+//! The shape head: its outputs, its scores, that its second-stage training learns on a frozen filter,
+//! and its checkpoints.
+
+use candle_core::{Device, Tensor};
+use obm_models::features::FeatureDims;
+use obm_models::learned::{LearnedKind, SlotFilter, build as build_filter};
+use obm_models::obm::{ObmConfig, ObmNet, checkpoint};
+use obm_models::shape::eval::{evaluate_shapes, grid_scores, slot_matches};
+use obm_models::shape::target::{CELLS, aligned_occupancy};
+use obm_models::shape::train::{ShapeTrainConfig, train_shape_head};
+use obm_models::shape::{self, ShapeHeadConfig};
+use obm_world::episode::Split;
+use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec};
+
+fn small_filter() -> (ObmNet, candle_nn::VarMap) {
+    let config = ObmConfig { dims: FeatureDims { points: 16, ..FeatureDims::default() }, ..ObmConfig::default() };
+    build_filter::<ObmNet>(config, 3, &Device::Cpu).unwrap()
+}
+
+fn short_episodes(n: u64, steps: usize, split: Split) -> Vec<obm_world::Episode> {
+    let mut c = HouseholdConfig::new(Configuration::A);
+    c.steps = steps;
+    TaskSpec::Household(c).generate_range(split, 11, 0..n)
+}
+
+#[test]
+fn the_head_gives_one_logit_per_voxel_and_whole_grids_of_probabilities() {
+    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48);
+    let (head, _) = shape::build(config, 0, &Device::Cpu).unwrap();
+    let features = Tensor::randn(0f32, 1.0, (2, 48), &Device::Cpu).unwrap();
+    let points = Tensor::zeros((2, 5, 3), candle_core::DType::F32, &Device::Cpu).unwrap();
+    assert_eq!(head.logits(&features, &points).unwrap().dims(), &[2, 5]);
+    let grids = head.grids(&features).unwrap();
+    assert_eq!(grids.len(), 2);
+    assert!(grids.iter().all(|g| g.len() == CELLS && g.iter().all(|p| (0.0..=1.0).contains(p))));
+    // Different features, different shapes: the head reads its conditioning.
+    assert_ne!(grids[0], grids[1]);
+}
+
+#[test]
+fn grid_scores_count_voxels_and_overlap() {
+    let truth = [true, true, false, false];
+    let (accuracy, iou) = grid_scores(&[0.9, 0.2, 0.7, 0.1], &truth);
+    assert_eq!(accuracy, 0.5);
+    assert!((iou - 1.0 / 3.0).abs() < 1e-12);
+    assert_eq!(grid_scores(&[0.0; 4], &[false; 4]), (1.0, 1.0), "two empty grids agree");
+}
+
+#[test]
+fn every_seen_object_gets_a_slot_and_a_feature_of_the_filters_width() {
+    let (net, _) = small_filter();
+    let episodes = short_episodes(2, 12, Split::Test);
+    let matches = slot_matches(&net, &episodes, |t| t == 12, &Device::Cpu).unwrap();
+    let seen: usize = episodes.iter().map(|e| e.steps[11].truth.len()).sum();
+    assert_eq!(matches.len(), seen);
+    assert!(matches.iter().all(|m| m.feature.len() == net.slot_feature_dim() && m.slot < 10 && m.observations == 12));
+    // The truth carries the pose the target grid is turned by.
+    let m = &matches[0];
+    assert_eq!(aligned_occupancy(m.mesh, m.yaw).len(), CELLS);
+}
+
+#[test]
+fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
+    let (net, varmap) = small_filter();
+    let dir = std::env::temp_dir().join(format!("obm-shape-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let filter_weights = dir.join("filter.safetensors");
+    let meta = checkpoint::CheckpointMeta::new::<ObmNet>(net.config(), serde_json::json!({})).unwrap();
+    checkpoint::save(&varmap, &meta, &filter_weights).unwrap();
+    let before: Vec<f32> =
+        varmap.all_vars().iter().flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect();
+
+    let mut config = ShapeTrainConfig {
+        iterations: 60,
+        episodes_per_round: 2,
+        pairs: 8,
+        points: 256,
+        validation_episodes: 2,
+        validate_every: 1000,
+        seed: 5,
+        ..ShapeTrainConfig::default()
+    };
+    config.task = obm_models::obm::train::TrainTask::Household(Configuration::A);
+    let out = dir.join("shape.safetensors");
+    let mut losses = Vec::new();
+    train_shape_head(&net, &filter_weights, &config, &out, "test", |p| losses.push(p.loss)).unwrap();
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let (first, last) = (mean(&losses[..10]), mean(&losses[losses.len() - 10..]));
+    assert!(last < 0.8 * first, "the shape loss fell from {first:.4} to only {last:.4}");
+
+    // The filter is frozen.
+    let after: Vec<f32> =
+        varmap.all_vars().iter().flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect();
+    assert_eq!(before, after);
+
+    let (head, meta) = shape::load(&out, &Device::Cpu).unwrap();
+    assert_eq!(head.config().feature_dim, net.slot_feature_dim());
+    assert_eq!(meta.training["iteration"], 60);
+    let report = evaluate_shapes(&net, &head, &short_episodes(2, 12, Split::Test), &[12], &Device::Cpu).unwrap();
+    let tally = report.last();
+    assert!(tally.objects > 0 && tally.accuracy().is_finite() && tally.iou().is_finite());
+
+    // A filter checkpoint is not a shape head.
+    let err = shape::load(&filter_weights, &Device::Cpu).err().expect("a filter is refused").to_string();
+    assert!(err.contains("not a shape head"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

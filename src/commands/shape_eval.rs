@@ -1,0 +1,118 @@
+//! `obm eval --task shape`: each learned filter's shape head on household test episodes (unseen
+//! meshes): voxel accuracy and IoU of the slot matched to every true object, after 10, 25 and 50
+//! observations, per class after 50, beside the class template (see `obm_models::shape::eval`).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use obm_models::learned::{LearnedKind, SlotFilter};
+use obm_models::methods::Method;
+use obm_models::obm::train::TrainTask;
+use obm_models::shape::eval::{ShapeReport, evaluate_shapes};
+use obm_models::shape::{self, FilterFn};
+use obm_world::episode::{Episode, Split};
+use obm_world::sim::{HouseholdConfig, TaskSpec};
+
+use super::eval::{EvalArgs, command_line, methods_among, write_runs};
+
+/// The shipped head of a filter checkpoint: `shape-<stem>.safetensors` beside it.
+pub fn shipped_head_of(filter_weights: &std::path::Path) -> PathBuf {
+    let stem = filter_weights.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    filter_weights.with_file_name(format!("{}.safetensors", shape::weights_name(&stem)))
+}
+
+struct Evaluate<'a> {
+    head: &'a std::path::Path,
+    episodes: &'a [Episode],
+    steps: &'a [usize],
+}
+
+impl FilterFn<ShapeReport> for Evaluate<'_> {
+    fn call<M: SlotFilter>(self, net: &M) -> Result<ShapeReport> {
+        let (head, _) = shape::load(self.head, &candle_core::Device::Cpu)?;
+        if head.config().filter != M::KIND || head.config().feature_dim != net.slot_feature_dim() {
+            bail!(
+                "{} was trained on {} slots of width {}, not {}'s of width {}",
+                self.head.display(),
+                head.config().filter.title(),
+                head.config().feature_dim,
+                M::KIND.title(),
+                net.slot_feature_dim()
+            );
+        }
+        evaluate_shapes(net, &head, self.episodes, self.steps, &candle_core::Device::Cpu)
+    }
+}
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let allowed = [Method::Obm, Method::Lstm, Method::SetTransformer];
+    let requested =
+        methods_among(args, &allowed, "has no shape head: the shape task evaluates obm, lstm, set-transformer")?;
+    let task = TrainTask::Household(args.config);
+    let all = args.model.iter().any(|m| m == "all");
+    let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.learned()).collect();
+    if args.weights.is_some() && learned.len() != 1 {
+        bail!("--weights names the filter of one learned method, and {} are evaluated", learned.len());
+    }
+    let spec = TaskSpec::Household(HouseholdConfig::new(args.config));
+    let episodes = spec.generate_range(Split::Test, args.seed, 0..args.episodes);
+    let steps = task.report_steps();
+    let mut runs = Vec::new();
+    for kind in learned {
+        let filter = args.weights.clone().unwrap_or_else(|| task.shipped_weights_of(kind));
+        let head = args.shape_weights.clone().unwrap_or_else(|| shipped_head_of(&filter));
+        if !filter.exists() || !head.exists() {
+            let missing = if filter.exists() { &head } else { &filter };
+            if all {
+                println!("{}: skipped, no weights at {}", kind.title(), missing.display());
+                continue;
+            }
+            bail!("no {} weights at {} (train them: obm train / obm train-shape)", kind.title(), missing.display());
+        }
+        let started = Instant::now();
+        let report = shape::with_filter(kind, &filter, Evaluate { head: &head, episodes: &episodes, steps: &steps })?;
+        print_report(kind, &report, started.elapsed().as_secs_f64());
+        runs.push(serde_json::json!({
+            "task": "shape",
+            "model": kind.name(),
+            "config": args.config.to_string(),
+            "seed": args.seed,
+            "filter_weights": filter.display().to_string(),
+            "shape_weights": head.display().to_string(),
+            "command": command_line(),
+            "report": report.to_json(),
+        }));
+    }
+    if let Some(path) = &args.json {
+        write_runs(path, runs)?;
+    }
+    Ok(())
+}
+
+fn print_report(kind: LearnedKind, report: &ShapeReport, seconds: f64) {
+    println!(
+        "shape, {} on {} household test episodes (unseen meshes), {seconds:.0} s: the slot matched to each true object",
+        kind.title(),
+        report.episodes
+    );
+    println!("| after | objects | voxel accuracy | IoU | class template accuracy | class template IoU |");
+    println!("|---|---|---|---|---|---|");
+    for (steps, t) in &report.at {
+        println!(
+            "| {steps} | {} | {:.4} | {:.3} | {:.4} | {:.3} |",
+            t.objects,
+            t.accuracy(),
+            t.iou(),
+            t.template_accuracy(),
+            t.template_iou()
+        );
+    }
+    let last = report.at.keys().next_back().copied().unwrap_or(0);
+    println!("by class, after {last}:");
+    println!("| class | objects | voxel accuracy | IoU | class template IoU |");
+    println!("|---|---|---|---|---|");
+    for (class, t) in &report.per_class {
+        println!("| {class} | {} | {:.4} | {:.3} | {:.3} |", t.objects, t.accuracy(), t.iou(), t.template_iou());
+    }
+}

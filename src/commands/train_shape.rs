@@ -1,0 +1,126 @@
+//! `obm train-shape`: trains the shape head of a learned filter (a second stage: the filter is frozen).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use obm_models::learned::{LearnedKind, SlotFilter};
+use obm_models::obm::train::TrainTask;
+use obm_models::shape::eval::ShapeReport;
+use obm_models::shape::train::{ShapeTrainConfig, train_shape_head};
+use obm_models::shape::{self, FilterFn};
+use obm_world::sim::Configuration;
+
+#[derive(Args, Debug)]
+pub struct TrainShapeArgs {
+    /// Household class configuration of the filter: A, B or C.
+    #[arg(long, default_value = "A")]
+    pub config: Configuration,
+    /// The filter whose slots the head decodes: obm, lstm or set-transformer.
+    #[arg(long, default_value = "obm")]
+    pub model: LearnedKind,
+    /// The filter's checkpoint (default: its shipped weights for the configuration).
+    #[arg(long)]
+    pub filter_weights: Option<PathBuf>,
+    #[arg(long, default_value_t = 3000)]
+    pub iterations: u64,
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Validation episodes (test split, unseen meshes).
+    #[arg(long, default_value_t = 64)]
+    pub validation_episodes: u64,
+    #[arg(long, default_value_t = 500)]
+    pub validate_every: u64,
+    /// The head's checkpoint (default: models/weights/shape-<filter weights>.safetensors).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Overwrite --out if it holds a checkpoint.
+    #[arg(long)]
+    pub force: bool,
+}
+
+struct Train<'a> {
+    filter_weights: &'a Path,
+    config: &'a ShapeTrainConfig,
+    out: &'a Path,
+    command: String,
+    bar: ProgressBar,
+}
+
+impl FilterFn<ShapeReport> for Train<'_> {
+    fn call<M: SlotFilter>(self, net: &M) -> Result<ShapeReport> {
+        let bar = self.bar;
+        let report = train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, |p| {
+            bar.set_position(p.iteration);
+            bar.set_message(format!(
+                "loss {:.4}, sampled voxels right {:.3}, {:.0} pairs/s",
+                p.loss, p.sample_accuracy, p.pairs_per_second
+            ));
+            if let Some((threshold, accuracy, iou)) = p.validation {
+                let line = format!(
+                    "iteration {}: loss {:.4}; validation: voxel accuracy {accuracy:.4}, IoU {iou:.3} \
+                     (occupied from p = {threshold:.2})",
+                    p.iteration, p.loss
+                );
+                if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+            }
+        })?;
+        bar.finish_and_clear();
+        Ok(report)
+    }
+}
+
+pub fn run(args: &TrainShapeArgs) -> Result<()> {
+    let task = TrainTask::Household(args.config);
+    let filter_weights = args.filter_weights.clone().unwrap_or_else(|| task.shipped_weights_of(args.model));
+    if !filter_weights.exists() {
+        bail!("no {} weights at {}: train the filter first (obm train)", args.model.title(), filter_weights.display());
+    }
+    let stem = filter_weights.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("models/weights/{}.safetensors", shape::weights_name(&stem))));
+    if out.exists() && !args.force {
+        bail!(
+            "{} already holds a checkpoint: pass --force to overwrite it, or --out to write elsewhere",
+            out.display()
+        );
+    }
+    let config = ShapeTrainConfig {
+        task,
+        iterations: args.iterations,
+        lr: args.lr,
+        seed: args.seed,
+        validation_episodes: args.validation_episodes,
+        validate_every: args.validate_every.max(1),
+        ..ShapeTrainConfig::default()
+    };
+    let bar = ProgressBar::new(config.iterations).with_style(
+        ProgressStyle::with_template("{spinner} train-shape [{bar:30}] {pos}/{len} {msg} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let command = super::eval::command_line();
+    let train = Train { filter_weights: &filter_weights, config: &config, out: &out, command, bar };
+    let report = shape::with_filter(args.model, &filter_weights, train)?;
+    let last = report.last();
+    let (head, _) = shape::load(&out, &candle_core::Device::Cpu)?;
+    println!("occupied from p = {:.2} (the threshold with the best validation IoU)", head.config().threshold);
+    println!(
+        "validation ({} episodes, unseen meshes, after {} observations): voxel accuracy {:.4}, IoU {:.3} \
+         (class template: {:.4}, {:.3}; {} objects)",
+        report.episodes,
+        report.at.keys().next_back().copied().unwrap_or(0),
+        last.accuracy(),
+        last.iou(),
+        last.template_accuracy(),
+        last.template_iou(),
+        last.objects
+    );
+    println!("checkpoint: {}", out.display());
+    Ok(())
+}
