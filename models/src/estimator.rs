@@ -84,6 +84,12 @@ pub trait Estimator {
 
     /// A short name for reports ("obm", "oracle", ...).
     fn name(&self) -> &str;
+
+    /// Each slot's feature after the last observation, what a shape head ([`crate::shape`]) decodes:
+    /// the learned models have them, the hand-built methods do not.
+    fn slot_features(&self) -> Option<&[Vec<f32>]> {
+        None
+    }
 }
 
 /// A boxed estimator is an estimator (methods chosen by name at run time).
@@ -94,5 +100,9 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
 
     fn name(&self) -> &str {
         (**self).name()
+    }
+
+    fn slot_features(&self) -> Option<&[Vec<f32>]> {
+        (**self).slot_features()
     }
 }

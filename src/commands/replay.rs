@@ -11,6 +11,7 @@ use obm_models::Estimator;
 use obm_models::fetch;
 use obm_models::methods::{self, LearnedWeights, SimulatedContext};
 use obm_models::obm::train::TrainTask;
+use obm_models::shape;
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
 use obm_viewer::{MemoryRecorder, memory_blueprint};
 use obm_world::episode::{Episode, Split, Task};
@@ -41,6 +42,14 @@ pub struct ReplayArgs {
     /// episode's configuration; a learned `--compare` always uses its shipped weights).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// The shape head drawing `--model`'s slots as meshes (default: the head shipped beside the
+    /// model's weights, `shape-<weights>.safetensors`, when there is one; a learned `--compare` uses
+    /// its shipped head).
+    #[arg(long)]
+    pub shape_weights: Option<PathBuf>,
+    /// Record no meshes (a smaller recording, and no shape decoding).
+    #[arg(long, conflicts_with = "shape_weights")]
+    pub no_meshes: bool,
     /// The recording to write.
     #[arg(long, value_name = "FILE.rrd")]
     pub out: Option<PathBuf>,
@@ -115,14 +124,18 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let mut models = vec![args.model];
     models.extend(args.compare.filter(|m| *m != args.model));
     let names: Vec<&str> = models.iter().map(|m| m.name()).collect();
-    let mut estimators = models
+    let weights: Vec<PathBuf> = models
         .iter()
         .enumerate()
         .map(|(i, &m)| {
             let shipped = || m.method().learned().map(|k| task.shipped_weights_of(k)).unwrap_or_default();
-            let weights = args.weights.clone().filter(|_| i == 0).unwrap_or_else(shipped);
-            estimator(m, &episode, &weights)
+            args.weights.clone().filter(|_| i == 0).unwrap_or_else(shipped)
         })
+        .collect();
+    let mut estimators = models
+        .iter()
+        .zip(&weights)
+        .map(|(&m, w)| estimator(m, &episode, w))
         .collect::<Result<Vec<Box<dyn Estimator>>>>()?;
 
     let sinks = Sinks { file: args.out.clone(), connect: args.connect.clone() };
@@ -133,6 +146,26 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let id = format!("replay-{}-{}-{}-{}", episode.split, episode.seed, episode.episode, names.join("-vs-"));
     let rec = recording::open(&id, &sinks, memory_blueprint(&roots))?;
     let mut recorder = MemoryRecorder::new(rec, &house)?;
+    if !args.no_meshes {
+        for (i, ((&m, w), est)) in models.iter().zip(&weights).zip(&estimators).enumerate() {
+            let Some(kind) = m.method().learned() else { continue };
+            let explicit = args.shape_weights.clone().filter(|_| i == 0);
+            let head_path = explicit.clone().unwrap_or_else(|| shape::head_beside(w));
+            if explicit.is_none() && !head_path.exists() {
+                continue;
+            }
+            let width = est.slot_features().map_or(0, |f| f.first().map_or(0, Vec::len));
+            let head = shape::load(&head_path, &candle_core::Device::Cpu)?.0;
+            anyhow::ensure!(
+                head.config().filter == kind && (width == 0 || head.config().feature_dim == width),
+                "{} decodes {} slots, not {}'s",
+                head_path.display(),
+                head.config().filter.title(),
+                kind.title()
+            );
+            recorder.set_shape_head(roots[i], head);
+        }
+    }
 
     let seconds_per_step = HouseholdConfig::new(config).dynamics.seconds_per_observation();
     let started = Instant::now();
@@ -144,6 +177,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         for ((root, est), last) in roots.iter().zip(estimators.iter_mut()).zip(&mut last) {
             let out = est.observe(&step.obs);
             recorder.log_memory(root, &out, Some(&step.truth))?;
+            if let Some(features) = est.slot_features() {
+                recorder.log_shapes(root, &out, features)?;
+            }
             *last = Some(out);
         }
     }
@@ -156,6 +192,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         }
     }
     let steps = recorder.steps();
+    let recorder_meshes = recorder.meshes_logged();
     recorder.finish();
     println!(
         "replayed episode {} ({} split, seed {}, configuration {config}) through {}: {steps} steps in {:.2} s",
@@ -167,7 +204,13 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     );
     if let Some(path) = &args.out {
         let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-        println!("wrote {} ({:.1} KB); open it with `rerun {}`", path.display(), size as f64 / 1e3, path.display());
+        println!(
+            "wrote {} ({:.1} KB, {} meshes); open it with `rerun {}`",
+            path.display(),
+            size as f64 / 1e3,
+            recorder_meshes,
+            path.display()
+        );
     }
     Ok(())
 }

@@ -2,7 +2,6 @@
 //! meshes): voxel accuracy and IoU of the slot matched to every true object, after 10, 25 and 50
 //! observations, per class after 50, beside the class template (see `obm_models::shape::eval`).
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Result, bail};
@@ -16,12 +15,6 @@ use obm_world::sim::{HouseholdConfig, TaskSpec};
 
 use super::eval::{EvalArgs, command_line, methods_among, write_runs};
 
-/// The shipped head of a filter checkpoint: `shape-<stem>.safetensors` beside it.
-pub fn shipped_head_of(filter_weights: &std::path::Path) -> PathBuf {
-    let stem = filter_weights.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    filter_weights.with_file_name(format!("{}.safetensors", shape::weights_name(&stem)))
-}
-
 struct Evaluate<'a> {
     head: &'a std::path::Path,
     episodes: &'a [Episode],
@@ -30,17 +23,7 @@ struct Evaluate<'a> {
 
 impl FilterFn<ShapeReport> for Evaluate<'_> {
     fn call<M: SlotFilter>(self, net: &M) -> Result<ShapeReport> {
-        let (head, _) = shape::load(self.head, &candle_core::Device::Cpu)?;
-        if head.config().filter != M::KIND || head.config().feature_dim != net.slot_feature_dim() {
-            bail!(
-                "{} was trained on {} slots of width {}, not {}'s of width {}",
-                self.head.display(),
-                head.config().filter.title(),
-                head.config().feature_dim,
-                M::KIND.title(),
-                net.slot_feature_dim()
-            );
-        }
+        let head = shape::load_for(self.head, M::KIND, net.slot_feature_dim())?;
         evaluate_shapes(net, &head, self.episodes, self.steps, &candle_core::Device::Cpu)
     }
 }
@@ -61,7 +44,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut runs = Vec::new();
     for kind in learned {
         let filter = args.weights.clone().unwrap_or_else(|| task.shipped_weights_of(kind));
-        let head = args.shape_weights.clone().unwrap_or_else(|| shipped_head_of(&filter));
+        let head = args.shape_weights.clone().unwrap_or_else(|| shape::head_beside(&filter));
         if !filter.exists() || !head.exists() {
             let missing = if filter.exists() { &head } else { &filter };
             if all {

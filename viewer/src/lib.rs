@@ -2,6 +2,7 @@
 //!
 //! - [`memory`]: every step of an estimator's memory (slots, attention, relevance, confidences, the
 //!   matched truth), the debugging view of the filter;
+//! - [`shapes`]: each slot's reconstructed mesh, from a shape head;
 //! - [`recording`]: the sinks (file, live viewer) and the default blueprint of memory recordings;
 //! - [`simulation`]: simulated household episodes (the house, objects moving with their meshes, the
 //!   robot's path, each observation's point cloud);
@@ -11,6 +12,7 @@
 pub mod memory;
 pub mod plots;
 pub mod recording;
+pub mod shapes;
 pub mod simulation;
 pub mod training;
 

@@ -10,6 +10,8 @@
 //! {root}/world/slots                        instance k is slot k: radius by confidence, colour by
 //!                                           class, a label "3: plant p=0.41, table 5" ("*" marks
 //!                                           the updated slot)
+//! {root}/world/slots/{k}/mesh               slot k's reconstructed shape, when the session has a
+//!                                           shape head (logged when it changed, see [`crate::shapes`])
 //! {root}/world/errors                       lines from each true object to its matched slot
 //! {root}/memory/attention                   bar chart over K slots, after top-M suppression
 //! {root}/memory/attention_raw               the same before suppression
@@ -33,7 +35,9 @@ use obm_world::episode::TruthEntry;
 use obm_world::{House, ObjectClass, Observation};
 use rerun::RecordingStream;
 
+use crate::shapes::SlotMeshes;
 use crate::simulation::log_house;
+use obm_models::shape::ShapeHead;
 
 /// Slots below this confidence are drawn grey and small: memory the filter has not used (yet).
 const UNUSED_CONFIDENCE: f64 = 0.02;
@@ -114,6 +118,8 @@ pub struct MemoryRecorder {
     flush_every: usize,
     /// Roots whose confidence series have their names logged.
     series_named: std::collections::HashSet<String>,
+    /// Per root, the shape head and the meshes logged of its slots.
+    meshes: std::collections::HashMap<String, SlotMeshes>,
 }
 
 /// Steps buffered before they are sent (a live viewer sees the memory this many steps late at most;
@@ -133,6 +139,7 @@ impl MemoryRecorder {
             buffered_steps: 0,
             flush_every: FLUSH_EVERY,
             series_named: Default::default(),
+            meshes: Default::default(),
         })
     }
 
@@ -383,6 +390,25 @@ impl MemoryRecorder {
             },
         );
         Ok(())
+    }
+
+    /// Draws the slots of `root` as meshes from now on, decoded by `head` (see [`crate::shapes`]).
+    pub fn set_shape_head(&mut self, root: &str, head: ShapeHead) {
+        self.meshes.insert(root.to_string(), SlotMeshes::new(head));
+    }
+
+    /// Meshes logged so far, over every root.
+    pub fn meshes_logged(&self) -> usize {
+        self.meshes.values().map(|m| m.meshes_logged).sum()
+    }
+
+    /// The slots' meshes of `root` after the step, from the estimator's slot features (nothing without a
+    /// shape head for the root).
+    pub fn log_shapes(&mut self, root: &str, step: &Step, features: &[Vec<f32>]) -> Result<()> {
+        let Some(meshes) = self.meshes.get_mut(root) else { return Ok(()) };
+        self.rec.set_time_sequence("step", self.now.0);
+        self.rec.set_duration_secs("time", self.now.1);
+        meshes.log(&self.rec, &self.house, |p| under(root, p), step, features)
     }
 
     /// A fetch plan: the way on the floor (at knee height, so that it clears the tables' legs in the

@@ -174,3 +174,65 @@ fn a_recording_still_being_written_has_a_finalised_copy() {
     assert_eq!(rows.len(), 10, "every step logged so far");
     recorder.finish();
 }
+
+/// The shipped OBM-Net and its shape head over test episode 0 (seed 3), with meshes.
+#[test]
+fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
+    use obm_models::obm::train::TrainTask;
+    use obm_models::shape;
+    let task = TrainTask::Household(Configuration::A);
+    let weights = task.shipped_weights();
+    let head_path = shape::head_beside(&weights);
+    let (net, _, _) = obm_models::obm::checkpoint::load::<obm_models::obm::ObmNet>(&weights, &candle_core::Device::Cpu)
+        .expect("the shipped weights load");
+    let head = shape::load(&head_path, &candle_core::Device::Cpu).expect("the shipped shape head loads").0;
+    let threshold = head.config().threshold;
+
+    let path = scratch("meshes.rrd");
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 0);
+    let house = sim.episode.house.clone().unwrap();
+    let mut est = ObmEstimator::on_cpu(net).unwrap();
+    let sinks = Sinks { file: Some(path.clone()), connect: None };
+    let rec = recording::open("test-meshes", &sinks, memory_blueprint(&[""])).unwrap();
+    let mut recorder = MemoryRecorder::new(rec, &house).unwrap();
+    recorder.set_shape_head("", head.clone());
+    let mut features = Vec::new();
+    for (i, s) in sim.episode.steps.iter().enumerate() {
+        recorder.begin_step(i as u64, i as f64 / 60.0);
+        let step = est.observe(&s.obs);
+        recorder.log_memory("", &step, Some(&s.truth)).unwrap();
+        let f = est.slot_features().expect("a learned model has slot features").to_vec();
+        recorder.log_shapes("", &step, &f).unwrap();
+        features.push(f);
+    }
+    let logged = recorder.meshes_logged();
+    recorder.finish();
+    let size = std::fs::metadata(&path).unwrap().len();
+    assert!(size < 5_000_000, "a 50-step episode with meshes stays under 5 MB ({size} bytes)");
+    let k = features[0].len();
+    assert!(logged > 0 && logged < sim.episode.steps.len() * k / 4, "{logged} meshes: logged when they change");
+
+    let stores = stores(&path);
+    let store = &stores[&StoreKind::Recording];
+    let mut checked = 0;
+    for slot in 0..k {
+        let entity = format!("/world/slots/{slot}/mesh");
+        let positions = series::<rerun::components::Position3D>(store, &entity, "Mesh3D:vertex_positions");
+        let Some((t, vertices)) = positions.iter().find(|(_, v)| !v.is_empty()) else { continue };
+        // The mesh is the head's grid of this slot's feature at that step, meshed at the threshold.
+        let feature = candle_core::Tensor::from_vec(
+            features[*t as usize][slot].clone(),
+            (1, head.config().feature_dim),
+            &candle_core::Device::Cpu,
+        )
+        .unwrap();
+        let grid = &head.grids(&feature).unwrap()[0];
+        let expected = obm_models::mesh::extract(grid, 32, threshold);
+        assert_eq!(vertices.len(), expected.vertices.len(), "slot {slot} at step {t}");
+        assert!(vertices.iter().zip(&expected.vertices).all(|(a, b)| [a.x(), a.y(), a.z()] == *b));
+        let placed = series::<rerun::components::Translation3D>(store, &entity, "Transform3D:translation");
+        assert!(placed.iter().any(|(s, _)| s == t), "slot {slot}'s mesh is placed when it is logged");
+        checked += 1;
+    }
+    assert!(checked > 0, "some slot has a mesh");
+}

@@ -20,6 +20,8 @@ pub struct LearnedEstimator<M: SlotFilter> {
     state: M::State,
     device: Device,
     last: Option<Step>,
+    /// The slots' features after the last step ([`Estimator::slot_features`]).
+    features: Vec<Vec<f32>>,
 }
 
 /// OBM-Net's estimator.
@@ -28,7 +30,7 @@ pub type ObmEstimator = LearnedEstimator<ObmNet>;
 impl<M: SlotFilter> LearnedEstimator<M> {
     pub fn new(net: M, device: Device) -> Result<Self> {
         let state = net.initial_state(1)?;
-        Ok(LearnedEstimator { net, state, device, last: None })
+        Ok(LearnedEstimator { net, state, device, last: None, features: Vec::new() })
     }
 
     /// A fresh memory over `net` on the CPU.
@@ -60,6 +62,7 @@ impl<M: SlotFilter> LearnedEstimator<M> {
         // Keep no autograd history across steps.
         self.state = M::detach(&next);
         let step = step_of(&out, 0)?;
+        self.features = out.slot_features.get(0)?.to_vec2::<f32>()?;
         self.last = Some(step.clone());
         Ok(step)
     }
@@ -92,6 +95,7 @@ impl LearnedEstimator<ObmNet> {
             n: Tensor::from_slice(&snapshot.n, (1, k), &self.device)?,
         };
         self.last = snapshot.last.clone();
+        self.features.clear();
         Ok(())
     }
 }
@@ -113,6 +117,10 @@ impl<M: SlotFilter> Estimator for LearnedEstimator<M> {
 
     fn name(&self) -> &str {
         M::KIND.name()
+    }
+
+    fn slot_features(&self) -> Option<&[Vec<f32>]> {
+        (!self.features.is_empty()).then_some(self.features.as_slice())
     }
 }
 

@@ -192,6 +192,27 @@ pub fn weights_name(filter_weights: &str) -> String {
     format!("shape-{filter_weights}")
 }
 
+/// Where the head of a filter checkpoint is shipped: `shape-<stem>.safetensors` beside it.
+pub fn head_beside(filter_weights: &Path) -> std::path::PathBuf {
+    let stem = filter_weights.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    filter_weights.with_file_name(format!("{}.safetensors", weights_name(&stem)))
+}
+
+/// Loads a head and checks that it decodes the slots of a `kind` filter with `feature_dim`-wide
+/// features.
+pub fn load_for(weights: &Path, kind: LearnedKind, feature_dim: usize) -> anyhow::Result<ShapeHead> {
+    let (head, _) = load(weights, &Device::Cpu)?;
+    anyhow::ensure!(
+        head.config().filter == kind && head.config().feature_dim == feature_dim,
+        "{} was trained on {} slots of width {}, not {}'s of width {feature_dim}",
+        weights.display(),
+        head.config().filter.title(),
+        head.config().feature_dim,
+        kind.title()
+    );
+    Ok(head)
+}
+
 /// Loads the filter of `kind` from `weights` and hands it to `f`: the one place the kinds are
 /// dispatched for the shape stage (training and evaluation are generic over the filter).
 pub fn with_filter<R>(kind: LearnedKind, weights: &Path, f: impl FilterFn<R>) -> anyhow::Result<R> {
