@@ -221,12 +221,27 @@ fn the_kitchen_trains_and_evaluates() {
 
 #[test]
 fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
+    // A learned model's reconstructions: one top grasp (or none) per true object after the episodes.
+    let learned = scratch("grasp-obm.json");
+    obm(&["eval", "--task", "grasp", "--model", "obm", "--episodes", "2", "--json", learned.to_str().unwrap()]);
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&learned).unwrap()).unwrap();
+    let spec =
+        obm_world::sim::TaskSpec::Household(obm_world::sim::HouseholdConfig::new(obm_world::sim::Configuration::A));
+    let objects: usize =
+        spec.generate_range(obm_world::episode::Split::Test, 1, 0..2).iter().map(|e| e.steps[49].truth.len()).sum();
+    assert_eq!(report["meshes"], objects as u64, "one reconstruction per true object");
+
     let json = scratch("grasp.json");
     obm(&["eval", "--task", "grasp", "--model", "oracle", "--json", json.to_str().unwrap()]);
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let again = scratch("grasp-again.json");
     obm(&["eval", "--task", "grasp", "--model", "oracle", "--json", again.to_str().unwrap()]);
-    assert_eq!(std::fs::read_to_string(&again).unwrap(), std::fs::read_to_string(&json).unwrap(), "deterministic");
+    let mut second: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&again).unwrap()).unwrap();
+    let mut first = report.clone();
+    for r in [&mut first, &mut second] {
+        r.as_object_mut().unwrap().remove("command"); // names the output file
+    }
+    assert_eq!(first, second, "deterministic");
     assert_eq!(report["meshes"], 70, "10 unseen meshes of each of 7 classes");
     let classes = report["by_class"].as_object().unwrap();
     assert_eq!(classes.len(), 7);
@@ -236,9 +251,9 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         assert_eq!(accounted, t["meshes"].as_u64().unwrap(), "{class}: every mesh held, failed or had no grasp");
     }
     let out =
-        Command::new(env!("CARGO_BIN_EXE_obm")).args(["eval", "--task", "grasp", "--model", "obm"]).output().unwrap();
+        Command::new(env!("CARGO_BIN_EXE_obm")).args(["eval", "--task", "grasp", "--model", "daf"]).output().unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("no shape head yet"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("shape head"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]
@@ -249,4 +264,46 @@ fn unknown_methods_are_a_clear_error() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown method \"kalman\" (known: clustering"), "{out:?}");
+}
+
+#[test]
+fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_template() {
+    let head = scratch("shape-tiny.safetensors");
+    let h = head.to_str().unwrap();
+    let args = ["train-shape", "--iterations", "3", "--validation-episodes", "1", "--out", h];
+    let out = obm(&args);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("class template"));
+    // An existing head is not overwritten by accident.
+    let again = Command::new(env!("CARGO_BIN_EXE_obm")).args(args).output().unwrap();
+    assert!(!again.status.success() && String::from_utf8_lossy(&again.stderr).contains("--force"));
+
+    let json = scratch("shape.json");
+    obm(&[
+        "eval",
+        "--task",
+        "shape",
+        "--model",
+        "obm",
+        "--shape-weights",
+        h,
+        "--episodes",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let at50 = &run["report"]["at"]["50"];
+    let spec =
+        obm_world::sim::TaskSpec::Household(obm_world::sim::HouseholdConfig::new(obm_world::sim::Configuration::A));
+    let objects: usize =
+        spec.generate_range(obm_world::episode::Split::Test, 1, 0..2).iter().map(|e| e.steps[49].truth.len()).sum();
+    assert_eq!(at50["objects"], objects as u64, "every true object after 50 observations is scored");
+    for key in ["voxel_accuracy", "iou", "class_template_voxel_accuracy", "class_template_iou"] {
+        let v = at50[key].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&v), "{key} = {v}");
+    }
+
+    let refused =
+        Command::new(env!("CARGO_BIN_EXE_obm")).args(["eval", "--task", "shape", "--model", "daf"]).output().unwrap();
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("no shape head"));
 }

@@ -2,16 +2,27 @@
 //! grid -> mesh (`obm_models::mesh`) -> ranked parallel-gripper grasps (`obm_models::grasp`) -> the
 //! top-ranked grasp checked against the true shape by ray casting.
 //!
-//! The grid comes from the method: `oracle` uses each shape's true 32^3 grid, the upper bound of the
-//! pipeline. The learned models have no shape head yet (issue 5), so they are refused rather than faked.
+//! The grid comes from the method: `oracle` uses each test shape's true 32^3 grid, the upper bound of
+//! the pipeline; a learned model (obm, lstm, set-transformer) its shape head's grid of the slot matched
+//! to each true object after the last of `--episodes` household test episodes, in the table-aligned
+//! frame, checked against the true mesh turned by the object's yaw.
 
 use std::collections::BTreeMap;
 
+use std::path::Path;
+
 use anyhow::{Context, Result, bail};
 use obm_models::grasp::{self, GraspFailure, Gripper};
+use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::mesh;
+use obm_models::obm::train::TrainTask;
+use obm_models::shape::eval::predict_matched;
+use obm_models::shape::{self, FilterFn};
 use obm_world::ObjectClass;
+use obm_world::episode::{Episode, Split};
+use obm_world::sim::occupancy::GRID_RESOLUTION;
 use obm_world::sim::shapes::ShapeLibrary;
+use obm_world::sim::{HouseholdConfig, TaskSpec};
 use parry3d::math::Vector;
 
 use super::eval::EvalArgs;
@@ -25,42 +36,96 @@ struct ClassTally {
     failures: BTreeMap<String, usize>,
 }
 
-pub fn run(args: &EvalArgs) -> Result<()> {
-    match args.model.as_slice() {
-        [m] if m == "oracle" || m == "all" => {}
-        _ => bail!(
-            "the grasp task runs on the true occupancy grids (--model oracle) for now: OBM-Net, the LSTM and the \
-             Set Transformer have no shape head yet"
-        ),
-    }
-    let gripper = Gripper::default();
-    let lib = ShapeLibrary::standard();
-    let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
-    for class in ObjectClass::ALL {
-        let tally = tallies.entry(class.to_string()).or_default();
-        for shape in lib.split(class, true) {
-            tally.meshes += 1;
-            let grid = shape.occupancy();
-            let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let reconstruction = mesh::extract(&cells, grid.resolution, 0.5);
-            let Some(best) = grasp::plan(&reconstruction, &gripper).into_iter().next() else {
-                tally.no_grasp += 1;
-                continue;
-            };
-            let cast = |o: [f32; 3], d: [f32; 3], max: f32| {
-                shape.cast_local_ray(Vector::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2]), max)
-            };
-            match grasp::check(&best, &gripper, cast) {
-                Ok(()) => tally.held += 1,
-                Err(failure) => *tally.failures.entry(failure_name(failure).into()).or_default() += 1,
-            }
+impl ClassTally {
+    /// Plans on `reconstruction` and checks the top-ranked grasp with `cast` (rays in the
+    /// reconstruction's frame against the true shape).
+    fn add(
+        &mut self,
+        reconstruction: &mesh::Mesh,
+        gripper: &Gripper,
+        cast: impl Fn([f32; 3], [f32; 3], f32) -> Option<f32>,
+    ) {
+        self.meshes += 1;
+        let Some(best) = grasp::plan(reconstruction, gripper).into_iter().next() else {
+            self.no_grasp += 1;
+            return;
+        };
+        match grasp::check(&best, gripper, cast) {
+            Ok(()) => self.held += 1,
+            Err(failure) => *self.failures.entry(failure_name(failure).into()).or_default() += 1,
         }
     }
+}
+
+/// The top grasps of a learned model's reconstructions of every true object after the episodes.
+struct Reconstructed<'a> {
+    head: &'a Path,
+    episodes: &'a [Episode],
+    steps: usize,
+    gripper: Gripper,
+}
+
+impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
+    fn call<M: SlotFilter>(self, net: &M) -> Result<BTreeMap<String, ClassTally>> {
+        let head = shape::load_for(self.head, M::KIND, net.slot_feature_dim())?;
+        let threshold = head.config().threshold;
+        let lib = ShapeLibrary::standard();
+        let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
+        let device = candle_core::Device::Cpu;
+        predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
+            let reconstruction = mesh::extract(grid, GRID_RESOLUTION, threshold);
+            let shape = lib.get(m.mesh);
+            // Table-aligned frame -> the mesh's own frame: turn by -yaw.
+            let (s, c) = (m.yaw as f32).sin_cos();
+            let back = |v: [f32; 3]| Vector::new(c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]);
+            let cast = |o: [f32; 3], d: [f32; 3], max: f32| shape.cast_local_ray(back(o), back(d), max);
+            tallies.entry(m.class.to_string()).or_default().add(&reconstruction, &self.gripper, cast);
+        })?;
+        Ok(tallies)
+    }
+}
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let gripper = Gripper::default();
+    let (model, tallies, source) = match args.model.as_slice() {
+        [m] if m == "oracle" => (
+            "oracle".to_string(),
+            true_grid_tallies(&gripper),
+            "true occupancy grids (the pipeline's upper bound)".to_string(),
+        ),
+        [m] => {
+            let kind: LearnedKind = m.parse().map_err(|e: String| {
+                anyhow::anyhow!("{e}: the grasp task runs on the true grids (oracle) or a learned model's shape head")
+            })?;
+            let task = TrainTask::Household(args.config);
+            let filter = args.weights.clone().unwrap_or_else(|| task.shipped_weights_of(kind));
+            let head = args.shape_weights.clone().unwrap_or_else(|| shape::head_beside(&filter));
+            if !head.exists() {
+                bail!("no shape head at {} (train one: obm train-shape --model {kind})", head.display());
+            }
+            let episodes = TaskSpec::Household(HouseholdConfig::new(args.config)).generate_range(
+                Split::Test,
+                args.seed,
+                0..args.episodes,
+            );
+            let steps = task.report_steps().into_iter().max().unwrap_or(1);
+            let job = Reconstructed { head: &head, episodes: &episodes, steps, gripper };
+            let tallies = shape::with_filter(kind, &filter, job)?;
+            let source = format!(
+                "{}'s shape head on the slot matched to each true object after {steps} observations, {} household test episodes (configuration {})",
+                kind.title(),
+                args.episodes,
+                args.config
+            );
+            (kind.name().to_string(), tallies, source)
+        }
+        _ => bail!("the grasp task evaluates one method at a time: oracle, obm, lstm or set-transformer"),
+    };
     let total = |f: fn(&ClassTally) -> usize| tallies.values().map(f).sum::<usize>();
     let (meshes, held) = (total(|t| t.meshes), total(|t| t.held));
     println!(
-        "grasp, {meshes} unseen test meshes, true occupancy grids (the pipeline's upper bound); gripper: {:.0} cm \
-         opening, {:.1} cm pads, {:.0} degree friction cone",
+        "grasp, {meshes} unseen test objects, {source}; gripper: {:.0} cm opening, {:.1} cm pads, {:.0} degree \
+         friction cone",
         gripper.max_opening * 100.0,
         gripper.pad * 100.0,
         gripper.friction_angle.to_degrees()
@@ -81,7 +146,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(path) = &args.json {
         let json = serde_json::json!({
             "task": "grasp",
-            "model": "oracle",
+            "model": model,
+            "source": source,
+            "command": super::eval::command_line(),
             "gripper": gripper,
             "meshes": meshes,
             "success_rate": held as f64 / meshes.max(1) as f64,
@@ -92,6 +159,25 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// The top grasps on the true grids of every class's unseen test meshes.
+fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
+    let lib = ShapeLibrary::standard();
+    let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
+    for class in ObjectClass::ALL {
+        let tally = tallies.entry(class.to_string()).or_default();
+        for shape in lib.split(class, true) {
+            let grid = shape.occupancy();
+            let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
+            let reconstruction = mesh::extract(&cells, grid.resolution, 0.5);
+            let cast = |o: [f32; 3], d: [f32; 3], max: f32| {
+                shape.cast_local_ray(Vector::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2]), max)
+            };
+            tally.add(&reconstruction, gripper, cast);
+        }
+    }
+    tallies
 }
 
 fn failure_name(f: GraspFailure) -> &'static str {

@@ -225,7 +225,7 @@ pub fn best_threshold<M: SlotFilter>(
 }
 
 /// Calls `visit` with every true object's match after `steps` and the head's grid for its slot.
-fn predict_matched<M: SlotFilter>(
+pub fn predict_matched<M: SlotFilter>(
     net: &M,
     head: &ShapeHead,
     episodes: &[Episode],
