@@ -62,3 +62,28 @@ fn shipped_clustering_normal_weights_keep_their_quality() {
     assert!(error <= 0.17, "error after 30 observations {error} rose above 0.17");
     assert!(matched <= 0.26, "matched error after 30 observations {matched} rose above 0.26");
 }
+
+#[test]
+fn shipped_shape_head_keeps_its_quality() {
+    use obm_models::shape;
+    use obm_models::shape::eval::evaluate_shapes;
+    let task = TrainTask::Household(Configuration::A);
+    let (net, _, _) = checkpoint::load::<ObmNet>(&task.shipped_weights(), &Device::Cpu).expect("the filter loads");
+    let head = shape::load(&shape::head_beside(&task.shipped_weights()), &Device::Cpu).expect("the head loads").0;
+    let episodes = TaskSpec::Household(HouseholdConfig::new(Configuration::A)).generate_range(Split::Test, SEED, 0..8);
+    let report = evaluate_shapes(&net, &head, &episodes, &[50], &Device::Cpu).expect("evaluation runs");
+    let t = report.last();
+    println!(
+        "shape head, 8 test episodes, after 50 observations: voxel accuracy {:.4}, IoU {:.3} ({} objects)",
+        t.accuracy(),
+        t.iou(),
+        t.objects
+    );
+    assert!(t.iou() >= SHAPE_IOU_FLOOR && t.accuracy() >= SHAPE_ACCURACY_FLOOR, "{t:?}");
+}
+
+/// The committed head (3,000 iterations on household A) measured IoU .366 and voxel accuracy .9553 on
+/// this set (75 objects); an all-empty grid scores accuracy about .96 and IoU 0, so the IoU floor is the
+/// one that catches a regression.
+const SHAPE_IOU_FLOOR: f64 = 0.30;
+const SHAPE_ACCURACY_FLOOR: f64 = 0.94;
