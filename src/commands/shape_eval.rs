@@ -79,23 +79,38 @@ fn print_report(kind: LearnedKind, report: &ShapeReport, seconds: f64) {
         kind.title(),
         report.episodes
     );
-    println!("| after | objects | voxel accuracy | IoU | class template accuracy | class template IoU |");
-    println!("|---|---|---|---|---|---|");
+    println!(
+        "| after | objects | voxel accuracy | IoU | class template, true pose: accuracy, IoU | class template, any pose: accuracy, IoU | matched slot's class right |"
+    );
+    println!("|---|---|---|---|---|---|---|");
     for (steps, t) in &report.at {
         println!(
-            "| {steps} | {} | {:.4} | {:.3} | {:.4} | {:.3} |",
+            "| {steps} | {} | {:.4} | {:.3} | {:.4}, {:.3} | {:.4}, {:.3} | {:.3} |",
             t.objects,
             t.accuracy(),
             t.iou(),
             t.template_accuracy(),
-            t.template_iou()
+            t.template_iou(),
+            t.any_pose_accuracy(),
+            t.any_pose_iou(),
+            t.class_accuracy()
         );
     }
     let last = report.at.keys().next_back().copied().unwrap_or(0);
     println!("by class, after {last}:");
-    println!("| class | objects | voxel accuracy | IoU | class template IoU |");
-    println!("|---|---|---|---|---|");
+    println!(
+        "| class | objects | voxel accuracy | IoU | class template IoU, true pose | any pose | matched slot's class right |"
+    );
+    println!("|---|---|---|---|---|---|---|");
     for (class, t) in &report.per_class {
-        println!("| {class} | {} | {:.4} | {:.3} | {:.3} |", t.objects, t.accuracy(), t.iou(), t.template_iou());
+        println!(
+            "| {class} | {} | {:.4} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            t.objects,
+            t.accuracy(),
+            t.iou(),
+            t.template_iou(),
+            t.any_pose_iou(),
+            t.class_accuracy()
+        );
     }
 }

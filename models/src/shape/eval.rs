@@ -2,9 +2,11 @@
 //! the slot the household matching assigns to it (the matching of [`crate::metrics::score`]: the J most
 //! confident slots, several objects may share one).
 //!
-//! Beside the head's numbers, the class template (the share of the true class's training meshes
-//! occupying each voxel, turned by the true yaw, thresholded at 1/2) says what knowing only the class
-//! and the pose would score: a head above it has learnt something about the instance.
+//! Beside the head's numbers, two references from the true class alone: the class template (the share
+//! of the class's training meshes occupying each voxel, turned by the true yaw, occupied from 1/2) is
+//! what knowing the class and the pose scores, and the same template averaged over every yaw
+//! ("any pose") what knowing the class only scores. A head above the first has learnt something about
+//! the instance; a head at the second has learnt the class and no more.
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -32,6 +34,8 @@ pub struct SlotMatch {
     pub mesh: MeshId,
     pub yaw: f64,
     pub slot: usize,
+    /// The slot's most likely class.
+    pub slot_class: Option<ObjectClass>,
     /// The slot's feature, what the head is conditioned on.
     pub feature: Vec<f32>,
 }
@@ -70,6 +74,7 @@ pub fn slot_matches<M: SlotFilter>(
                         mesh,
                         yaw,
                         slot: s.slot,
+                        slot_class: hypotheses[s.slot].class(),
                         feature: features[s.slot].clone(),
                     });
                 }
@@ -101,15 +106,25 @@ pub struct ShapeTally {
     pub iou_sum: f64,
     pub template_accuracy_sum: f64,
     pub template_iou_sum: f64,
+    #[serde(default)]
+    pub any_pose_accuracy_sum: f64,
+    #[serde(default)]
+    pub any_pose_iou_sum: f64,
+    /// Objects whose matched slot's most likely class is theirs.
+    #[serde(default)]
+    pub right_class: usize,
 }
 
 impl ShapeTally {
-    fn add(&mut self, head: (f64, f64), template: (f64, f64)) {
+    fn add(&mut self, head: (f64, f64), template: (f64, f64), any_pose: (f64, f64), right_class: bool) {
         self.objects += 1;
+        self.right_class += usize::from(right_class);
         self.accuracy_sum += head.0;
         self.iou_sum += head.1;
         self.template_accuracy_sum += template.0;
         self.template_iou_sum += template.1;
+        self.any_pose_accuracy_sum += any_pose.0;
+        self.any_pose_iou_sum += any_pose.1;
     }
 
     fn mean(&self, sum: f64) -> f64 {
@@ -132,6 +147,19 @@ impl ShapeTally {
         self.mean(self.template_iou_sum)
     }
 
+    pub fn any_pose_accuracy(&self) -> f64 {
+        self.mean(self.any_pose_accuracy_sum)
+    }
+
+    pub fn any_pose_iou(&self) -> f64 {
+        self.mean(self.any_pose_iou_sum)
+    }
+
+    /// The share of objects whose matched slot has their class (the head decodes that slot).
+    pub fn class_accuracy(&self) -> f64 {
+        self.mean(self.right_class as f64)
+    }
+
     fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
             "objects": self.objects,
@@ -139,6 +167,9 @@ impl ShapeTally {
             "iou": self.iou(),
             "class_template_voxel_accuracy": self.template_accuracy(),
             "class_template_iou": self.template_iou(),
+            "class_template_any_pose_voxel_accuracy": self.any_pose_accuracy(),
+            "class_template_any_pose_iou": self.any_pose_iou(),
+            "matched_slot_class_accuracy": self.class_accuracy(),
         })
     }
 }
@@ -176,19 +207,42 @@ pub fn evaluate_shapes<M: SlotFilter>(
 ) -> anyhow::Result<ShapeReport> {
     let last = steps.iter().copied().max().unwrap_or(0);
     let mut report = ShapeReport { episodes: episodes.len(), ..ShapeReport::default() };
-    let mut templates: HashMap<ObjectClass, Vec<f32>> = HashMap::new();
+    let mut templates: HashMap<ObjectClass, (Vec<f32>, Vec<f32>)> = HashMap::new();
     predict_matched(net, head, episodes, steps, device, |m, grid| {
         let truth = aligned_occupancy(m.mesh, m.yaw);
-        let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
-        let template = turn(template, m.yaw, 0.0);
+        let (template, any_pose) = templates.entry(m.class).or_insert_with(|| {
+            let template = class_template(m.class);
+            let any_pose = any_pose_template(&template);
+            (template, any_pose)
+        });
         let head_scores = grid_scores(grid, &truth, head.config().threshold);
-        let template_scores = grid_scores(&template, &truth, 0.5);
-        report.at.entry(m.observations).or_default().add(head_scores, template_scores);
+        let template_scores = grid_scores(&turn(template, m.yaw, 0.0), &truth, 0.5);
+        let any_pose_scores = grid_scores(any_pose, &truth, 0.5);
+        let right = m.slot_class == Some(m.class);
+        report.at.entry(m.observations).or_default().add(head_scores, template_scores, any_pose_scores, right);
         if m.observations == last {
-            report.per_class.entry(m.class.name()).or_default().add(head_scores, template_scores);
+            report.per_class.entry(m.class.name()).or_default().add(
+                head_scores,
+                template_scores,
+                any_pose_scores,
+                right,
+            );
         }
     })?;
     Ok(report)
+}
+
+/// A template averaged over 32 evenly spaced yaws: the shape of a class whose pose is unknown.
+pub fn any_pose_template(template: &[f32]) -> Vec<f32> {
+    const YAWS: usize = 32;
+    let mut mean = vec![0f32; template.len()];
+    for i in 0..YAWS {
+        let yaw = i as f64 * std::f64::consts::TAU / YAWS as f64;
+        for (m, v) in mean.iter_mut().zip(turn(template, yaw, 0.0)) {
+            *m += v / YAWS as f32;
+        }
+    }
+    mean
 }
 
 /// The thresholds training chooses among.
