@@ -40,10 +40,12 @@ fn the_head_gives_one_logit_per_voxel_and_whole_grids_of_probabilities() {
 #[test]
 fn grid_scores_count_voxels_and_overlap() {
     let truth = [true, true, false, false];
-    let (accuracy, iou) = grid_scores(&[0.9, 0.2, 0.7, 0.1], &truth);
+    let (accuracy, iou) = grid_scores(&[0.9, 0.2, 0.7, 0.1], &truth, 0.5);
     assert_eq!(accuracy, 0.5);
     assert!((iou - 1.0 / 3.0).abs() < 1e-12);
-    assert_eq!(grid_scores(&[0.0; 4], &[false; 4]), (1.0, 1.0), "two empty grids agree");
+    // A lower threshold counts the 0.2 voxel as occupied.
+    assert_eq!(grid_scores(&[0.9, 0.2, 0.7, 0.1], &truth, 0.15), (0.75, 2.0 / 3.0));
+    assert_eq!(grid_scores(&[0.0; 4], &[false; 4], 0.5), (1.0, 1.0), "two empty grids agree");
 }
 
 #[test]
@@ -101,7 +103,7 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     assert!(tally.objects > 0 && tally.accuracy().is_finite() && tally.iou().is_finite());
 
     // A filter checkpoint is not a shape head.
-    let err = shape::load(&filter_weights, &Device::Cpu).err().expect("a filter is refused").to_string();
+    let err = shape::load(&filter_weights, &Device::Cpu).expect_err("a filter is refused").to_string();
     assert!(err.contains("not a shape head"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -215,6 +215,7 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
     let stores = stores(&path);
     let store = &stores[&StoreKind::Recording];
     let mut checked = 0;
+    #[allow(clippy::needless_range_loop)] // slot indexes the inner rows of the per-step features
     for slot in 0..k {
         let entity = format!("/world/slots/{slot}/mesh");
         let positions = series::<rerun::components::Position3D>(store, &entity, "Mesh3D:vertex_positions");

@@ -97,6 +97,9 @@ fn centre(cell: usize) -> [f32; 3] {
     [c.x, c.y, c.z]
 }
 
+/// Each (mesh, yaw bits) target of a round: the table-aligned grid and its occupied cells.
+type Targets = HashMap<(MeshId, u64), (Vec<bool>, Vec<usize>)>;
+
 /// Points [N, P, 3], labels [N, P] and importance weights [N, P] for a minibatch of pairs.
 ///
 /// Voxels are drawn from a mixture, three quarters uniform and one quarter among the occupied ones; each
@@ -106,7 +109,7 @@ fn centre(cell: usize) -> [f32; 3] {
 fn sample_voxels(
     pairs: &[&SlotMatch],
     points: usize,
-    truths: &mut HashMap<(MeshId, u64), (Vec<bool>, Vec<usize>)>,
+    truths: &mut Targets,
     rng: &mut ChaCha8Rng,
     device: &Device,
 ) -> candle_core::Result<(Tensor, Tensor, Tensor)> {
