@@ -156,6 +156,11 @@ pub struct HouseholdReport {
     pub at: Vec<(usize, Tally)>,
     /// Index: steps since last seen (0 = seen at this step).
     pub recovery: Vec<Tally>,
+    /// Detections, and those whose most attended slot (the one the observation went to) has the
+    /// detected object's class right after the update: whether the memory reads classes from the
+    /// clouds at all (methods with attention and classes only).
+    #[serde(default)]
+    pub detections: (usize, usize),
 }
 
 impl HouseholdReport {
@@ -164,7 +169,26 @@ impl HouseholdReport {
             episodes: 0,
             at: REPORT_STEPS.iter().map(|&s| (s, Tally::default())).collect(),
             recovery: Vec::new(),
+            detections: (0, 0),
         }
+    }
+
+    /// Counts a detection of an object of `class` and whether the slot it went to says that class.
+    pub fn add_detection(&mut self, step: &crate::Step, class: obm_world::ObjectClass) {
+        if step.attention.is_empty() {
+            return;
+        }
+        let slot = crate::estimator::argmax(&step.attention);
+        let Some(h) = step.hypotheses.iter().find(|h| h.slot == slot) else { return };
+        if let Some(predicted) = h.class() {
+            self.detections.0 += 1;
+            self.detections.1 += usize::from(predicted == class);
+        }
+    }
+
+    /// The share of detections whose slot has their class (None without such detections).
+    pub fn updated_slot_class_accuracy(&self) -> Option<f64> {
+        (self.detections.0 > 0).then(|| self.detections.1 as f64 / self.detections.0 as f64)
     }
 
     /// Adds the scores of the hypotheses after observation number `count` (1-based);
@@ -203,6 +227,8 @@ impl HouseholdReport {
         for (a, b) in self.recovery.iter_mut().zip(&other.recovery) {
             a.merge(b);
         }
+        self.detections.0 += other.detections.0;
+        self.detections.1 += other.detections.1;
         self
     }
 
@@ -217,6 +243,7 @@ impl HouseholdReport {
             "position_error": by_step(&|t| t.position_error()),
             "gospa": by_step(&|t| t.gospa()),
             "objects": by_step(&|t| t.objects as f64),
+            "updated_slot_class_accuracy": self.updated_slot_class_accuracy(),
             "recovery": self.recovery.iter().enumerate().map(|(since, t)| serde_json::json!({
                 "steps_since_seen": since, "objects": t.objects, "table_accuracy": t.table_accuracy(),
             })).collect::<Vec<_>>(),
@@ -248,6 +275,15 @@ impl LastSeen {
 }
 
 /// Runs `estimator` (fresh per episode, from `make`) over episodes and reports the paper's metrics.
+/// The class of the object a step's observation shows, if any.
+pub fn observed_class(step: &obm_world::episode::EpisodeStep) -> Option<obm_world::ObjectClass> {
+    let observed = step.observed?;
+    step.truth.iter().find_map(|e| match e {
+        TruthEntry::Object { object, class, .. } if *object == observed => Some(*class),
+        _ => None,
+    })
+}
+
 pub fn evaluate_household<E: Estimator>(episodes: &[Episode], mut make: impl FnMut(&Episode) -> E) -> HouseholdReport {
     let mut report = HouseholdReport::new();
     for ep in episodes {
@@ -257,6 +293,9 @@ pub fn evaluate_household<E: Estimator>(episodes: &[Episode], mut make: impl FnM
             let out = est.observe(&step.obs);
             last_seen.record(t, step.observed);
             report.add(t + 1, &out.hypotheses, &step.truth, |o| last_seen.since(t, o));
+            if let Some(class) = observed_class(step) {
+                report.add_detection(&out, class);
+            }
         }
         report.episodes += 1;
     }
@@ -443,6 +482,29 @@ impl VectorReport {
 mod tests {
     use super::*;
     use obm_world::object::{MeshId, ObjectClass};
+
+    #[test]
+    fn a_detection_counts_when_the_slot_it_went_to_has_its_class() {
+        let with_class = |slot, class: ObjectClass| {
+            let mut class_probs = vec![0.0; ObjectClass::ALL.len()];
+            class_probs[class.index()] = 1.0;
+            Hypothesis { slot, confidence: 0.5, table_probs: vec![1.0], offset: [0.0; 2], class_probs }
+        };
+        let hypotheses = vec![with_class(0, ObjectClass::Plant), with_class(1, ObjectClass::Basket)];
+        let step = |attention: Vec<f64>| crate::Step {
+            hypotheses: hypotheses.clone(),
+            attention_raw: vec![],
+            attention,
+            relevance: 1.0,
+        };
+        let mut report = HouseholdReport::new();
+        report.add_detection(&step(vec![0.2, 0.8]), ObjectClass::Basket); // went to slot 1: basket, right
+        report.add_detection(&step(vec![0.9, 0.1]), ObjectClass::Basket); // went to slot 0: plant, wrong
+        report.add_detection(&step(vec![]), ObjectClass::Basket); // no attention: not counted
+        assert_eq!(report.detections, (2, 1));
+        assert_eq!(report.updated_slot_class_accuracy(), Some(0.5));
+        assert_eq!(HouseholdReport::new().updated_slot_class_accuracy(), None);
+    }
 
     fn hyp(slot: usize, confidence: f64, table: usize, offset: [f64; 2]) -> Hypothesis {
         let mut table_probs = vec![0.01; 8];

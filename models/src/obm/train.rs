@@ -267,7 +267,10 @@ impl Validation {
     pub fn figures(&self) -> Vec<(String, f64)> {
         match self {
             Validation::Household(r) => {
-                r.at.iter().map(|(s, t)| (format!("table_accuracy_{s}"), t.table_accuracy())).collect()
+                let mut figures: Vec<(String, f64)> =
+                    r.at.iter().map(|(s, t)| (format!("table_accuracy_{s}"), t.table_accuracy())).collect();
+                figures.extend(r.updated_slot_class_accuracy().map(|a| ("updated_slot_class_accuracy".into(), a)));
+                figures
             }
             Validation::Kitchen(r) => {
                 let last = r.last();
@@ -303,11 +306,9 @@ pub fn validate<M: SlotFilter>(net: &M, task: &TrainTask, episodes: &[Episode], 
         let outputs = net.unroll(&tensors, |_| None)?;
         for (b, ep) in chunk.iter().enumerate() {
             // The episode's own steps (a batch pads shorter episodes at the end).
-            let steps: Vec<Vec<crate::Hypothesis>> = outputs
-                .iter()
-                .take(ep.steps.len())
-                .map(|out| Ok(step_of(out, b)?.hypotheses))
-                .collect::<Result<_>>()?;
+            let full: Vec<crate::Step> =
+                outputs.iter().take(ep.steps.len()).map(|out| step_of(out, b)).collect::<candle_core::Result<_>>()?;
+            let steps: Vec<Vec<crate::Hypothesis>> = full.iter().map(|s| s.hypotheses.clone()).collect();
             match task {
                 TrainTask::Clustering(_) | TrainTask::Tracking => {
                     for (t, (h, step)) in steps.iter().zip(&ep.steps).enumerate() {
@@ -316,9 +317,12 @@ pub fn validate<M: SlotFilter>(net: &M, task: &TrainTask, episodes: &[Episode], 
                 }
                 TrainTask::Household(_) => {
                     let mut last_seen = LastSeen::default();
-                    for (t, (h, step)) in steps.iter().zip(&ep.steps).enumerate() {
+                    for (t, ((h, out), step)) in steps.iter().zip(&full).zip(&ep.steps).enumerate() {
                         last_seen.record(t, step.observed);
                         household.add(t + 1, h, &step.truth, |o| last_seen.since(t, o));
+                        if let Some(class) = crate::metrics::observed_class(step) {
+                            household.add_detection(out, class);
+                        }
                     }
                 }
                 TrainTask::Kitchen => kitchen.add_episode(ep, &steps),
