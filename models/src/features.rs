@@ -178,6 +178,9 @@ pub struct EpisodeBatch {
     pub truth_offset: Vec<f32>,
     pub truth_class: Vec<f32>,
     pub truth_mask: Vec<f32>,
+    /// One-hot class of the object each step's observation shows (zeros for empty looks and tasks
+    /// without classes), `dims.classes` per step: training's per-detection class signal.
+    pub obs_class: Vec<f32>,
 }
 
 impl EpisodeBatch {
@@ -197,6 +200,7 @@ impl EpisodeBatch {
             truth_offset: Vec::new(),
             truth_class: Vec::new(),
             truth_mask: Vec::new(),
+            obs_class: Vec::new(),
         };
         let padding = EpisodeStep { obs: Observation::Empty { t: 0 }, observed: None, robot: None, truth: Vec::new() };
         for ep in episodes {
@@ -215,6 +219,11 @@ impl EpisodeBatch {
                 b.truth_offset.extend(t.offset);
                 b.truth_class.extend(t.class);
                 b.truth_mask.extend(t.mask);
+                let mut class = vec![0.0; dims.classes];
+                if let Some(c) = crate::metrics::observed_class(step).filter(|_| dims.classes > 0) {
+                    class[c.index().min(dims.classes - 1)] = 1.0;
+                }
+                b.obs_class.extend(class);
             }
         }
         Ok(b)

@@ -209,3 +209,24 @@ fn vector_tasks_train_through_the_same_step() {
     let step = est.observe(&eps[0].steps[0].obs);
     assert!(step.hypotheses.iter().all(|h| h.table_probs.is_empty()));
 }
+
+#[test]
+fn the_per_detection_class_loss_reaches_the_point_mlp_and_counts_only_detections() {
+    use obm_models::obm::train::detection_class_loss;
+    let c = small_config();
+    let (net, varmap) = build(c, 6, &Device::Cpu).unwrap();
+    let eps = episodes(3, 10);
+    let batch = EpisodeBatch::from_episodes(&eps, &c.dims).unwrap();
+    let detections = eps.iter().flat_map(|e| &e.steps).filter(|s| s.observed.is_some()).count();
+    let one_hots: f32 = batch.obs_class.iter().sum();
+    assert_eq!(one_hots as usize, detections, "one class per detection, none for empty looks");
+    let b = BatchTensors::new(&batch, &Device::Cpu).unwrap();
+    let loss = detection_class_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
+    let value = loss.to_scalar::<f32>().unwrap();
+    assert!(value > 0.0 && value.is_finite(), "{value}");
+    let grads = loss.backward().unwrap();
+    let data = varmap.data().lock().unwrap();
+    let point_mlp = data.iter().find(|(name, _)| name.starts_with("point_mlp")).expect("a point MLP").1;
+    let g = grads.get(point_mlp.as_tensor()).expect("the class signal reaches the clouds' encoder");
+    assert!(g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0);
+}

@@ -45,6 +45,10 @@ pub struct TrainArgs {
     /// Weight of the class cross-entropy in the loss distance.
     #[arg(long)]
     pub class_weight: Option<f64>,
+    /// Weight of the experimental per-detection class loss (0: off, the paper's loss alone; see
+    /// `TrainConfig::detection_class_weight`).
+    #[arg(long, default_value_t = 0.0)]
+    pub detection_class_weight: f64,
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
@@ -73,6 +77,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.validate_every = args.validate_every.max(1);
     config.table_weight = args.table_weight.unwrap_or(config.table_weight);
     config.class_weight = args.class_weight.unwrap_or(config.class_weight);
+    config.detection_class_weight = args.detection_class_weight;
     if args.paper_obj_weighting {
         config.share_cap = false;
     }

@@ -235,6 +235,8 @@ pub struct BatchTensors {
     pub truth_offset: Tensor,
     pub truth_class: Tensor,
     pub truth_mask: Tensor,
+    /// [B, T, classes]: the observed object's class, one-hot (zeros without one).
+    pub obs_class: Tensor,
 }
 
 impl BatchTensors {
@@ -260,6 +262,7 @@ impl BatchTensors {
             truth_offset: v(&b.truth_offset, &[n, t, j, 2])?,
             truth_class: v(&b.truth_class, &[n, t, j, d.classes])?,
             truth_mask: v(&b.truth_mask, &[n, t, j])?,
+            obs_class: v(&b.obs_class, &[n, t, d.classes])?,
         })
     }
 }

@@ -28,7 +28,7 @@ use super::estimator::step_of;
 use super::loss::{LossWeights, StepTruth, step_loss};
 use super::{BatchTensors, parameter_count};
 use crate::features::{EpisodeBatch, FeatureDims};
-use crate::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet, SlotFilter, build};
+use crate::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet, SlotFilter, StepOutput, build};
 use crate::metrics::{HouseholdReport, KitchenReport, LastSeen, VectorReport};
 use crate::optim::AdamW;
 
@@ -124,6 +124,12 @@ pub struct TrainConfig {
     /// See [`LossWeights::share_cap`].
     #[serde(default)]
     pub share_cap: bool,
+    /// Weight of an extra, per-detection class loss: the cross-entropy of the detected object's class
+    /// under the class heads of the slots the detection was written to (weighted by the attention,
+    /// held fixed). Not in the paper; 0 (off) in every shipped recipe. An experiment on why the set
+    /// loss alone teaches no classes (docs/RESULTS.md, Shapes).
+    #[serde(default)]
+    pub detection_class_weight: f64,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -153,6 +159,7 @@ impl TrainConfig {
             table_weight: 0.1,
             class_weight: 0.05,
             share_cap: true,
+            detection_class_weight: 0.0,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -241,6 +248,29 @@ fn step_truth(b: &BatchTensors, t: usize) -> candle_core::Result<StepTruth> {
         class: at(&b.truth_class)?,
         mask: at(&b.truth_mask)?,
     })
+}
+
+/// The per-detection class loss summed over steps (see [`TrainConfig::detection_class_weight`]): at each
+/// step, sum_k a_k CE(class_k, observed class), averaged over the batch's detections. Models without
+/// attention over slots use their confidence as the weights.
+pub fn detection_class_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_core::Result<Tensor> {
+    let device = b.obs_class.device();
+    let mut total = Tensor::zeros((), candle_core::DType::F32, device)?;
+    if b.obs_class.dim(2)? == 0 {
+        return Ok(total);
+    }
+    for (t, out) in outputs.iter().enumerate() {
+        let class = b.obs_class.narrow(1, t, 1)?.contiguous()?; // [B, 1, C]
+        let detections = f64::from(class.sum_all()?.to_scalar::<f32>()?);
+        if detections == 0.0 {
+            continue;
+        }
+        let log_p = candle_nn::ops::log_softmax(&out.class_logits, candle_core::D::Minus1)?; // [B, K, C]
+        let ce = log_p.broadcast_mul(&class)?.sum(2)?.neg()?; // [B, K]
+        let weights = out.attention.as_ref().unwrap_or(&out.confidence).detach();
+        total = (total + ((ce * weights)?.sum_all()? / detections)?)?;
+    }
+    Ok(total)
 }
 
 /// Gumbel(0, 1) noise [B, K] from our own seeded stream.
@@ -430,6 +460,9 @@ fn train_model<M: SlotFilter>(
             obj += f64::from(l.obj.to_scalar::<f32>()?);
             slot += f64::from(l.slot.to_scalar::<f32>()?);
             sparse += f64::from(l.sparse.to_scalar::<f32>()?);
+        }
+        if config.detection_class_weight > 0.0 {
+            total = (total + (detection_class_loss(&outputs, &tensors)? * config.detection_class_weight)?)?;
         }
         let steps = outputs.len() as f64;
         let loss = (total / steps)?;
