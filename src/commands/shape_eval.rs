@@ -13,7 +13,7 @@ use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
-use super::eval::{EvalArgs, command_line, methods_among, write_runs};
+use super::eval::{EvalArgs, command_line, learned_weights, methods_among, write_runs};
 
 struct Evaluate<'a> {
     head: &'a std::path::Path,
@@ -35,15 +35,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let task = TrainTask::Household(args.config);
     let all = args.model.iter().any(|m| m == "all");
     let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.learned()).collect();
-    if args.weights.is_some() && learned.len() != 1 {
-        bail!("--weights names the filter of one learned method, and {} are evaluated", learned.len());
-    }
+    let filters = learned_weights(args, task, &learned)?;
     let spec = TaskSpec::Household(HouseholdConfig::new(args.config));
     let episodes = spec.generate_range(Split::Test, args.seed, 0..args.episodes);
     let steps = task.report_steps();
     let mut runs = Vec::new();
-    for kind in learned {
-        let filter = args.weights.clone().unwrap_or_else(|| task.shipped_weights_of(kind));
+    for (kind, filter) in filters {
         let head = args.shape_weights.clone().unwrap_or_else(|| shape::head_beside(&filter));
         if !filter.exists() || !head.exists() {
             let missing = if filter.exists() { &head } else { &filter };

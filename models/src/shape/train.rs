@@ -150,11 +150,6 @@ fn bce_with_logits(logits: &Tensor, labels: &Tensor, weights: &Tensor) -> candle
     (loss * weights)?.sum_all()? / f64::from(weights.sum_all()?.to_scalar::<f32>()?)
 }
 
-/// The report steps shape validation uses (the household reports' counts).
-pub fn report_steps(task: &TrainTask) -> Vec<usize> {
-    task.report_steps()
-}
-
 /// Trains a shape head on the frozen `net` and writes it to `weights` (with `filter_weights`, the
 /// filter's checkpoint, and `command` recorded beside it). Returns the last validation.
 pub fn train_shape_head<M: SlotFilter>(
@@ -172,7 +167,7 @@ pub fn train_shape_head<M: SlotFilter>(
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
     let spec = config.task.spec();
     let validation: Vec<_> = spec.generate_range(Split::Test, 0x5EED_0BAD ^ 0x5A4E, 0..config.validation_episodes);
-    let steps = report_steps(&config.task);
+    let steps = config.task.report_steps();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5A4E_0001);
     let mut truths = HashMap::new();
     let mut pool: Vec<SlotMatch> = Vec::new();
