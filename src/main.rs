@@ -4,6 +4,12 @@ mod commands;
 
 use clap::{Parser, Subcommand};
 
+/// mimalloc rather than glibc's malloc: every candle op and every arrow array of a recording is a fresh
+/// allocation, and under the server's load glibc's malloc/free took about a third of the CPU
+/// (`perf`, docs/BENCHMARKS.md).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// OBM: a live object-based memory for household robots (OBM-Net).
 #[derive(Parser)]
 #[command(name = "obm", version, about, long_about = None)]
