@@ -9,9 +9,16 @@
 //! OOM); a power cut or kernel crash may lose the last commits. [`Durability::Power`]
 //! (`synchronous=FULL`, `--fsync always`) syncs every commit to disk: survives power loss, at the price
 //! of one fsync per request.
+//!
+//! Checkpoints (copying the WAL back into the database) run on a thread of their own, not inside a
+//! request's commit: SQLite's automatic checkpoint made every ~1,300th request wait for a 4 MB copy
+//! and three fsyncs (40-50 ms, under the lock every request needs), which was the server's latency
+//! tail (docs/BENCHMARKS.md). See [`Checkpointer`].
 
-use std::path::Path;
-use std::sync::Mutex;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use rusqlite::{Connection, OptionalExtension, params};
@@ -25,7 +32,62 @@ pub enum Durability {
 }
 
 pub struct Store {
-    conn: Mutex<Connection>,
+    /// Declared first so that it is dropped first: its last round runs before the connection closes.
+    _checkpointer: Checkpointer,
+    conn: Arc<Mutex<Connection>>,
+}
+
+/// How often the WAL is copied back into the database.
+const CHECKPOINT_EVERY: Duration = Duration::from_millis(250);
+
+/// The thread that checkpoints the WAL, with a connection of its own. Each round first copies what
+/// the WAL holds without blocking anyone (a passive checkpoint, while requests keep committing), then
+/// takes the store's lock for the few frames committed meanwhile, so that the checkpoint is complete
+/// and the next commit starts the WAL over (the WAL stays bounded under continuous load).
+///
+/// With [`Durability::Process`] the checkpointer's own connection does not fsync: its copies reach
+/// the OS's page cache, which outlives the process. With [`Durability::Power`] it syncs, off the
+/// request path for the first, large part of each round.
+struct Checkpointer {
+    stop: mpsc::Sender<()>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Checkpointer {
+    fn start(path: PathBuf, durability: Durability, writer: Arc<Mutex<Connection>>) -> Result<Checkpointer> {
+        let conn = Connection::open(&path).with_context(|| format!("cannot open the database {}", path.display()))?;
+        conn.pragma_update(None, "synchronous", if durability == Durability::Power { "FULL" } else { "OFF" })?;
+        let checkpoint = move |conn: &Connection| {
+            conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(())).map_err(anyhow::Error::from)
+        };
+        let (stop, stopped) = mpsc::channel::<()>();
+        let thread = std::thread::Builder::new().name("obm-checkpoint".into()).spawn(move || {
+            loop {
+                let last = !matches!(stopped.recv_timeout(CHECKPOINT_EVERY), Err(RecvTimeoutError::Timeout));
+                let round = checkpoint(&conn).and_then(|_| {
+                    let _no_commits = writer.lock().unwrap_or_else(|p| p.into_inner());
+                    checkpoint(&conn)
+                });
+                if let Err(e) = round {
+                    eprintln!("obm serve: checkpointing {} failed (retrying): {e:#}", path.display());
+                }
+                if last {
+                    break;
+                }
+            }
+        })?;
+        Ok(Checkpointer { stop, thread: Some(thread) })
+    }
+}
+
+impl Drop for Checkpointer {
+    /// One last round, then the thread ends.
+    fn drop(&mut self) {
+        let _ = self.stop.send(());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// A session as stored: its id and its creation request (JSON).
@@ -47,6 +109,8 @@ impl Store {
         };
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", sync)?;
+        // Checkpoints are the checkpointer thread's (module docs), never a commit's.
+        conn.pragma_update(None, "wal_autocheckpoint", 0)?;
         conn.pragma_update(None, "foreign_keys", "ON")?;
         conn.execute_batch(
             "CREATE TABLE IF NOT EXISTS sessions (
@@ -67,7 +131,9 @@ impl Store {
              );",
         )
         .context("cannot create the database's tables")?;
-        Ok(Store { conn: Mutex::new(conn) })
+        let conn = Arc::new(Mutex::new(conn));
+        let checkpointer = Checkpointer::start(path.to_path_buf(), durability, conn.clone())?;
+        Ok(Store { _checkpointer: checkpointer, conn })
     }
 
     fn conn(&self) -> std::sync::MutexGuard<'_, Connection> {
@@ -168,5 +234,29 @@ mod tests {
         assert!(store.delete_session("a").unwrap());
         assert_eq!(store.observation_count("a").unwrap(), 0);
         assert_eq!(store.snapshot("a").unwrap(), None);
+    }
+
+    /// The WAL is checkpointed by the checkpointer's thread (SQLite's own checkpoints are off, see
+    /// the module docs) and started over at the next commit: it holds that commit's frames only.
+    #[test]
+    fn the_checkpointer_keeps_the_wal_short() {
+        let dir = std::env::temp_dir().join(format!("obm-store-wal-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let store = Store::open(&dir.join("obm.sqlite3"), Durability::Process).unwrap();
+        store.create_session("a", "{}").unwrap();
+        let row = "x".repeat(4096);
+        for seq in 0..2000 {
+            store.append("a", seq, std::slice::from_ref(&row)).unwrap();
+        }
+        std::thread::sleep(3 * CHECKPOINT_EVERY);
+        store.append("a", 2000, std::slice::from_ref(&row)).unwrap();
+        // (busy, frames in the WAL, frames checkpointed), asked without changing anything.
+        let (busy, frames): (i64, i64) =
+            store.conn().query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |r| Ok((r.get(0)?, r.get(1)?))).unwrap();
+        assert_eq!(busy, 0);
+        assert!(frames < 50, "the WAL holds {frames} frames after 2,001 commits of 4 KB");
+        assert_eq!(store.observation_count("a").unwrap(), 2001);
+        drop(store);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
