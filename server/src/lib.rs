@@ -56,6 +56,10 @@ pub struct ServerConfig {
     pub weights_dir: PathBuf,
     /// Model work in flight or waiting at most; more gets 503.
     pub queue: usize,
+    /// Threads that run model work (tokio's blocking pool), first come first served. One per core: more
+    /// threads only share the cores by preemption, which adds context switches and cold caches to
+    /// every request's latency (docs/BENCHMARKS.md).
+    pub model_threads: usize,
     pub durability: Durability,
 }
 
@@ -69,8 +73,15 @@ impl ServerConfig {
             token: None,
             weights_dir: checkpoint::shipped_weights_dir(),
             queue: 256,
+            model_threads: std::thread::available_parallelism().map_or(2, |n| n.get()),
             durability: Durability::Process,
         }
+    }
+
+    /// The async runtime this configuration serves on: I/O on tokio's workers, model work on at most
+    /// [`ServerConfig::model_threads`] blocking threads.
+    pub fn runtime(&self) -> std::io::Result<tokio::runtime::Runtime> {
+        tokio::runtime::Builder::new_multi_thread().enable_all().max_blocking_threads(self.model_threads.max(1)).build()
     }
 }
 
@@ -297,7 +308,7 @@ impl RunningServer {
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<SocketAddr>>();
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let thread = std::thread::Builder::new().name("obm-server".into()).spawn(move || -> Result<()> {
-            let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+            let runtime = config.runtime()?;
             runtime.block_on(async move {
                 let started = async {
                     let app = AppState::open(config.clone())?;

@@ -38,6 +38,9 @@ pub struct ServeArgs {
     /// Model work queued at most before requests get 503.
     #[arg(long, default_value_t = 256)]
     pub queue: usize,
+    /// Threads that run model work, first come first served (default: one per core).
+    #[arg(long)]
+    pub model_threads: Option<usize>,
     #[arg(long, value_enum, default_value = "process")]
     pub fsync: Fsync,
 }
@@ -50,6 +53,9 @@ pub fn config_of(args: &ServeArgs) -> ServerConfig {
         config.weights_dir = dir.clone();
     }
     config.queue = args.queue;
+    if let Some(n) = args.model_threads {
+        config.model_threads = n.max(1);
+    }
     config.durability = match args.fsync {
         Fsync::Process => Durability::Process,
         Fsync::Always => Durability::Power,
@@ -59,7 +65,7 @@ pub fn config_of(args: &ServeArgs) -> ServerConfig {
 
 pub fn run(args: &ServeArgs) -> Result<()> {
     let config = config_of(args);
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let runtime = config.runtime()?;
     runtime.block_on(async move {
         let started = std::time::Instant::now();
         let app = AppState::open(config.clone())?;
