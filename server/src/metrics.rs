@@ -27,10 +27,44 @@ pub struct RouteLabels {
     pub route: String,
 }
 
+/// Where a request's time goes on the server, so that a latency tail can be traced to its cause.
+#[derive(Clone, Copy, Debug, Hash, PartialEq, Eq)]
+pub enum Phase {
+    /// Waiting for a model thread (the queue of model work).
+    Queue,
+    /// Waiting for the session's lock (another request of the same session).
+    Lock,
+    /// The model's steps.
+    Step,
+    /// The durable log's commit.
+    Log,
+    /// Writing the steps to the recording.
+    Record,
+}
+
+impl Phase {
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Queue => "queue",
+            Phase::Lock => "lock",
+            Phase::Step => "step",
+            Phase::Log => "log",
+            Phase::Record => "record",
+        }
+    }
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct PhaseLabels {
+    /// [`Phase::name`]
+    pub phase: &'static str,
+}
+
 pub struct Metrics {
     registry: Registry,
     pub requests: Family<RequestLabels, Counter>,
     pub latency: Family<RouteLabels, Histogram>,
+    pub phases: Family<PhaseLabels, Histogram>,
     pub sessions: Gauge,
     pub steps: Counter,
 }
@@ -43,17 +77,30 @@ impl Default for Metrics {
         let latency = Family::<RouteLabels, Histogram>::new_with_constructor(|| {
             Histogram::new(prometheus_client::metrics::histogram::exponential_buckets(0.00025, 2.0, 13))
         });
+        // 0.01 ms .. ~80 ms, doubling.
+        let phases = Family::<PhaseLabels, Histogram>::new_with_constructor(|| {
+            Histogram::new(prometheus_client::metrics::histogram::exponential_buckets(0.00001, 2.0, 14))
+        });
         let sessions = Gauge::default();
         let steps = Counter::default();
         registry.register("http_requests", "HTTP requests answered", requests.clone());
         registry.register("http_request_duration_seconds", "HTTP request latency", latency.clone());
+        registry.register(
+            "phase_duration_seconds",
+            "Time of a request spent per phase (queue, lock, step, log, record)",
+            phases.clone(),
+        );
         registry.register("sessions", "Live sessions", sessions.clone());
         registry.register("observation_steps", "Observations stepped through a memory", steps.clone());
-        Metrics { registry, requests, latency, sessions, steps }
+        Metrics { registry, requests, latency, phases, sessions, steps }
     }
 }
 
 impl Metrics {
+    pub fn observe_phase(&self, phase: Phase, seconds: f64) {
+        self.phases.get_or_create(&PhaseLabels { phase: phase.name() }).observe(seconds);
+    }
+
     pub fn encode(&self) -> String {
         let mut out = String::new();
         prometheus_client::encoding::text::encode(&mut out, &self.registry).expect("writing to a String");

@@ -1,5 +1,7 @@
 //! The HTTP surface (ARCHITECTURE.md): small handlers over [`AppState`]; the work is in [`Session`].
 
+use std::time::Instant;
+
 use axum::Json;
 use axum::body::Body;
 use axum::extract::rejection::{JsonRejection, QueryRejection};
@@ -13,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use crate::error::ApiError;
+use crate::metrics::Phase;
 use crate::session::{Session, SessionSpec};
 use crate::{AppState, SessionHandle};
 
@@ -89,8 +92,10 @@ async fn off_runtime<T: Send + 'static>(
 ) -> Result<T, ApiError> {
     let permit = app.work.clone().try_acquire_owned().map_err(|_| ApiError::busy())?;
     let app = app.clone();
+    let queued = Instant::now();
     tokio::task::spawn_blocking(move || {
         let _permit = permit;
+        app.metrics.observe_phase(Phase::Queue, queued.elapsed().as_secs_f64());
         work(&app)
     })
     .await
@@ -105,7 +110,9 @@ async fn with_session<T: Send + 'static>(
 ) -> Result<T, ApiError> {
     let session = app.session(id)?;
     off_runtime(app, move |app| {
+        let waited = Instant::now();
         let mut guard = session.lock().unwrap_or_else(|p| p.into_inner());
+        app.metrics.observe_phase(Phase::Lock, waited.elapsed().as_secs_f64());
         let s = guard.as_mut().ok_or_else(|| ApiError::not_found("session"))?;
         work(s, app)
     })
@@ -172,7 +179,7 @@ pub async fn post_observations(
     let n = batch.len() as u64;
     let views = with_session(&app, &id, move |s, app| {
         let first = s.accepted();
-        let steps = s.observe(&batch, &app.store)?;
+        let steps = s.observe(&batch, &app.store, &app.metrics)?;
         Ok(steps
             .iter()
             .zip(&batch)

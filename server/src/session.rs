@@ -8,6 +8,7 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
+use std::time::Instant;
 
 use anyhow::Context;
 use obm_models::estimator::{Hypothesis, Step};
@@ -23,6 +24,7 @@ use obm_world::{House, ObjectClass, Observation};
 use serde::{Deserialize, Serialize};
 
 use crate::error::ApiError;
+use crate::metrics::{Metrics, Phase};
 use crate::store::Store;
 
 /// At most this many points per cloud (fewer than the model's 64 are resampled).
@@ -305,16 +307,25 @@ impl Session {
     }
 
     /// Takes a batch: checked, stepped, logged durably, then applied. On any error nothing changes.
-    pub fn observe(&mut self, batch: &[Observation], store: &Store) -> Result<Vec<Step>, ApiError> {
+    /// The time of each phase goes to `metrics`.
+    pub fn observe(&mut self, batch: &[Observation], store: &Store, metrics: &Metrics) -> Result<Vec<Step>, ApiError> {
         self.check(batch)?;
+        let started = Instant::now();
         let (memory, steps) = self.step_copy(batch)?;
+        let stepped = Instant::now();
+        metrics.observe_phase(Phase::Step, (stepped - started).as_secs_f64());
         let lines =
             batch.iter().map(serde_json::to_string).collect::<Result<Vec<_>, _>>().map_err(ApiError::internal)?;
         store
             .append(&self.id, self.accepted, &lines)
             .map_err(|e| ApiError::internal(format!("the log refused the batch: {e:#}")))?;
+        let logged = Instant::now();
+        metrics.observe_phase(Phase::Log, (logged - stepped).as_secs_f64());
         let before = self.accepted;
         self.commit_in_memory(memory, batch, &steps);
+        if self.recorder.is_some() {
+            metrics.observe_phase(Phase::Record, logged.elapsed().as_secs_f64());
+        }
         if self.accepted / SNAPSHOT_EVERY > before / SNAPSHOT_EVERY {
             self.save_snapshot(store);
         }

@@ -120,6 +120,11 @@ fn the_walk_through_works_end_to_end() {
     let text = metrics.as_str().unwrap();
     assert!(text.contains("obm_observation_steps_total 50"), "{text}");
     assert!(text.contains("obm_http_request_duration_seconds_bucket"));
+    // The two observation requests, each timed in the phases of its work.
+    for phase in ["step", "log", "record"] {
+        let line = format!("obm_phase_duration_seconds_count{{phase=\"{phase}\"}} 2");
+        assert!(text.contains(&line), "{line} in {text}");
+    }
 
     assert_eq!(call(&a, "DELETE", &format!("{base}/v1/sessions/{id}"), None).0, 204);
     assert_eq!(call(&a, "GET", &format!("{base}/v1/sessions/{id}/objects"), None).0, 404);
