@@ -14,16 +14,25 @@ use serde::{Deserialize, Serialize};
 use crate::learned::SlotFilter;
 
 /// The repository's `models/weights`, where `obm train` writes and everything else finds the shipped
-/// checkpoints: `$OBM_WEIGHTS_DIR` if set, else `models/weights` below the working directory (the
-/// checkout `obm` runs in), else this crate's `weights/` in the checkout it was built from (tests,
-/// which run in their crate's directory). The working directory comes before the build's checkout
-/// because several checkouts may share one build (CI's clones share a target directory).
+/// checkpoints: `$OBM_WEIGHTS_DIR` if set, else `models/weights` in the working directory (the
+/// checkout `obm` runs in) or the nearest directory above it that has one (tests run in their
+/// crate's directory, `server/` or `viewer/`), else this crate's `weights/` in the checkout it was
+/// built from. The working directory comes before the build's checkout because several checkouts
+/// may share one build: Cargo does not rebuild a crate moved to another path, so the checkout baked
+/// in at compile time may be another clone's, or one since deleted (CI's clones share a target
+/// directory).
 pub fn shipped_weights_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("OBM_WEIGHTS_DIR") {
         return PathBuf::from(dir);
     }
     let here = PathBuf::from("models/weights");
-    if here.is_dir() { here } else { PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights") }
+    if here.is_dir() {
+        return here;
+    }
+    let above = std::env::current_dir()
+        .ok()
+        .and_then(|cwd| cwd.ancestors().skip(1).map(|d| d.join("models/weights")).find(|d| d.is_dir()));
+    above.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights"))
 }
 
 /// What is written beside the weights.
