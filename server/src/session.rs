@@ -156,7 +156,9 @@ impl Session {
             Some(path) => {
                 let sinks = Sinks { file: Some(path.clone()), connect: None };
                 let rec = recording::open(&format!("session-{id}"), &sinks, memory_blueprint(&[""]))?;
-                Some(MemoryRecorder::new(rec, &spec.house)?)
+                // Sessions send their buffered steps at different steps (the phase comes from the id).
+                let phase = id.bytes().fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(usize::from(b)));
+                Some(MemoryRecorder::new(rec, &spec.house)?.with_flush_phase(phase))
             }
             None => None,
         };

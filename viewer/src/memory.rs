@@ -149,6 +149,15 @@ impl MemoryRecorder {
         self
     }
 
+    /// Sends the first buffer `phase` steps early (modulo the flush period), the later ones every
+    /// period after it. A server's sessions started together would otherwise all send at the same
+    /// step, and one request of each pays for a whole buffer at once: with 32 sessions that burst
+    /// was the server's latency tail (docs/BENCHMARKS.md).
+    pub fn with_flush_phase(mut self, phase: usize) -> Self {
+        self.buffered_steps = phase % self.flush_every;
+        self
+    }
+
     pub fn stream(&self) -> &RecordingStream {
         &self.rec
     }

@@ -15,10 +15,9 @@ use obm_world::sim::{Configuration, HouseholdConfig, household};
 use rerun::external::re_log_encoding::RawRrdManifest;
 use rerun::{ChunkStore, ChunkStoreConfig, StoreKind};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("obm-viewer-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A directory for one test's files, removed when the test ends (pass or fail).
+fn scratch_dir() -> tempfile::TempDir {
+    tempfile::Builder::new().prefix("obm-viewer-test-").tempdir().unwrap()
 }
 
 /// Replays test episode 0 (seed 3) through a freshly initialised OBM-Net (seed 7) into `sinks`.
@@ -72,6 +71,8 @@ fn series<C: rerun::Component + Clone>(
 
 #[test]
 fn a_recording_holds_every_step_of_the_memory_as_the_estimator_gave_it() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let path = scratch("memory.rrd");
     let (steps, house) = record(&Sinks { file: Some(path.clone()), connect: None });
     let bytes = std::fs::read(&path).unwrap();
@@ -127,6 +128,8 @@ fn a_recording_holds_every_step_of_the_memory_as_the_estimator_gave_it() {
 
 #[test]
 fn a_live_viewer_that_is_not_there_does_not_fail_the_run() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let path = scratch("with-grpc.rrd");
     // Nothing listens on port 1: the gRPC sink gives up, the file gets everything.
     let sinks = Sinks { file: Some(path.clone()), connect: Some("rerun+http://127.0.0.1:1/proxy".into()) };
@@ -150,6 +153,8 @@ fn a_bad_viewer_url_is_a_clear_error() {
 
 #[test]
 fn a_recording_still_being_written_has_a_finalised_copy() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let path = scratch("growing.rrd");
     let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 1);
     let (net, _) = build(ObmConfig::default(), 7, &candle_core::Device::Cpu).unwrap();
@@ -175,9 +180,45 @@ fn a_recording_still_being_written_has_a_finalised_copy() {
     recorder.finish();
 }
 
+/// A flush phase moves a recorder's sends earlier: with a period of 8 and a phase of 5, the first send
+/// comes when the fourth step begins (the three steps before it), where a recorder without a phase
+/// has sent nothing yet.
+#[test]
+fn a_flush_phase_sends_the_first_buffer_early() {
+    let tmp = scratch_dir();
+    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 1);
+    let (net, _) = build(ObmConfig::default(), 7, &candle_core::Device::Cpu).unwrap();
+    let house = sim.episode.house.clone().unwrap();
+    let relevance_rows = |phase: usize| {
+        let path = tmp.path().join(format!("phase-{phase}.rrd"));
+        let sinks = Sinks { file: Some(path.clone()), connect: None };
+        let rec = recording::open("phase", &sinks, memory_blueprint(&[""])).unwrap();
+        let mut recorder = MemoryRecorder::new(rec, &house).unwrap().with_flush_every(8).with_flush_phase(phase);
+        let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
+        for (i, s) in sim.episode.steps.iter().take(4).enumerate() {
+            recorder.begin_step(i as u64, i as f64);
+            let step = est.observe(&s.obs);
+            recorder.log_memory("", &step, None).unwrap();
+        }
+        // What the recorder has sent, without sending its buffer.
+        recorder.stream().flush_with_timeout(std::time::Duration::from_secs(5)).unwrap();
+        let copy = recording::finalised_copy(&path).unwrap();
+        let stores = ChunkStore::from_rrd_reader(&ChunkStoreConfig::default(), &mut copy.as_slice()).unwrap();
+        let store = stores.values().find(|s| s.id().kind() == StoreKind::Recording).unwrap();
+        let rows = series::<rerun::components::Scalar>(store, "/memory/relevance", "Scalars:scalars").len();
+        recorder.finish();
+        rows
+    };
+    assert_eq!(relevance_rows(0), 0);
+    assert_eq!(relevance_rows(5), 3);
+    assert_eq!(relevance_rows(8 + 5), 3, "the phase counts modulo the period");
+}
+
 /// The shipped OBM-Net and its shape head over test episode 0 (seed 3), with meshes.
 #[test]
 fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     use obm_models::obm::train::TrainTask;
     use obm_models::shape;
     let task = TrainTask::Household(Configuration::A);
