@@ -12,6 +12,10 @@ use obm_viewer::{MemoryRecorder, memory_blueprint};
 use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 
+/// The allocator of the `obm` binary, so that the bench measures what `obm replay` and the server run.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn replay(c: &mut Criterion) {
     let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 1, 0);
     let (net, _) = build(ObmConfig::default(), 0, &candle_core::Device::Cpu).unwrap();
