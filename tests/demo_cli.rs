@@ -4,7 +4,8 @@ use std::process::Command;
 
 #[test]
 fn the_demo_streams_a_household_and_writes_its_recording() {
-    let out = std::env::temp_dir().join(format!("obm-demo-test-{}.rrd", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("demo.rrd");
     let run = Command::new(env!("CARGO_BIN_EXE_obm"))
         .args(["demo", "--episode", "3", "--out", out.to_str().unwrap()])
         .output()

@@ -8,10 +8,9 @@ fn obm(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_obm")).args(args).output().expect("the obm binary runs")
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("obm-replay-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A directory for one test's files, removed when the test ends (pass or fail).
+fn scratch_dir() -> tempfile::TempDir {
+    tempfile::Builder::new().prefix("obm-replay-tests-").tempdir().unwrap()
 }
 
 fn entities(path: &PathBuf) -> Vec<String> {
@@ -23,6 +22,8 @@ fn entities(path: &PathBuf) -> Vec<String> {
 
 #[test]
 fn replay_compares_two_estimators_under_their_own_roots() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let episodes = scratch("episodes.jsonl");
     let out =
         obm(&["simulate", "--split", "test", "--episodes", "2", "--seed", "5", "--out", episodes.to_str().unwrap()]);
@@ -41,6 +42,8 @@ fn replay_compares_two_estimators_under_their_own_roots() {
 
 #[test]
 fn replay_refuses_what_it_cannot_do() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let rrd = scratch("refused.rrd");
     let out = rrd.to_str().unwrap();
     let cases: [(&[&str], &str); 3] = [
@@ -59,6 +62,8 @@ fn replay_refuses_what_it_cannot_do() {
 
 #[test]
 fn replay_runs_the_baselines_too() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let rrd = scratch("baselines.rrd");
     let out =
         obm(&["replay", "--episode", "2", "--model", "daf", "--compare", "ds-slam", "--out", rrd.to_str().unwrap()]);

@@ -1,5 +1,6 @@
 //! `obm serve` as a child process, killed with SIGKILL in the middle of a stream: after a restart every
-//! acknowledged observation is there and the memory ends bit-equal to an uninterrupted run's.
+//! acknowledged observation is there and the memory ends bit-equal to an uninterrupted run's. And
+//! `obm load` against such a child.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -25,6 +26,16 @@ fn serve(data: &Path) -> (Child, String) {
     (child, url)
 }
 
+/// A child server that is killed however the test ends.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 fn agent() -> ureq::Agent {
     ureq::Agent::config_builder().http_status_as_error(true).build().into()
 }
@@ -39,8 +50,8 @@ fn get(a: &ureq::Agent, url: &str) -> Value {
 
 #[test]
 fn kill_9_loses_no_acknowledged_observation() {
-    let dir = std::env::temp_dir().join(format!("obm-serve-kill-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let ep = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 4, 0).episode;
     let obs: Vec<Value> = ep.steps.iter().map(|s| serde_json::to_value(&s.obs).unwrap()).collect();
     let a = agent();
@@ -86,4 +97,42 @@ fn kill_9_loses_no_acknowledged_observation() {
     assert_eq!(after["steps"], expected["steps"]);
     child.kill().unwrap();
     child.wait().unwrap();
+}
+
+/// `obm load` against a child server: both schedules answer every request and report what they did;
+/// what a load generator must not do is refused before anything is sent.
+#[test]
+fn the_load_generator_runs_closed_and_open_loop_and_refuses_what_it_must() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (child, base) = serve(tmp.path());
+    let _server = KillOnDrop(child);
+    let load = |extra: &[&str]| {
+        let mut args = vec!["load", "--addr", &base, "--sessions", "3", "--observations", "7"];
+        args.extend_from_slice(extra);
+        Command::new(env!("CARGO_BIN_EXE_obm")).args(&args).output().unwrap()
+    };
+    for (extra, mode) in [(&[][..], "closed loop"), (&["--rate", "300"][..], "open loop at 300 observations/s")] {
+        let out = load(extra);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains(&format!("(1 per request, {mode}): 21 observations in")), "{stdout}");
+        assert!(stdout.contains("p99") && stdout.contains("(21 requests)"), "{stdout}");
+    }
+    // Open loop at 300/s over 3 sessions: 7 requests each, 10 ms apart per session, so at least 60 ms.
+    let out = load(&["--rate", "300"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let seconds: f64 = stdout.split(" observations in ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(seconds >= 0.06, "{stdout}");
+    // The server stepped every one of the three runs' observations.
+    let metrics = agent().get(&format!("{base}/metrics")).call().unwrap().body_mut().read_to_string().unwrap();
+    assert!(metrics.contains("obm_observation_steps_total 63"), "{metrics}");
+    for (args, message) in [
+        (&["--addr", &base, "--rate", "0"][..], "--rate must be a positive number"),
+        (&["--addr", &base, "--sessions", "0"][..], "must be positive"),
+        (&["--addr", "http://10.0.0.1:8080"][..], "only targets loopback addresses"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_obm")).arg("load").args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(message), "{args:?}: {stderr}");
+    }
 }

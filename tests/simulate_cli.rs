@@ -1,6 +1,6 @@
 //! End-to-end: the `obm simulate` command as a user runs it.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 use obm_world::Episode;
@@ -10,10 +10,9 @@ fn obm(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_obm")).args(args).output().expect("the obm binary runs")
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("obm-cli-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A directory for one test's files, removed when the test ends (pass or fail).
+fn scratch_dir() -> tempfile::TempDir {
+    tempfile::Builder::new().prefix("obm-cli-tests-").tempdir().unwrap()
 }
 
 fn simulate(out: &Path, extra: &[&str]) -> Output {
@@ -34,6 +33,8 @@ fn read_episodes(path: &Path) -> Vec<Episode> {
 
 #[test]
 fn same_seed_same_bytes() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let args = ["--task", "household", "--config", "B", "--split", "test", "--episodes", "3", "--seed", "5"];
     let (a, b, c) = (scratch("a.jsonl"), scratch("b.jsonl"), scratch("c.jsonl"));
     simulate(&a, &args);
@@ -49,6 +50,8 @@ fn same_seed_same_bytes() {
 
 #[test]
 fn every_task_writes_episodes_that_parse() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     for (task, extra) in [
         ("household", vec!["--no-points"]),
         ("kitchen", vec![]),
@@ -70,6 +73,8 @@ fn every_task_writes_episodes_that_parse() {
 
 #[test]
 fn the_recording_holds_the_simulation() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let (out, rrd) = (scratch("rec.jsonl"), scratch("rec.rrd"));
     simulate(
         &out,
@@ -112,6 +117,8 @@ fn the_recording_holds_the_simulation() {
 
 #[test]
 fn bad_arguments_fail_with_a_clear_message() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let out = scratch("bad.jsonl");
     let cases: [(&[&str], &str); 4] = [
         (&["--task", "sofa"], "unknown task"),

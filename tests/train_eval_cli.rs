@@ -1,6 +1,5 @@
 //! End-to-end: `obm train` writes a resumable checkpoint that `obm eval` reads; the oracle evaluates.
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn obm(args: &[&str]) -> Output {
@@ -14,14 +13,15 @@ fn obm(args: &[&str]) -> Output {
     out
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("obm-train-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A directory for one test's files, removed when the test ends (pass or fail).
+fn scratch_dir() -> tempfile::TempDir {
+    tempfile::Builder::new().prefix("obm-train-tests-").tempdir().unwrap()
 }
 
 #[test]
 fn train_resume_and_evaluate_a_checkpoint() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let weights = scratch("tiny.safetensors");
     let w = weights.to_str().unwrap();
     let base = ["train", "--task", "household", "--config", "B", "--batch", "2", "--validate-every", "2", "--out", w];
@@ -81,6 +81,8 @@ fn train_resume_and_evaluate_a_checkpoint() {
 
 #[test]
 fn the_oracle_evaluates_near_its_bound() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let json = scratch("oracle.json");
     obm(&["eval", "--model", "oracle", "--episodes", "50", "--json", json.to_str().unwrap()]);
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -99,6 +101,8 @@ fn a_missing_checkpoint_is_a_clear_error() {
 
 #[test]
 fn eval_all_writes_the_comparison_report() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let dir = scratch("report");
     let out = obm(&["eval", "--model", "all", "--episodes", "12", "--seed", "3", "--report", dir.to_str().unwrap()]);
     let table = String::from_utf8_lossy(&out.stdout);
@@ -118,6 +122,8 @@ fn eval_all_writes_the_comparison_report() {
 
 #[test]
 fn learned_baselines_train_and_evaluate_through_the_cli() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     for model in ["lstm", "set-transformer"] {
         let weights = scratch(&format!("{model}.safetensors"));
         let w = weights.to_str().unwrap();
@@ -156,6 +162,8 @@ fn learned_baselines_train_and_evaluate_through_the_cli() {
 
 #[test]
 fn fetch_eval_plays_queries_and_refuses_methods_without_classes() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let json = scratch("fetch.json");
     obm(&[
         "eval",
@@ -187,6 +195,8 @@ fn fetch_eval_plays_queries_and_refuses_methods_without_classes() {
 
 #[test]
 fn the_kitchen_trains_and_evaluates() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let weights = scratch("kitchen.safetensors");
     let w = weights.to_str().unwrap();
     obm(&["train", "--task", "kitchen", "--batch", "2", "--iterations", "2", "--validate-every", "2", "--out", w]);
@@ -221,6 +231,8 @@ fn the_kitchen_trains_and_evaluates() {
 
 #[test]
 fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     // A learned model's reconstructions: one top grasp (or none) per true object after the episodes.
     let learned = scratch("grasp-obm.json");
     obm(&["eval", "--task", "grasp", "--model", "obm", "--episodes", "2", "--json", learned.to_str().unwrap()]);
@@ -268,6 +280,8 @@ fn unknown_methods_are_a_clear_error() {
 
 #[test]
 fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_template() {
+    let tmp = scratch_dir();
+    let scratch = |name: &str| tmp.path().join(name);
     let head = scratch("shape-tiny.safetensors");
     let h = head.to_str().unwrap();
     let args = ["train-shape", "--iterations", "3", "--validation-episodes", "1", "--out", h];

@@ -163,8 +163,8 @@ fn batched_training_step_and_single_session_inference_agree() {
 fn a_checkpoint_round_trips_and_refuses_to_load_as_another_model() {
     let c = set_transformer_config();
     let (net, varmap) = build::<SetTransformerNet>(c, 5, &Device::Cpu).unwrap();
-    let dir = std::env::temp_dir().join(format!("obm-baseline-ckpt-{}", std::process::id()));
-    let path = dir.join("st.safetensors");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("st.safetensors");
     let meta = checkpoint::CheckpointMeta::new::<SetTransformerNet>(&c, serde_json::json!({"seed": 5})).unwrap();
     assert_eq!(meta.model, "set-transformer");
     checkpoint::save(&varmap, &meta, &path).unwrap();
@@ -177,7 +177,6 @@ fn a_checkpoint_round_trips_and_refuses_to_load_as_another_model() {
     }
     let wrong = checkpoint::load::<ObmNet>(&path, &Device::Cpu).err().expect("a Set Transformer is not OBM-Net");
     assert!(format!("{wrong:#}").contains("holds a set-transformer model"), "{wrong:#}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -154,8 +154,8 @@ fn a_tiny_training_run_lowers_the_loss() {
 fn a_checkpoint_round_trip_gives_identical_outputs() {
     let c = small_config();
     let (net, varmap) = build(c, 5, &Device::Cpu).unwrap();
-    let dir = std::env::temp_dir().join(format!("obm-ckpt-{}", std::process::id()));
-    let path = dir.join("m.safetensors");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
     let meta = checkpoint::CheckpointMeta::new::<ObmNet>(&c, serde_json::json!({"seed": 5})).unwrap();
     checkpoint::save(&varmap, &meta, &path).unwrap();
     let (loaded, _, loaded_meta) = checkpoint::load::<ObmNet>(&path, &Device::Cpu).unwrap();

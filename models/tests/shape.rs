@@ -64,8 +64,8 @@ fn every_seen_object_gets_a_slot_and_a_feature_of_the_filters_width() {
 #[test]
 fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     let (net, varmap) = small_filter();
-    let dir = std::env::temp_dir().join(format!("obm-shape-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let filter_weights = dir.join("filter.safetensors");
     let meta = checkpoint::CheckpointMeta::new::<ObmNet>(net.config(), serde_json::json!({})).unwrap();
     checkpoint::save(&varmap, &meta, &filter_weights).unwrap();
@@ -105,5 +105,4 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     // A filter checkpoint is not a shape head.
     let err = shape::load(&filter_weights, &Device::Cpu).expect_err("a filter is refused").to_string();
     assert!(err.contains("not a shape head"), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -214,9 +214,8 @@ mod tests {
 
     #[test]
     fn a_log_survives_reopening_and_deletes_cascade() {
-        let dir = std::env::temp_dir().join(format!("obm-store-test-{}", std::process::id()));
-        let path = dir.join("obm.sqlite3");
-        let _ = std::fs::remove_file(&path);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("obm.sqlite3");
         {
             let store = Store::open(&path, Durability::Process).unwrap();
             store.create_session("a", "{}").unwrap();
@@ -240,9 +239,8 @@ mod tests {
     /// the module docs) and started over at the next commit: it holds that commit's frames only.
     #[test]
     fn the_checkpointer_keeps_the_wal_short() {
-        let dir = std::env::temp_dir().join(format!("obm-store-wal-test-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let store = Store::open(&dir.join("obm.sqlite3"), Durability::Process).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("obm.sqlite3"), Durability::Process).unwrap();
         store.create_session("a", "{}").unwrap();
         let row = "x".repeat(4096);
         for seq in 0..2000 {
@@ -256,7 +254,5 @@ mod tests {
         assert_eq!(busy, 0);
         assert!(frames < 50, "the WAL holds {frames} frames after 2,001 commits of 4 KB");
         assert_eq!(store.observation_count("a").unwrap(), 2001);
-        drop(store);
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -1,8 +1,6 @@
 //! A real HTTP client against a server on an ephemeral loopback port: the walk-through, every bad
 //! input, restart recovery, token enforcement, and concurrent sessions against sequential ones.
 
-use std::path::PathBuf;
-
 use obm_server::routes::StepView;
 use obm_server::{RunningServer, ServerConfig};
 use obm_world::Observation;
@@ -10,10 +8,9 @@ use obm_world::episode::{Episode, Split};
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 use serde_json::{Value, json};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("obm-server-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+/// A directory for one test's server, removed when the test ends (pass or fail).
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("obm-server-test-{name}-")).tempdir().unwrap()
 }
 
 fn start(dir: &std::path::Path, token: Option<&str>) -> RunningServer {
@@ -67,8 +64,9 @@ fn objects(agent: &ureq::Agent, base: &str, id: &str) -> Value {
 
 #[test]
 fn the_walk_through_works_end_to_end() {
-    let dir = scratch("walk");
-    let server = start(&dir, None);
+    let tmp = scratch("walk");
+    let dir = tmp.path();
+    let server = start(dir, None);
     let base = server.url();
     let a = agent();
     assert_eq!(call(&a, "GET", &format!("{base}/healthz"), None).1["status"], "ok");
@@ -133,8 +131,9 @@ fn the_walk_through_works_end_to_end() {
 
 #[test]
 fn bad_input_gets_its_status_and_changes_nothing() {
-    let dir = scratch("bad");
-    let server = start(&dir, None);
+    let tmp = scratch("bad");
+    let dir = tmp.path();
+    let server = start(dir, None);
     let base = server.url();
     let a = agent();
     let ep = episode(1);
@@ -192,8 +191,9 @@ fn bad_input_gets_its_status_and_changes_nothing() {
 
 #[test]
 fn a_token_is_enforced_when_set() {
-    let dir = scratch("token");
-    let server = start(&dir, Some("s3cret"));
+    let tmp = scratch("token");
+    let dir = tmp.path();
+    let server = start(dir, Some("s3cret"));
     let base = server.url();
     let a = agent();
     assert_eq!(call(&a, "POST", &format!("{base}/v1/sessions"), Some("{}")).0, 401);
@@ -217,7 +217,8 @@ fn a_token_is_enforced_when_set() {
 
 #[test]
 fn a_restarted_server_has_every_observation_and_the_same_memory_to_the_bit() {
-    let dir = scratch("restart");
+    let tmp = scratch("restart");
+    let dir = tmp.path();
     let ep = episode(2);
     let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
     let a = agent();
@@ -242,8 +243,9 @@ fn a_restarted_server_has_every_observation_and_the_same_memory_to_the_bit() {
 
 #[test]
 fn concurrent_sessions_give_what_sequential_ones_give() {
-    let dir = scratch("concurrent");
-    let server = start(&dir, None);
+    let tmp = scratch("concurrent");
+    let dir = tmp.path();
+    let server = start(dir, None);
     let base = server.url();
     let episodes: Vec<Episode> = (0..4).map(episode).collect();
     let a = agent();
@@ -280,7 +282,8 @@ fn concurrent_sessions_give_what_sequential_ones_give() {
 
 #[test]
 fn the_learned_baselines_are_served_and_restored_by_replaying_their_log() {
-    let dir = scratch("baselines");
+    let tmp = scratch("baselines");
+    let dir = tmp.path();
     let ep = episode(4);
     let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
     let a = agent();

@@ -44,8 +44,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let episode = &sim.episode;
     let house = episode.house.clone().context("household episodes have a house")?;
 
-    // A fresh database and recordings directory per run: the demo never touches a real server's data.
-    let scratch = std::env::temp_dir().join(format!("obm-demo-{}", std::process::id()));
+    // A fresh database and recordings directory per run, removed however the run ends: the demo never
+    // touches a real server's data.
+    let tmp = tempfile::Builder::new().prefix("obm-demo-").tempdir().context("cannot create a scratch directory")?;
+    let scratch = tmp.path();
     let mut config = ServerConfig::new("127.0.0.1:0".parse()?, scratch.join("data"));
     config.recordings = Some(scratch.join("recordings"));
     let server = RunningServer::start(config)?;
@@ -146,7 +148,6 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         std::fs::create_dir_all(dir)?;
     }
     std::fs::copy(&session_rrd, &args.out).with_context(|| format!("cannot write {}", args.out.display()))?;
-    let _ = std::fs::remove_dir_all(&scratch);
     println!(
         "\nwrote {} (every step of the memory); open it with `pip install rerun-sdk==0.36.3 && rerun {}`",
         args.out.display(),
