@@ -90,6 +90,12 @@ pub trait Estimator {
     fn slot_features(&self) -> Option<&[Vec<f32>]> {
         None
     }
+
+    /// The width of [`Estimator::slot_features`], known before the first observation (so that a
+    /// shape head can be checked against it up front).
+    fn slot_feature_dim(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// A boxed estimator is an estimator (methods chosen by name at run time).
@@ -104,5 +110,9 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
 
     fn slot_features(&self) -> Option<&[Vec<f32>]> {
         (**self).slot_features()
+    }
+
+    fn slot_feature_dim(&self) -> Option<usize> {
+        (**self).slot_feature_dim()
     }
 }

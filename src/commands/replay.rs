@@ -154,15 +154,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             if explicit.is_none() && !head_path.exists() {
                 continue;
             }
-            let width = est.slot_features().map_or(0, |f| f.first().map_or(0, Vec::len));
-            let head = shape::load(&head_path, &candle_core::Device::Cpu)?.0;
-            anyhow::ensure!(
-                head.config().filter == kind && (width == 0 || head.config().feature_dim == width),
-                "{} decodes {} slots, not {}'s",
-                head_path.display(),
-                head.config().filter.title(),
-                kind.title()
-            );
+            let width = est.slot_feature_dim().context("a learned model has slot features")?;
+            let head = shape::load_for(&head_path, kind, width)?;
             recorder.set_shape_head(roots[i], head);
         }
     }

@@ -122,6 +122,10 @@ impl<M: SlotFilter> Estimator for LearnedEstimator<M> {
     fn slot_features(&self) -> Option<&[Vec<f32>]> {
         (!self.features.is_empty()).then_some(self.features.as_slice())
     }
+
+    fn slot_feature_dim(&self) -> Option<usize> {
+        Some(self.net.slot_feature_dim())
+    }
 }
 
 /// Session `b` of a batched step output as hypotheses.
