@@ -85,7 +85,7 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     config.task = obm_models::obm::train::TrainTask::Household(Configuration::A);
     let out = dir.join("shape.safetensors");
     let mut losses = Vec::new();
-    train_shape_head(&net, &filter_weights, &config, &out, "test", |p| losses.push(p.loss)).unwrap();
+    let (trained, _) = train_shape_head(&net, &filter_weights, &config, &out, "test", |p| losses.push(p.loss)).unwrap();
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let (first, last) = (mean(&losses[..10]), mean(&losses[losses.len() - 10..]));
     assert!(last < 0.8 * first, "the shape loss fell from {first:.4} to only {last:.4}");
@@ -96,6 +96,7 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     assert_eq!(before, after);
 
     let (head, meta) = shape::load(&out, &Device::Cpu).unwrap();
+    assert_eq!(head.config(), trained.config(), "the head returned is the head written, threshold included");
     assert_eq!(head.config().feature_dim, net.slot_feature_dim());
     assert_eq!(meta.training["iteration"], 60);
     let report = evaluate_shapes(&net, &head, &short_episodes(2, 12, Split::Test), &[12], &Device::Cpu).unwrap();

@@ -9,7 +9,7 @@ use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::ShapeReport;
 use obm_models::shape::train::{ShapeTrainConfig, train_shape_head};
-use obm_models::shape::{self, FilterFn};
+use obm_models::shape::{self, FilterFn, ShapeHead};
 use obm_world::sim::Configuration;
 
 #[derive(Args, Debug)]
@@ -50,8 +50,8 @@ struct Train<'a> {
     bar: ProgressBar,
 }
 
-impl FilterFn<ShapeReport> for Train<'_> {
-    fn call<M: SlotFilter>(self, net: &M) -> Result<ShapeReport> {
+impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
+    fn call<M: SlotFilter>(self, net: &M) -> Result<(ShapeHead, ShapeReport)> {
         let bar = self.bar;
         let report = train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, |p| {
             bar.set_position(p.iteration);
@@ -106,9 +106,8 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
     );
     let command = super::eval::command_line();
     let train = Train { filter_weights: &filter_weights, config: &config, out: &out, command, bar };
-    let report = shape::with_filter(args.model, &filter_weights, train)?;
+    let (head, report) = shape::with_filter(args.model, &filter_weights, train)?;
     let last = report.last();
-    let (head, _) = shape::load(&out, &candle_core::Device::Cpu)?;
     println!("occupied from p = {:.2} (the threshold with the best validation IoU)", head.config().threshold);
     println!(
         "validation ({} episodes, unseen meshes, after {} observations): voxel accuracy {:.4}, IoU {:.3} \

@@ -27,7 +27,7 @@ use super::eval::{
     ShapeReport, SlotMatch, THRESHOLD_CANDIDATES, best_threshold, evaluate_shapes, feature_tensor, slot_matches,
 };
 use super::target::{CELLS, aligned_occupancy};
-use super::{ShapeHeadConfig, build, meta};
+use super::{ShapeHead, ShapeHeadConfig, build, meta};
 use crate::learned::{SlotFilter, parameter_count};
 use crate::obm::checkpoint;
 use crate::obm::train::TrainTask;
@@ -151,7 +151,8 @@ fn bce_with_logits(logits: &Tensor, labels: &Tensor, weights: &Tensor) -> candle
 }
 
 /// Trains a shape head on the frozen `net` and writes it to `weights` (with `filter_weights`, the
-/// filter's checkpoint, and `command` recorded beside it). Returns the last validation.
+/// filter's checkpoint, and `command` recorded beside it). Returns the head as written (its threshold
+/// chosen on validation) and its last validation.
 pub fn train_shape_head<M: SlotFilter>(
     net: &M,
     filter_weights: &Path,
@@ -159,7 +160,7 @@ pub fn train_shape_head<M: SlotFilter>(
     weights: &Path,
     command: &str,
     mut on_progress: impl FnMut(&ShapeProgress),
-) -> Result<ShapeReport> {
+) -> Result<(ShapeHead, ShapeReport)> {
     let device = Device::Cpu;
     let head_config = ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim());
     let (mut head, varmap) = build(head_config, config.seed, &device)?;
@@ -233,5 +234,6 @@ pub fn train_shape_head<M: SlotFilter>(
         }
         on_progress(&progress);
     }
-    last_report.ok_or_else(|| anyhow::anyhow!("nothing to train: zero iterations"))
+    let report = last_report.ok_or_else(|| anyhow::anyhow!("nothing to train: zero iterations"))?;
+    Ok((head, report))
 }
