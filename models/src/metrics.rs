@@ -156,11 +156,27 @@ pub struct HouseholdReport {
     pub at: Vec<(usize, Tally)>,
     /// Index: steps since last seen (0 = seen at this step).
     pub recovery: Vec<Tally>,
-    /// Detections, and those whose most attended slot (the one the observation went to) has the
-    /// detected object's class right after the update: whether the memory reads classes from the
-    /// clouds at all (methods with attention and classes only).
+    /// What the slot each detection went to says right after the update (methods with attention).
     #[serde(default)]
-    pub detections: (usize, usize),
+    pub updated: UpdatedSlots,
+}
+
+/// What the slot a detection went to (its most attended slot) says right after the update: whether
+/// the memory writes what it sees where it reads it back. The class part tells whether it reads
+/// classes from the clouds at all; the table and offset parts whether the slot holds the detection's
+/// place, which is what matching a true object to a slot later relies on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdatedSlots {
+    /// Detections counted.
+    pub detections: usize,
+    /// Of those, with a slot that has classes, and with the detected object's class the slot's most
+    /// probable.
+    pub with_class: usize,
+    pub class_right: usize,
+    /// With the detection's table the slot's most probable.
+    pub table_right: usize,
+    /// The sum of the distances from the slot's offset to the detection's (metres).
+    pub offset_error: f64,
 }
 
 impl HouseholdReport {
@@ -169,26 +185,48 @@ impl HouseholdReport {
             episodes: 0,
             at: REPORT_STEPS.iter().map(|&s| (s, Tally::default())).collect(),
             recovery: Vec::new(),
-            detections: (0, 0),
+            updated: UpdatedSlots::default(),
         }
     }
 
-    /// Counts a detection of an object of `class` and whether the slot it went to says that class.
-    pub fn add_detection(&mut self, step: &crate::Step, class: obm_world::ObjectClass) {
+    /// Counts `detection` of an object of `class` and what the slot it went to says after `step`.
+    pub fn add_detection(
+        &mut self,
+        step: &crate::Step,
+        class: obm_world::ObjectClass,
+        detection: &obm_world::observation::Detection,
+    ) {
         if step.attention.is_empty() {
             return;
         }
         let slot = crate::estimator::argmax(&step.attention);
         let Some(h) = step.hypotheses.iter().find(|h| h.slot == slot) else { return };
+        let u = &mut self.updated;
+        u.detections += 1;
         if let Some(predicted) = h.class() {
-            self.detections.0 += 1;
-            self.detections.1 += usize::from(predicted == class);
+            u.with_class += 1;
+            u.class_right += usize::from(predicted == class);
         }
+        u.table_right += usize::from(h.table() == detection.table);
+        u.offset_error += (h.offset[0] - detection.offset[0]).hypot(h.offset[1] - detection.offset[1]);
     }
 
     /// The share of detections whose slot has their class (None without such detections).
     pub fn updated_slot_class_accuracy(&self) -> Option<f64> {
-        (self.detections.0 > 0).then(|| self.detections.1 as f64 / self.detections.0 as f64)
+        let u = &self.updated;
+        (u.with_class > 0).then(|| u.class_right as f64 / u.with_class as f64)
+    }
+
+    /// The share of detections whose slot has their table (None without detections).
+    pub fn updated_slot_table_accuracy(&self) -> Option<f64> {
+        let u = &self.updated;
+        (u.detections > 0).then(|| u.table_right as f64 / u.detections as f64)
+    }
+
+    /// The mean distance from a detection's offset to its slot's, right after the update (metres).
+    pub fn updated_slot_offset_error(&self) -> Option<f64> {
+        let u = &self.updated;
+        (u.detections > 0).then(|| u.offset_error / u.detections as f64)
     }
 
     /// Adds the scores of the hypotheses after observation number `count` (1-based);
@@ -227,8 +265,12 @@ impl HouseholdReport {
         for (a, b) in self.recovery.iter_mut().zip(&other.recovery) {
             a.merge(b);
         }
-        self.detections.0 += other.detections.0;
-        self.detections.1 += other.detections.1;
+        let (u, o) = (&mut self.updated, &other.updated);
+        u.detections += o.detections;
+        u.with_class += o.with_class;
+        u.class_right += o.class_right;
+        u.table_right += o.table_right;
+        u.offset_error += o.offset_error;
         self
     }
 
@@ -244,6 +286,8 @@ impl HouseholdReport {
             "gospa": by_step(&|t| t.gospa()),
             "objects": by_step(&|t| t.objects as f64),
             "updated_slot_class_accuracy": self.updated_slot_class_accuracy(),
+            "updated_slot_table_accuracy": self.updated_slot_table_accuracy(),
+            "updated_slot_offset_error": self.updated_slot_offset_error(),
             "recovery": self.recovery.iter().enumerate().map(|(since, t)| serde_json::json!({
                 "steps_since_seen": since, "objects": t.objects, "table_accuracy": t.table_accuracy(),
             })).collect::<Vec<_>>(),
@@ -293,8 +337,8 @@ pub fn evaluate_household<E: Estimator>(episodes: &[Episode], mut make: impl FnM
             let out = est.observe(&step.obs);
             last_seen.record(t, step.observed);
             report.add(t + 1, &out.hypotheses, &step.truth, |o| last_seen.since(t, o));
-            if let Some(class) = observed_class(step) {
-                report.add_detection(&out, class);
+            if let (Some(class), Some(detection)) = (observed_class(step), step.obs.detection()) {
+                report.add_detection(&out, class, detection);
             }
         }
         report.episodes += 1;
@@ -484,7 +528,7 @@ mod tests {
     use obm_world::object::{MeshId, ObjectClass};
 
     #[test]
-    fn a_detection_counts_when_the_slot_it_went_to_has_its_class() {
+    fn a_detection_counts_what_the_slot_it_went_to_says_of_its_class_table_and_offset() {
         let with_class = |slot, class: ObjectClass| {
             let mut class_probs = vec![0.0; ObjectClass::ALL.len()];
             class_probs[class.index()] = 1.0;
@@ -497,13 +541,21 @@ mod tests {
             attention,
             relevance: 1.0,
         };
+        // Both slots sit at (0, 0) on table 0; the detection is 5 cm off on table 0.
+        let detection = obm_world::observation::Detection { table: 0, offset: [0.03, 0.04], class: None, points: None };
         let mut report = HouseholdReport::new();
-        report.add_detection(&step(vec![0.2, 0.8]), ObjectClass::Basket); // went to slot 1: basket, right
-        report.add_detection(&step(vec![0.9, 0.1]), ObjectClass::Basket); // went to slot 0: plant, wrong
-        report.add_detection(&step(vec![]), ObjectClass::Basket); // no attention: not counted
-        assert_eq!(report.detections, (2, 1));
+        report.add_detection(&step(vec![0.2, 0.8]), ObjectClass::Basket, &detection); // slot 1: basket, right
+        report.add_detection(&step(vec![0.9, 0.1]), ObjectClass::Basket, &detection); // slot 0: plant, wrong
+        report.add_detection(&step(vec![]), ObjectClass::Basket, &detection); // no attention: not counted
+        assert_eq!(report.updated.detections, 2);
         assert_eq!(report.updated_slot_class_accuracy(), Some(0.5));
+        assert_eq!(report.updated_slot_table_accuracy(), Some(1.0));
+        assert!((report.updated_slot_offset_error().unwrap() - 0.05).abs() < 1e-12);
+        let elsewhere = obm_world::observation::Detection { table: 3, ..detection };
+        report.add_detection(&step(vec![0.2, 0.8]), ObjectClass::Basket, &elsewhere);
+        assert_eq!(report.updated_slot_table_accuracy(), Some(2.0 / 3.0));
         assert_eq!(HouseholdReport::new().updated_slot_class_accuracy(), None);
+        assert_eq!(HouseholdReport::new().updated_slot_offset_error(), None);
     }
 
     fn hyp(slot: usize, confidence: f64, table: usize, offset: [f64; 2]) -> Hypothesis {

@@ -300,6 +300,8 @@ impl Validation {
                 let mut figures: Vec<(String, f64)> =
                     r.at.iter().map(|(s, t)| (format!("table_accuracy_{s}"), t.table_accuracy())).collect();
                 figures.extend(r.updated_slot_class_accuracy().map(|a| ("updated_slot_class_accuracy".into(), a)));
+                figures.extend(r.updated_slot_table_accuracy().map(|a| ("updated_slot_table_accuracy".into(), a)));
+                figures.extend(r.updated_slot_offset_error().map(|e| ("updated_slot_offset_error".into(), e)));
                 figures
             }
             Validation::Kitchen(r) => {
@@ -350,8 +352,10 @@ pub fn validate<M: SlotFilter>(net: &M, task: &TrainTask, episodes: &[Episode], 
                     for (t, ((h, out), step)) in steps.iter().zip(&full).zip(&ep.steps).enumerate() {
                         last_seen.record(t, step.observed);
                         household.add(t + 1, h, &step.truth, |o| last_seen.since(t, o));
-                        if let Some(class) = crate::metrics::observed_class(step) {
-                            household.add_detection(out, class);
+                        if let (Some(class), Some(detection)) =
+                            (crate::metrics::observed_class(step), step.obs.detection())
+                        {
+                            household.add_detection(out, class, detection);
                         }
                     }
                 }
