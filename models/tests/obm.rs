@@ -230,3 +230,30 @@ fn the_per_detection_class_loss_reaches_the_point_mlp_and_counts_only_detections
     let g = grads.get(point_mlp.as_tensor()).expect("the class signal reaches the clouds' encoder");
     assert!(g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0);
 }
+
+#[test]
+fn the_per_detection_place_loss_trains_the_slots_and_ignores_empty_looks() {
+    use obm_models::obm::train::detection_place_loss;
+    let c = small_config();
+    let (net, varmap) = build(c, 6, &Device::Cpu).unwrap();
+    let eps = episodes(3, 10);
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&eps, &c.dims).unwrap(), &Device::Cpu).unwrap();
+    let loss = detection_place_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
+    let value = loss.to_scalar::<f32>().unwrap();
+    assert!(value > 0.0 && value.is_finite(), "{value}");
+    let grads = loss.backward().unwrap();
+    let data = varmap.data().lock().unwrap();
+    let reached = data.iter().filter(|(_, v)| grads.get(v.as_tensor()).is_some()).count();
+    assert!(reached * 2 > data.len(), "the place signal reaches most parameters ({reached} of {})", data.len());
+    drop(data);
+
+    // The same episodes with every detection turned into an empty look: nothing to place.
+    let mut looks = eps.clone();
+    for step in looks.iter_mut().flat_map(|e| e.steps.iter_mut()) {
+        step.obs = obm_world::Observation::Empty { t: step.obs.t() };
+        step.observed = None;
+    }
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&looks, &c.dims).unwrap(), &Device::Cpu).unwrap();
+    let loss = detection_place_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
+    assert_eq!(loss.to_scalar::<f32>().unwrap(), 0.0);
+}

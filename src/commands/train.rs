@@ -49,6 +49,10 @@ pub struct TrainArgs {
     /// `TrainConfig::detection_class_weight`).
     #[arg(long, default_value_t = 0.0)]
     pub detection_class_weight: f64,
+    /// Weight of the experimental per-detection place loss (0: off; see
+    /// `TrainConfig::detection_place_weight`).
+    #[arg(long, default_value_t = 0.0)]
+    pub detection_place_weight: f64,
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
@@ -78,6 +82,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.table_weight = args.table_weight.unwrap_or(config.table_weight);
     config.class_weight = args.class_weight.unwrap_or(config.class_weight);
     config.detection_class_weight = args.detection_class_weight;
+    config.detection_place_weight = args.detection_place_weight;
     if args.paper_obj_weighting {
         config.share_cap = false;
     }

@@ -130,6 +130,13 @@ pub struct TrainConfig {
     /// loss alone teaches no classes (docs/RESULTS.md, Shapes).
     #[serde(default)]
     pub detection_class_weight: f64,
+    /// Weight of an extra, per-detection place loss: the table cross-entropy and offset distance of
+    /// the detection under the slots it was written to (weighted by the attention, held fixed), so
+    /// that a slot shows where what it was given was seen. Not in the paper; 0 (off) in every shipped
+    /// recipe. An experiment on why a slot shows the detection's table only 60% of the time right
+    /// after the update (docs/RESULTS.md, Shapes).
+    #[serde(default)]
+    pub detection_place_weight: f64,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -160,6 +167,7 @@ impl TrainConfig {
             class_weight: 0.05,
             share_cap: true,
             detection_class_weight: 0.0,
+            detection_place_weight: 0.0,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -269,6 +277,35 @@ pub fn detection_class_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_
         let ce = log_p.broadcast_mul(&class)?.sum(2)?.neg()?; // [B, K]
         let weights = out.attention.as_ref().unwrap_or(&out.confidence).detach();
         total = (total + ((ce * weights)?.sum_all()? / detections)?)?;
+    }
+    Ok(total)
+}
+
+/// The per-detection place loss summed over steps (see [`TrainConfig::detection_place_weight`]): at each
+/// step, sum_k a_k (CE(table_k, detected table) + |offset_k - detected offset|), averaged over the
+/// batch's detections. Models without attention over slots use their confidence as the weights.
+pub fn detection_place_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_core::Result<Tensor> {
+    let device = b.obs_valid.device();
+    let mut total = Tensor::zeros((), candle_core::DType::F32, device)?;
+    let tables = b.obs_table.dim(1)?;
+    if tables == 0 {
+        return Ok(total);
+    }
+    let obs_table = b.obs_table.reshape((b.batch, b.steps, tables))?;
+    let obs_offset = b.obs_offset.reshape((b.batch, b.steps, 2))?;
+    for (t, out) in outputs.iter().enumerate() {
+        let detected = b.obs_valid.narrow(1, t, 1)?.contiguous()?; // [B, 1]: 1 for a detection
+        let detections = f64::from(detected.sum_all()?.to_scalar::<f32>()?);
+        if detections == 0.0 {
+            continue;
+        }
+        let table = obs_table.narrow(1, t, 1)?.contiguous()?; // [B, 1, tables]
+        let log_p = candle_nn::ops::log_softmax(&out.table_logits, candle_core::D::Minus1)?; // [B, K, tables]
+        let ce = log_p.broadcast_mul(&table)?.sum(2)?.neg()?; // [B, K]
+        let offset = obs_offset.narrow(1, t, 1)?.contiguous()?; // [B, 1, 2]
+        let distance = (out.offset.broadcast_sub(&offset)?.sqr()?.sum(2)? + 1e-9)?.sqrt()?; // [B, K]
+        let weights = out.attention.as_ref().unwrap_or(&out.confidence).detach().broadcast_mul(&detected)?;
+        total = (total + (((ce + distance)? * weights)?.sum_all()? / detections)?)?;
     }
     Ok(total)
 }
@@ -467,6 +504,9 @@ fn train_model<M: SlotFilter>(
         }
         if config.detection_class_weight > 0.0 {
             total = (total + (detection_class_loss(&outputs, &tensors)? * config.detection_class_weight)?)?;
+        }
+        if config.detection_place_weight > 0.0 {
+            total = (total + (detection_place_loss(&outputs, &tensors)? * config.detection_place_weight)?)?;
         }
         let steps = outputs.len() as f64;
         let loss = (total / steps)?;
