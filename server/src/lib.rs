@@ -238,8 +238,16 @@ async fn require_token(State(app): State<AppState>, req: Request, next: Next) ->
         let given =
             req.headers().get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
         if !given.is_some_and(|g| same_secret(g.as_bytes(), token.as_bytes())) {
-            return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "send `Authorization: Bearer TOKEN`")
-                .into_response();
+            let mut refused =
+                ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "send `Authorization: Bearer TOKEN`")
+                    .into_response();
+            // Read the body (within the usual bound) before answering: answered with its body unread,
+            // the connection is closed under a keep-alive client, whose next request on it then
+            // fails ("peer disconnected"; seen in the token test). Beyond the bound, say so.
+            if axum::body::to_bytes(req.into_body(), MAX_BODY).await.is_err() {
+                refused.headers_mut().insert(axum::http::header::CONNECTION, "close".parse().expect("a header value"));
+            }
+            return refused;
         }
     }
     next.run(req).await
