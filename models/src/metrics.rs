@@ -179,6 +179,16 @@ pub struct UpdatedSlots {
     pub offset_error: f64,
 }
 
+impl UpdatedSlots {
+    fn merge(&mut self, other: &UpdatedSlots) {
+        self.detections += other.detections;
+        self.with_class += other.with_class;
+        self.class_right += other.class_right;
+        self.table_right += other.table_right;
+        self.offset_error += other.offset_error;
+    }
+}
+
 impl HouseholdReport {
     pub fn new() -> Self {
         HouseholdReport {
@@ -209,6 +219,13 @@ impl HouseholdReport {
         }
         u.table_right += usize::from(h.table() == detection.table);
         u.offset_error += (h.offset[0] - detection.offset[0]).hypot(h.offset[1] - detection.offset[1]);
+    }
+
+    /// Counts `step`'s observation, when it is a detection, with what `out` (the step's output) wrote.
+    pub fn add_observed(&mut self, out: &crate::Step, step: &obm_world::episode::EpisodeStep) {
+        if let (Some(class), Some(detection)) = (observed_class(step), step.obs.detection()) {
+            self.add_detection(out, class, detection);
+        }
     }
 
     /// The share of detections whose slot has their class (None without such detections).
@@ -265,12 +282,7 @@ impl HouseholdReport {
         for (a, b) in self.recovery.iter_mut().zip(&other.recovery) {
             a.merge(b);
         }
-        let (u, o) = (&mut self.updated, &other.updated);
-        u.detections += o.detections;
-        u.with_class += o.with_class;
-        u.class_right += o.class_right;
-        u.table_right += o.table_right;
-        u.offset_error += o.offset_error;
+        self.updated.merge(&other.updated);
         self
     }
 
@@ -337,9 +349,7 @@ pub fn evaluate_household<E: Estimator>(episodes: &[Episode], mut make: impl FnM
             let out = est.observe(&step.obs);
             last_seen.record(t, step.observed);
             report.add(t + 1, &out.hypotheses, &step.truth, |o| last_seen.since(t, o));
-            if let (Some(class), Some(detection)) = (observed_class(step), step.obs.detection()) {
-                report.add_detection(&out, class, detection);
-            }
+            report.add_observed(&out, step);
         }
         report.episodes += 1;
     }

@@ -273,10 +273,8 @@ pub fn detection_class_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_
         if detections == 0.0 {
             continue;
         }
-        let log_p = candle_nn::ops::log_softmax(&out.class_logits, candle_core::D::Minus1)?; // [B, K, C]
-        let ce = log_p.broadcast_mul(&class)?.sum(2)?.neg()?; // [B, K]
-        let weights = out.attention.as_ref().unwrap_or(&out.confidence).detach();
-        total = (total + ((ce * weights)?.sum_all()? / detections)?)?;
+        let ce = cross_entropy_per_slot(&out.class_logits, &class)?;
+        total = (total + ((ce * written_to(out)?)?.sum_all()? / detections)?)?;
     }
     Ok(total)
 }
@@ -299,15 +297,26 @@ pub fn detection_place_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_
         if detections == 0.0 {
             continue;
         }
-        let table = obs_table.narrow(1, t, 1)?.contiguous()?; // [B, 1, tables]
-        let log_p = candle_nn::ops::log_softmax(&out.table_logits, candle_core::D::Minus1)?; // [B, K, tables]
-        let ce = log_p.broadcast_mul(&table)?.sum(2)?.neg()?; // [B, K]
+        let ce = cross_entropy_per_slot(&out.table_logits, &obs_table.narrow(1, t, 1)?.contiguous()?)?;
         let offset = obs_offset.narrow(1, t, 1)?.contiguous()?; // [B, 1, 2]
         let distance = (out.offset.broadcast_sub(&offset)?.sqr()?.sum(2)? + 1e-9)?.sqrt()?; // [B, K]
-        let weights = out.attention.as_ref().unwrap_or(&out.confidence).detach().broadcast_mul(&detected)?;
+        let weights = written_to(out)?.broadcast_mul(&detected)?;
         total = (total + (((ce + distance)? * weights)?.sum_all()? / detections)?)?;
     }
     Ok(total)
+}
+
+/// -log p_k(target) for every slot: logits [B, K, C], a one-hot target [B, 1, C] -> [B, K].
+fn cross_entropy_per_slot(logits: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+    let log_p = candle_nn::ops::log_softmax(logits, candle_core::D::Minus1)?;
+    log_p.broadcast_mul(target)?.sum(2)?.neg()
+}
+
+/// How much of a step's observation each slot was written [B, K]: the attention (or, for models
+/// without it, the confidence), held fixed so that the per-detection losses train the slots' heads
+/// and what feeds them, not where the observation goes.
+fn written_to(out: &StepOutput) -> candle_core::Result<Tensor> {
+    Ok(out.attention.as_ref().unwrap_or(&out.confidence).detach())
 }
 
 /// Gumbel(0, 1) noise [B, K] from our own seeded stream.
@@ -389,11 +398,7 @@ pub fn validate<M: SlotFilter>(net: &M, task: &TrainTask, episodes: &[Episode], 
                     for (t, ((h, out), step)) in steps.iter().zip(&full).zip(&ep.steps).enumerate() {
                         last_seen.record(t, step.observed);
                         household.add(t + 1, h, &step.truth, |o| last_seen.since(t, o));
-                        if let (Some(class), Some(detection)) =
-                            (crate::metrics::observed_class(step), step.obs.detection())
-                        {
-                            household.add_detection(out, class, detection);
-                        }
+                        household.add_observed(out, step);
                     }
                 }
                 TrainTask::Kitchen => kitchen.add_episode(ep, &steps),
