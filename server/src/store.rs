@@ -57,7 +57,7 @@ impl Checkpointer {
     fn start(path: PathBuf, durability: Durability, writer: Arc<Mutex<Connection>>) -> Result<Checkpointer> {
         let conn = Connection::open(&path).with_context(|| format!("cannot open the database {}", path.display()))?;
         conn.pragma_update(None, "synchronous", if durability == Durability::Power { "FULL" } else { "OFF" })?;
-        let checkpoint = move |conn: &Connection| {
+        let checkpoint = |conn: &Connection| {
             conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(())).map_err(anyhow::Error::from)
         };
         let (stop, stopped) = mpsc::channel::<()>();
