@@ -30,12 +30,14 @@ pub struct DemoArgs {
 }
 
 fn post(agent: &ureq::Agent, url: &str, body: &Value) -> Result<Value> {
-    let mut r = agent.post(url).send_json(body).with_context(|| format!("POST {url}"))?;
+    let r = agent.post(url).send_json(body).with_context(|| format!("POST {url}"))?;
+    let mut r = super::accepted(r).with_context(|| format!("POST {url}"))?;
     r.body_mut().read_json::<Value>().context("the answer is not JSON")
 }
 
 fn get(agent: &ureq::Agent, url: &str) -> Result<Value> {
-    let mut r = agent.get(url).call().with_context(|| format!("GET {url}"))?;
+    let r = agent.get(url).call().with_context(|| format!("GET {url}"))?;
+    let mut r = super::accepted(r).with_context(|| format!("GET {url}"))?;
     r.body_mut().read_json::<Value>().context("the answer is not JSON")
 }
 
@@ -54,7 +56,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let base = server.url();
     println!("server listening on {base} (in-process, shipped weights of configuration {})", args.config);
 
-    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(true).build().into();
+    // Statuses are checked by `accepted`, so that a refusal shows the server's message.
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
     let created = post(
         &agent,
         &format!("{base}/v1/sessions"),

@@ -20,6 +20,8 @@ use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 use serde_json::{Value, json};
 
+use super::accepted;
+
 #[derive(Args, Debug)]
 pub struct LoadArgs {
     /// The server, e.g. http://127.0.0.1:8080 (loopback addresses only).
@@ -68,20 +70,6 @@ fn stream(seed: u64, session: usize, n: usize) -> (Value, Vec<Observation>) {
     (house, out)
 }
 
-/// The response when its status is a success, else an error with the status and the server's message.
-fn accepted(mut response: ureq::http::Response<ureq::Body>) -> Result<ureq::http::Response<ureq::Body>> {
-    let status = response.status();
-    if status.is_success() {
-        return Ok(response);
-    }
-    let body = response.body_mut().read_to_string().unwrap_or_default();
-    let message = serde_json::from_str::<Value>(&body)
-        .ok()
-        .and_then(|v| v["error"]["message"].as_str().map(str::to_string))
-        .unwrap_or(body);
-    bail!("the server answered {status}: {message}")
-}
-
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
@@ -120,7 +108,7 @@ pub fn run(args: &LoadArgs) -> Result<()> {
             .map(|(session, (house, obs))| {
                 let (base, auth, ready, start) = (&base, &auth, &ready, &start);
                 scope.spawn(move || -> Result<(Vec<f64>, Instant)> {
-                    // Statuses are checked here, so that a refusal shows the server's error message.
+                    // Statuses are checked by `accepted`, so that a refusal shows the server's message.
                     let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
                     let with_auth = |r: ureq::RequestBuilder<ureq::typestate::WithBody>| match auth {
                         Some(a) => r.header("Authorization", a),

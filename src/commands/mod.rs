@@ -19,6 +19,22 @@ use obm_models::methods::Method;
 use obm_world::episode::Task;
 use obm_world::sim::{ClusteringVariant, Configuration};
 
+/// The response when its status is a success, else an error with the status and the server's message
+/// (`{"error":{"message":..}}`, or the body as it came): what `obm demo` and `obm load` show when the
+/// server refuses a request. Their agents are built with `http_status_as_error(false)` for this.
+pub fn accepted(mut response: ureq::http::Response<ureq::Body>) -> anyhow::Result<ureq::http::Response<ureq::Body>> {
+    let status = response.status();
+    if status.is_success() {
+        return Ok(response);
+    }
+    let body = response.body_mut().read_to_string().unwrap_or_default();
+    let message = serde_json::from_str::<serde_json::Value>(&body)
+        .ok()
+        .and_then(|v| v["error"]["message"].as_str().map(str::to_string))
+        .unwrap_or(body);
+    anyhow::bail!("the server answered {status}: {message}")
+}
+
 /// The task a command works on, shared by simulate, train and eval.
 #[derive(Args, Debug, Clone, Copy)]
 pub struct TaskArgs {
