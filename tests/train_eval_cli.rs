@@ -255,6 +255,10 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
     }
     assert_eq!(first, second, "deterministic");
     assert_eq!(report["meshes"], 70, "10 unseen meshes of each of 7 classes");
+    // The planner's floor on the true grids (0.63 measured, docs/RESULTS.md; 0.29 before the
+    // ray-cast planner): a regression in planning or checking shows here.
+    let rate = report["success_rate"].as_f64().unwrap();
+    assert!(rate >= 0.55, "top grasps holding on the true grids: {rate}");
     let classes = report["by_class"].as_object().unwrap();
     assert_eq!(classes.len(), 7);
     for (class, t) in classes {

@@ -1,15 +1,20 @@
-//! Parallel-gripper grasps on a mesh, the way the paper tests its reconstructions: look for pairs of
-//! parallel, opposed planar patches wide enough for the fingers and close enough for the opening, rank
-//! them, and check the best one against the true shape by ray casting (both fingers reach a flat
-//! contact, the object fits the opening, the fingers stay above the table).
+//! Parallel-gripper grasps on a mesh, the way the paper tests its reconstructions: pairs of parallel,
+//! opposed planar contacts wide enough for the fingers and close enough for the opening, ranked, and the
+//! best one checked against the true shape by ray casting ([`check`]: both fingers reach a flat contact
+//! within the friction cone, the object fits the opening, the fingers stay above the table).
 //!
-//! Planar patches: triangles grouped by the direction of their normal (binned on a fixed set of
-//! directions; a triangle's direction is the mean of its vertex normals when the mesh has them) and
-//! the offset of their plane (binned at [`PLANE_BIN`]), keeping groups of at least the finger pad's
-//! area.
+//! Planning ([`plan`]) proposes, from every triangle of the mesh (a stride of them on large meshes), to
+//! close along its inward normal through the mesh to the far side, and keeps the grasps that pass
+//! [`check`] on the mesh itself: a pad-sized planar contact on both sides, opposed within the friction
+//! cone. A plane of a pad's size is what a finger needs, so curved shapes (a bowl's rim, a pot) offer
+//! grasps as long as they are flat at that scale. Grasps are ranked by robustness: how many of the
+//! nearby grasps of [`perturbations`] (the centre a voxel off, the axis tilted) also hold on the mesh,
+//! since a reconstruction is a voxel off here and there; then the narrower (more of the opening to
+//! spare), then the one nearest the mesh's centre.
 
-use std::collections::BTreeMap;
-
+use parry3d::math::Vector;
+use parry3d::query::{PointQuery, Ray, RayCast};
+use parry3d::shape::{TriMesh, TriMeshFlags};
 use serde::{Deserialize, Serialize};
 
 use crate::mesh::Mesh;
@@ -23,21 +28,69 @@ pub struct Gripper {
     pub pad: f32,
     /// Largest angle between a contact's normal and the closing axis (radians).
     pub friction_angle: f32,
+    /// How much wider than the planned width the fingers open before closing, on each side (metres),
+    /// within `max_opening`: room for the reconstruction's error, without reaching past a bowl's rim.
+    #[serde(default = "default_clearance")]
+    pub clearance: f32,
+}
+
+fn default_clearance() -> f32 {
+    0.01
 }
 
 impl Default for Gripper {
     /// A parallel gripper for these 6-12 cm objects: 10 cm opening, 1.5 cm pads, a friction cone of 15
-    /// degrees.
+    /// degrees, fingers opened 1 cm beyond the planned contacts.
     fn default() -> Self {
-        Gripper { max_opening: 0.10, pad: 0.015, friction_angle: 15f32.to_radians() }
+        Gripper { max_opening: 0.10, pad: 0.015, friction_angle: 15f32.to_radians(), clearance: default_clearance() }
     }
 }
 
-/// Plane offsets closer than this fall into one patch (metres).
-pub const PLANE_BIN: f32 = 0.005;
+/// What [`check`] asks of a shape, in its object frame: the true shape in simulation, or the
+/// reconstruction itself when [`plan`] checks its candidates.
+pub trait Solid {
+    /// Distance along a ray (unit `direction`) to the first surface, if within `max`.
+    fn cast(&self, origin: [f32; 3], direction: [f32; 3], max: f32) -> Option<f32>;
+    /// True when `point` lies inside the solid.
+    fn contains(&self, point: [f32; 3]) -> bool;
+}
 
-/// A triangle joins the patch of its nearest normal bin when within about 20 degrees of it.
-const MIN_BIN_COSINE: f32 = 0.94;
+/// A closed, outward-oriented mesh as a [`Solid`] (parry3d's triangle mesh with pseudo-normals).
+pub struct MeshSolid(TriMesh);
+
+impl MeshSolid {
+    /// `None` for an empty mesh, or one parry3d cannot orient.
+    pub fn new(mesh: &Mesh) -> Option<Self> {
+        if mesh.triangles.is_empty() {
+            return None;
+        }
+        let vertices = mesh.vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
+        TriMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED).ok().map(MeshSolid)
+    }
+}
+
+impl Solid for MeshSolid {
+    fn cast(&self, o: [f32; 3], d: [f32; 3], max: f32) -> Option<f32> {
+        self.0.cast_local_ray(&Ray::new(Vector::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2])), max, false)
+    }
+
+    fn contains(&self, p: [f32; 3]) -> bool {
+        self.0.contains_local_point(Vector::new(p[0], p[1], p[2]))
+    }
+}
+
+/// Candidate contacts examined on one mesh at most (a stride of its triangles beyond that).
+pub const MAX_CANDIDATES: usize = 300;
+
+/// How far the perturbed grasps move the centre (metres): one voxel of the 32^3 grids.
+pub const ROBUSTNESS_SHIFT: f32 = 0.005;
+
+/// How far the perturbed grasps tilt the closing axis (radians).
+pub const ROBUSTNESS_TILT: f32 = 10.0 * std::f32::consts::PI / 180.0;
+
+/// The thinnest object a grasp closes on (metres): thinner "far sides" are the near side's own
+/// surface seen again.
+const MIN_WIDTH: f32 = 0.005;
 
 /// A grasp in the object frame: the fingers close along `axis` towards `center`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -45,20 +98,10 @@ pub struct Grasp {
     pub center: [f32; 3],
     /// Unit closing direction (from one finger to the other).
     pub axis: [f32; 3],
-    /// Distance between the two contact planes.
+    /// Distance between the two contacts, along the axis.
     pub width: f32,
-    /// The smaller of the two patches' areas (square metres): larger contacts hold better.
+    /// Robustness: the share of [`perturbations`] of the grasp that also hold on the planning mesh.
     pub score: f32,
-}
-
-/// A group of near-coplanar triangles with the same outward direction.
-#[derive(Debug, Clone)]
-struct Patch {
-    normal: [f32; 3],
-    offset: f32,
-    area: f32,
-    centroid: [f32; 3],
-    triangles: Vec<[[f32; 3]; 3]>,
 }
 
 fn add(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
@@ -86,46 +129,35 @@ fn normalize(a: [f32; 3]) -> [f32; 3] {
     if n > 0.0 { scale(a, 1.0 / n) } else { a }
 }
 
-/// Unit directions spread over the sphere (a Fibonacci lattice), the bins of patch normals.
-fn directions(n: usize) -> Vec<[f32; 3]> {
-    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
-    (0..n)
-        .map(|i| {
-            let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
-            let r = (1.0 - z * z).sqrt();
-            let phi = golden * i as f32;
-            [r * phi.cos(), r * phi.sin(), z]
-        })
-        .collect()
-}
-
-/// Bins of normals: 26 axis and diagonal directions catch the faces of boxes and of axis-aligned
-/// voxel surfaces exactly; 200 lattice directions catch the rest.
-fn normal_bins() -> Vec<[f32; 3]> {
-    let mut bins: Vec<[f32; 3]> = Vec::new();
-    for x in -1..=1 {
-        for y in -1..=1 {
-            for z in -1..=1 {
-                if (x, y, z) != (0, 0, 0) {
-                    bins.push(normalize([x as f32, y as f32, z as f32]));
-                }
-            }
-        }
+/// The grasps near `grasp` that [`plan`] asks to hold as well: the centre a [`ROBUSTNESS_SHIFT`] off
+/// in the four directions across the pads, and the axis tilted by [`ROBUSTNESS_TILT`] four ways.
+pub fn perturbations(grasp: &Grasp) -> Vec<Grasp> {
+    let axis = normalize(grasp.axis);
+    let (u, v) = pad_directions(axis);
+    let mut near = Vec::with_capacity(8);
+    for d in [u, v, scale(u, -1.0), scale(v, -1.0)] {
+        near.push(Grasp { center: add(grasp.center, scale(d, ROBUSTNESS_SHIFT)), ..*grasp });
+        let tilted = normalize(add(scale(axis, ROBUSTNESS_TILT.cos()), scale(d, ROBUSTNESS_TILT.sin())));
+        near.push(Grasp { axis: tilted, ..*grasp });
     }
-    bins.extend(directions(200));
-    bins
+    near
 }
 
-fn patches(mesh: &Mesh, min_area: f32) -> Vec<Patch> {
-    let bins = normal_bins();
-    // Ordered, so that plans (and ties between equal patches) are the same on every run.
-    let mut groups: BTreeMap<(usize, i32), Patch> = BTreeMap::new();
+/// Grasps on `mesh`, best first (see the module's docs).
+pub fn plan(mesh: &Mesh, gripper: &Gripper) -> Vec<Grasp> {
+    let Some(solid) = MeshSolid::new(mesh) else {
+        return Vec::new();
+    };
+    let centre = scale(mesh.vertices.iter().fold([0.0; 3], |acc, &v| add(acc, v)), 1.0 / mesh.vertices.len() as f32);
     let smooth = mesh.normals.len() == mesh.vertices.len();
-    for (t, (face_normal, area)) in mesh.triangles.iter().zip(mesh.triangle_normals_and_areas()) {
+    let stride = mesh.triangles.len().div_ceil(MAX_CANDIDATES).max(1);
+    // The far side is looked for from beyond the widest opening, looking back.
+    let reach = gripper.max_opening + 2.0 * gripper.pad;
+    let mut ranked: Vec<(Grasp, i32, f32)> = Vec::new();
+    for (t, (face_normal, area)) in mesh.triangles.iter().zip(mesh.triangle_normals_and_areas()).step_by(stride) {
         if area <= 0.0 {
             continue;
         }
-        let corners = t.map(|i| mesh.vertices[i as usize]);
         // A voxel surface's faces zigzag around curves; its vertex normals (the field's gradient) do not.
         let n = if smooth {
             let mean = t.iter().fold([0.0; 3], |acc, &i| add(acc, mesh.normals[i as usize]));
@@ -133,81 +165,35 @@ fn patches(mesh: &Mesh, min_area: f32) -> Vec<Patch> {
         } else {
             face_normal
         };
-        let (bin, cos) =
-            bins.iter().enumerate().map(|(i, d)| (i, dot(*d, n))).max_by(|a, b| a.1.total_cmp(&b.1)).expect("bins");
-        if cos < MIN_BIN_COSINE {
-            continue; // Between bins: a curved part of the surface.
+        let corners = t.map(|i| mesh.vertices[i as usize]);
+        let near = scale(add(add(corners[0], corners[1]), corners[2]), 1.0 / 3.0);
+        let axis = scale(n, -1.0);
+        let Some(back) = solid.cast(add(near, scale(axis, reach)), n, reach) else {
+            continue;
+        };
+        let width = reach - back;
+        if !(MIN_WIDTH..=gripper.max_opening).contains(&width) {
+            continue;
         }
-        let c = scale(add(add(corners[0], corners[1]), corners[2]), 1.0 / 3.0);
-        let key = (bin, (dot(bins[bin], c) / PLANE_BIN).round() as i32);
-        let p = groups.entry(key).or_insert_with(|| Patch {
-            normal: [0.0; 3],
-            offset: 0.0,
-            area: 0.0,
-            centroid: [0.0; 3],
-            triangles: Vec::new(),
-        });
-        p.normal = add(p.normal, scale(n, area));
-        p.centroid = add(p.centroid, scale(c, area));
-        p.area += area;
-        p.triangles.push(corners);
-    }
-    groups
-        .into_values()
-        .filter(|p| p.area >= min_area)
-        .map(|mut p| {
-            p.normal = normalize(p.normal);
-            p.centroid = scale(p.centroid, 1.0 / p.area);
-            p.offset = dot(p.normal, p.centroid);
-            p
-        })
-        .collect()
-}
-
-/// True when the line through `point` along `axis` crosses one of the patch's triangles.
-fn line_hits(patch: &Patch, point: [f32; 3], axis: [f32; 3]) -> bool {
-    patch.triangles.iter().any(|[a, b, c]| {
-        // Same side of the three edges, seen along the axis.
-        let side = |p: [f32; 3], q: [f32; 3]| dot(cross(sub(q, p), sub(point, p)), axis);
-        let (s1, s2, s3) = (side(*a, *b), side(*b, *c), side(*c, *a));
-        (s1 >= 0.0 && s2 >= 0.0 && s3 >= 0.0) || (s1 <= 0.0 && s2 <= 0.0 && s3 <= 0.0)
-    })
-}
-
-/// Grasps across opposed planar patches of `mesh`, best first.
-pub fn plan(mesh: &Mesh, gripper: &Gripper) -> Vec<Grasp> {
-    let patches = patches(mesh, gripper.pad * gripper.pad);
-    let parallel = gripper.friction_angle.cos();
-    let mut grasps = Vec::new();
-    for (i, a) in patches.iter().enumerate() {
-        for b in &patches[i + 1..] {
-            if dot(a.normal, b.normal) > -parallel {
-                continue; // Not opposed.
-            }
-            // Outward normals facing away from each other: the object lies between the planes.
-            let width = dot(a.normal, sub(a.centroid, b.centroid));
-            if width <= 0.0 || width > gripper.max_opening {
-                continue;
-            }
-            // Close along a's normal, through the middle of the two patch centroids.
-            let axis = scale(a.normal, -1.0);
-            let center = scale(add(a.centroid, b.centroid), 0.5);
-            if !line_hits(a, center, axis) || !line_hits(b, center, axis) {
-                continue; // The patches do not face each other.
-            }
-            if lowest_pad_point(center, axis, gripper) < 0.0 {
-                continue; // A finger would come from under the table (a top and bottom pair).
-            }
-            grasps.push(Grasp { center, axis, width, score: a.area.min(b.area) });
+        let center = add(near, scale(axis, width / 2.0));
+        let mut grasp = Grasp { center, axis, width, score: 0.0 };
+        if check(&grasp, gripper, &solid).is_err() {
+            continue;
         }
+        let near_grasps = perturbations(&grasp);
+        let holding = near_grasps.iter().filter(|g| check(g, gripper, &solid).is_ok()).count();
+        grasp.score = holding as f32 / near_grasps.len() as f32;
+        let off_centre = dot(sub(center, centre), sub(center, centre)).sqrt();
+        ranked.push((grasp, (width / ROBUSTNESS_SHIFT).round() as i32, off_centre));
     }
-    grasps.sort_by(|x, y| y.score.total_cmp(&x.score));
-    grasps
+    ranked.sort_by(|a, b| b.0.score.total_cmp(&a.0.score).then(a.1.cmp(&b.1)).then(a.2.total_cmp(&b.2)));
+    ranked.into_iter().map(|(g, ..)| g).collect()
 }
 
-/// How far from the centre each finger starts, open.
-fn open_distance(gripper: &Gripper) -> f32 {
-    gripper.max_opening / 2.0 + gripper.pad
+/// How far from the centre each finger's pad starts before closing: the planned contact plus the
+/// gripper's clearance, within its opening.
+fn start_distance(grasp: &Grasp, gripper: &Gripper) -> f32 {
+    (grasp.width / 2.0 + gripper.clearance).min(gripper.max_opening / 2.0)
 }
 
 /// Two unit directions across a finger pad closing along `axis`.
@@ -219,12 +205,12 @@ fn pad_directions(axis: [f32; 3]) -> ([f32; 3], [f32; 3]) {
 
 /// The lowest point either finger pad reaches on its way from open to the centre (the table top is
 /// z = 0).
-fn lowest_pad_point(center: [f32; 3], axis: [f32; 3], gripper: &Gripper) -> f32 {
+fn lowest_pad_point(grasp: &Grasp, axis: [f32; 3], gripper: &Gripper) -> f32 {
     let (u, v) = pad_directions(axis);
     let half = gripper.pad / 2.0;
     let spread = half * (u[2].abs() + v[2].abs());
-    let reach = open_distance(gripper) * axis[2].abs();
-    center[2] - reach - spread
+    let reach = start_distance(grasp, gripper) * axis[2].abs();
+    grasp.center[2] - reach - spread
 }
 
 /// Why a grasp fails on the true shape, if it does.
@@ -233,7 +219,7 @@ fn lowest_pad_point(center: [f32; 3], axis: [f32; 3], gripper: &Gripper) -> f32 
 pub enum GraspFailure {
     /// A finger closing from the open gripper meets nothing.
     NoContact,
-    /// The object is wider than the opening along the axis.
+    /// The object is wider than the fingers' opening along the axis: a finger would start inside it.
     TooWide,
     /// The pad does not lie flat: its corners meet the surface at different depths.
     NotFlat,
@@ -241,42 +227,35 @@ pub enum GraspFailure {
     HitsTable,
 }
 
-/// Checks `grasp` against the true shape: `cast(origin, direction, max_distance)` is the distance along
-/// a ray (object frame) to the true surface, if any. Each finger closes from the open gripper towards
-/// the centre; its pad's centre and corners must all meet the surface, at depths within a pad-size
-/// tolerance of each other (a flat contact within the friction cone), and the two contacts must fit the
-/// opening.
-pub fn check(
-    grasp: &Grasp,
-    gripper: &Gripper,
-    cast: impl Fn([f32; 3], [f32; 3], f32) -> Option<f32>,
-) -> Result<(), GraspFailure> {
+/// Checks `grasp` against a shape (the true one in simulation). The fingers open to the planned width
+/// plus the clearance; neither pad may start inside the shape. Each then closes towards the centre:
+/// its pad's centre and corners must all meet the surface, at depths within a pad-size tolerance of
+/// each other (a flat contact within the friction cone).
+pub fn check(grasp: &Grasp, gripper: &Gripper, shape: &impl Solid) -> Result<(), GraspFailure> {
     let axis = normalize(grasp.axis);
     let (u, v) = pad_directions(axis);
     let half = gripper.pad / 2.0;
-    if lowest_pad_point(grasp.center, axis, gripper) < 0.0 {
+    if lowest_pad_point(grasp, axis, gripper) < 0.0 {
         return Err(GraspFailure::HitsTable);
     }
-    let open = open_distance(gripper);
+    let open = start_distance(grasp, gripper);
     let tolerance = half * gripper.friction_angle.tan() * 2.0 + 0.002;
-    let mut contact = [0.0f32; 2];
-    for (f, direction) in [axis, scale(axis, -1.0)].into_iter().enumerate() {
+    let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+        .map(|(su, sv)| add(scale(u, su * half), scale(v, sv * half)));
+    for direction in [axis, scale(axis, -1.0)] {
         // The finger starts open, on the far side, and closes along `direction`.
         let start = sub(grasp.center, scale(direction, open));
-        let depth = |offset: [f32; 3]| cast(add(start, offset), direction, 2.0 * open);
+        if std::iter::once([0.0; 3]).chain(corners).any(|offset| shape.contains(add(start, offset))) {
+            return Err(GraspFailure::TooWide);
+        }
+        let depth = |offset: [f32; 3]| shape.cast(add(start, offset), direction, 2.0 * open);
         let centre = depth([0.0; 3]).ok_or(GraspFailure::NoContact)?;
-        for (su, sv) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-            let corner = depth(add(scale(u, su * half), scale(v, sv * half))).ok_or(GraspFailure::NotFlat)?;
+        for corner in corners {
+            let corner = depth(corner).ok_or(GraspFailure::NotFlat)?;
             if (corner - centre).abs() > tolerance {
                 return Err(GraspFailure::NotFlat);
             }
         }
-        contact[f] = centre;
-    }
-    // Distance between the two contacts along the axis.
-    let width = 2.0 * open - contact[0] - contact[1];
-    if width > gripper.max_opening {
-        return Err(GraspFailure::TooWide);
     }
     Ok(())
 }
@@ -285,7 +264,7 @@ pub fn check(
 mod tests {
     use super::*;
     use parry3d::math::{Pose, Vector};
-    use parry3d::query::{Ray, RayCast};
+    use parry3d::query::{PointQuery, Ray, RayCast};
     use parry3d::shape::{Ball, Cuboid};
 
     /// A closed box mesh with half-extents `h`, resting on the table (z from 0 to 2 h_z).
@@ -305,10 +284,17 @@ mod tests {
         Mesh { vertices: corners, triangles, normals: vec![] }
     }
 
-    fn caster(shape: &impl RayCast, pose: Pose) -> impl Fn([f32; 3], [f32; 3], f32) -> Option<f32> + '_ {
-        move |o, d, max| {
+    /// A parry3d shape at a pose, as the true shape of a test.
+    struct Posed<'a, S>(&'a S, Pose);
+
+    impl<S: RayCast + PointQuery> Solid for Posed<'_, S> {
+        fn cast(&self, o: [f32; 3], d: [f32; 3], max: f32) -> Option<f32> {
             let ray = Ray::new(Vector::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2]));
-            shape.cast_ray(&pose, &ray, max, true)
+            self.0.cast_ray(&self.1, &ray, max, true)
+        }
+
+        fn contains(&self, p: [f32; 3]) -> bool {
+            self.0.contains_point(&self.1, Vector::new(p[0], p[1], p[2]))
         }
     }
 
@@ -327,18 +313,18 @@ mod tests {
         // And it holds on the true box.
         let cuboid = Cuboid::new(Vector::new(0.025, 0.05, 0.04));
         let on_table = Pose::translation(0.0, 0.0, 0.04);
-        assert_eq!(check(best, &gripper, caster(&cuboid, on_table)), Ok(()));
+        assert_eq!(check(best, &gripper, &Posed(&cuboid, on_table)), Ok(()));
         // The same grasp on a box too wide for the opening fails.
         let wide = Cuboid::new(Vector::new(0.06, 0.05, 0.04));
-        assert_eq!(check(best, &gripper, caster(&wide, on_table)), Err(GraspFailure::TooWide));
+        assert_eq!(check(best, &gripper, &Posed(&wide, on_table)), Err(GraspFailure::TooWide));
         // Aimed beside the box, a finger meets nothing.
         let mut beside = *best;
         beside.center[1] += 0.2;
-        assert_eq!(check(&beside, &gripper, caster(&cuboid, on_table)), Err(GraspFailure::NoContact));
+        assert_eq!(check(&beside, &gripper, &Posed(&cuboid, on_table)), Err(GraspFailure::NoContact));
         // Below the table top.
         let mut low = *best;
         low.center[2] = 0.002;
-        assert_eq!(check(&low, &gripper, caster(&cuboid, on_table)), Err(GraspFailure::HitsTable));
+        assert_eq!(check(&low, &gripper, &Posed(&cuboid, on_table)), Err(GraspFailure::HitsTable));
     }
 
     #[test]
@@ -349,7 +335,7 @@ mod tests {
         assert!(plan(&mesh, &gripper).is_empty(), "a 15 cm ball offers no pair of faces within 10 cm");
         let ball = Ball::new(0.075);
         let forced = Grasp { center: [0.0, 0.0, 0.078], axis: [1.0, 0.0, 0.0], width: 0.15, score: 0.0 };
-        assert!(check(&forced, &gripper, caster(&ball, Pose::translation(0.0, 0.0, 0.078))).is_err());
+        assert!(check(&forced, &gripper, &Posed(&ball, Pose::translation(0.0, 0.0, 0.078))).is_err());
     }
 
     #[test]
@@ -370,6 +356,55 @@ mod tests {
         let best = *plan(&mesh, &gripper).first().expect("a voxel box has flat faces");
         assert!(best.width < 0.06 && best.axis[0].abs() > 0.95, "{best:?}");
         let cuboid = Cuboid::new(Vector::new(0.025, 0.04, 0.03));
-        assert_eq!(check(&best, &gripper, caster(&cuboid, Pose::translation(0.0, 0.0, 0.03))), Ok(()));
+        assert_eq!(check(&best, &gripper, &Posed(&cuboid, Pose::translation(0.0, 0.0, 0.03))), Ok(()));
+    }
+
+    /// A closed cylinder mesh standing on the table (64 sides, outward triangles).
+    fn cylinder_mesh(radius: f32, height: f32) -> Mesh {
+        let sides = 64u32;
+        let mut vertices = vec![[0.0, 0.0, 0.0], [0.0, 0.0, height]];
+        for i in 0..sides {
+            let a = i as f32 / sides as f32 * std::f32::consts::TAU;
+            vertices.push([radius * a.cos(), radius * a.sin(), 0.0]);
+            vertices.push([radius * a.cos(), radius * a.sin(), height]);
+        }
+        let mut triangles = Vec::new();
+        for i in 0..sides {
+            let (b0, t0) = (2 + 2 * i, 3 + 2 * i);
+            let (b1, t1) = (2 + 2 * ((i + 1) % sides), 3 + 2 * ((i + 1) % sides));
+            triangles.extend([[0, b1, b0], [1, t0, t1], [b0, b1, t1], [b0, t1, t0]]);
+        }
+        Mesh { vertices, triangles, normals: vec![] }
+    }
+
+    #[test]
+    fn a_voxel_cylinder_is_grasped_across_its_diameter_and_holds_on_the_true_one() {
+        // Curved, but flat at a pad's scale: the pair of opposed planar contacts is found by the rays.
+        let (radius, height) = (0.03, 0.07);
+        let voxel = 0.005;
+        let grid: Vec<f32> = (0..32 * 32 * 32)
+            .map(|n| {
+                let (i, j, k) = (n % 32, (n / 32) % 32, n / 1024);
+                let x = -0.08 + (i as f32 + 0.5) * voxel;
+                let y = -0.08 + (j as f32 + 0.5) * voxel;
+                let z = (k as f32 + 0.5) * voxel;
+                f32::from(u8::from(x.hypot(y) < radius && z < height))
+            })
+            .collect();
+        let gripper = Gripper::default();
+        let grasps = plan(&crate::mesh::extract(&grid, 32, 0.5), &gripper);
+        let best = grasps.first().expect("a cylinder has grasps");
+        assert!((best.width - 2.0 * radius).abs() < 0.006, "across the diameter: {best:?}");
+        assert!(best.axis[2].abs() < 0.2, "closing sideways: {best:?}");
+        assert!(best.score >= grasps.last().unwrap().score, "ranked by robustness");
+        let truth = cylinder_mesh(radius, height);
+        assert!(truth.is_closed() && truth.volume() > 0.0);
+        assert_eq!(check(best, &gripper, &MeshSolid::new(&truth).unwrap()), Ok(()));
+        // Every perturbation of a grasp is near it: shifted by a voxel or tilted by ROBUSTNESS_TILT.
+        for near in perturbations(best) {
+            let shift = sub(near.center, best.center);
+            let tilt = dot(normalize(near.axis), normalize(best.axis)).clamp(-1.0, 1.0).acos();
+            assert!(dot(shift, shift).sqrt() <= ROBUSTNESS_SHIFT + 1e-6 && tilt <= ROBUSTNESS_TILT + 1e-4);
+        }
     }
 }

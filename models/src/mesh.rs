@@ -113,6 +113,44 @@ pub fn extract(occupancy: &[f32], resolution: usize, level: f32) -> Mesh {
     }
 }
 
+/// Grey-level closing of a `resolution`^3 grid (x fastest): the largest value over each cell's 3x3x3
+/// block, then the smallest over the same, on the grid padded with a layer of empty space (so a
+/// shape standing on the grid's floor keeps its floor, and nothing grows against the sides). It fills
+/// holes a voxel wide and leaves boxes as they are. The grids sample a solid at voxel centres, so
+/// walls thinner than a voxel (a 3 mm trash can against 5 mm voxels) come out porous; grasping closes
+/// them first, or rays pass through the holes.
+pub fn close(grid: &[f32], resolution: usize) -> Vec<f32> {
+    assert_eq!(grid.len(), resolution.pow(3), "a {resolution}^3 grid");
+    let (r, p) = (resolution as isize, resolution as isize + 2);
+    let index = |i: isize, j: isize, k: isize| ((k * p + j) * p + i) as usize;
+    let mut padded = vec![0.0f32; (p * p * p) as usize];
+    for (n, &v) in grid.iter().enumerate() {
+        let n = n as isize;
+        padded[index(n % r + 1, (n / r) % r + 1, n / (r * r) + 1)] = v;
+    }
+    let filter = |values: &[f32], pick: fn(f32, f32) -> f32| -> Vec<f32> {
+        let mut out = values.to_vec();
+        for k in 0..p {
+            for j in 0..p {
+                for i in 0..p {
+                    let mut v = values[index(i, j, k)];
+                    for c in (k - 1).max(0)..(k + 2).min(p) {
+                        for b in (j - 1).max(0)..(j + 2).min(p) {
+                            for a in (i - 1).max(0)..(i + 2).min(p) {
+                                v = pick(v, values[index(a, b, c)]);
+                            }
+                        }
+                    }
+                    out[index(i, j, k)] = v;
+                }
+            }
+        }
+        out
+    };
+    let closed = filter(&filter(&padded, f32::max), f32::min);
+    (0..grid.len() as isize).map(|n| closed[index(n % r + 1, (n / r) % r + 1, n / (r * r) + 1)]).collect()
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -171,5 +209,30 @@ pub(crate) mod tests {
         assert!(mesh.is_closed() && (v - expected).abs() / expected < 0.25, "cushion: {v} vs {expected}");
         let empty = extract(&vec![0.0; 32 * 32 * 32], 32, 0.5);
         assert!(empty.triangles.is_empty() && !empty.is_closed());
+    }
+
+    #[test]
+    fn closing_fills_a_hole_in_a_thin_wall_and_keeps_a_box() {
+        let n = 8;
+        let index = |i: usize, j: usize, k: usize| (k * n + j) * n + i;
+        // A wall one voxel thick at x = 3, with a one-voxel hole.
+        let mut wall = vec![0.0; n * n * n];
+        for k in 0..n {
+            for j in 0..n {
+                wall[index(3, j, k)] = 1.0;
+            }
+        }
+        wall[index(3, 4, 4)] = 0.0;
+        let closed = close(&wall, n);
+        assert_eq!(closed[index(3, 4, 4)], 1.0, "the hole is filled");
+        assert_eq!(closed.iter().sum::<f32>(), (n * n) as f32, "and nothing else changes");
+        // A box (touching the grid's floor) is its own closing.
+        let solid: Vec<f32> = (0..n * n * n)
+            .map(|c| {
+                let (i, j, k) = (c % n, (c / n) % n, c / (n * n));
+                f32::from(u8::from((2..6).contains(&i) && (1..5).contains(&j) && k < 4))
+            })
+            .collect();
+        assert_eq!(close(&solid, n), solid);
     }
 }

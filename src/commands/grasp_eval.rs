@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{self, GraspFailure, Gripper};
+use obm_models::grasp::{self, GraspFailure, Gripper, Solid};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::mesh;
 use obm_models::obm::train::TrainTask;
@@ -21,7 +21,7 @@ use obm_models::shape::{self, FilterFn};
 use obm_world::ObjectClass;
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::occupancy::GRID_RESOLUTION;
-use obm_world::sim::shapes::ShapeLibrary;
+use obm_world::sim::shapes::{ShapeInstance, ShapeLibrary};
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 use parry3d::math::Vector;
 
@@ -37,23 +37,43 @@ struct ClassTally {
 }
 
 impl ClassTally {
-    /// Plans on `reconstruction` and checks the top-ranked grasp with `cast` (rays in the
-    /// reconstruction's frame against the true shape).
-    fn add(
-        &mut self,
-        reconstruction: &mesh::Mesh,
-        gripper: &Gripper,
-        cast: impl Fn([f32; 3], [f32; 3], f32) -> Option<f32>,
-    ) {
+    /// Plans on `reconstruction` and checks the top-ranked grasp on `truth` (in the reconstruction's
+    /// frame).
+    fn add(&mut self, reconstruction: &mesh::Mesh, gripper: &Gripper, truth: &impl Solid) {
         self.meshes += 1;
         let Some(best) = grasp::plan(reconstruction, gripper).into_iter().next() else {
             self.no_grasp += 1;
             return;
         };
-        match grasp::check(&best, gripper, cast) {
+        match grasp::check(&best, gripper, truth) {
             Ok(()) => self.held += 1,
             Err(failure) => *self.failures.entry(failure_name(failure).into()).or_default() += 1,
         }
+    }
+}
+
+/// A test mesh turned by `yaw` about z (the frame the reconstruction is in), as the truth grasps are
+/// checked on.
+struct TrueShape<'a> {
+    shape: &'a ShapeInstance,
+    yaw: f32,
+}
+
+impl TrueShape<'_> {
+    /// A point or direction of the reconstruction's frame in the mesh's own frame: turned by -yaw.
+    fn back(&self, v: [f32; 3]) -> Vector {
+        let (s, c) = self.yaw.sin_cos();
+        Vector::new(c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
+    }
+}
+
+impl Solid for TrueShape<'_> {
+    fn cast(&self, o: [f32; 3], d: [f32; 3], max: f32) -> Option<f32> {
+        self.shape.cast_local_ray(self.back(o), self.back(d), max)
+    }
+
+    fn contains(&self, p: [f32; 3]) -> bool {
+        self.shape.contains_local_point(self.back(p))
     }
 }
 
@@ -73,13 +93,9 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
-            let reconstruction = mesh::extract(grid, GRID_RESOLUTION, threshold);
-            let shape = lib.get(m.mesh);
-            // Table-aligned frame -> the mesh's own frame: turn by -yaw.
-            let (s, c) = (m.yaw as f32).sin_cos();
-            let back = |v: [f32; 3]| Vector::new(c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]);
-            let cast = |o: [f32; 3], d: [f32; 3], max: f32| shape.cast_local_ray(back(o), back(d), max);
-            tallies.entry(m.class.to_string()).or_default().add(&reconstruction, &self.gripper, cast);
+            let reconstruction = mesh::extract(&mesh::close(grid, GRID_RESOLUTION), GRID_RESOLUTION, threshold);
+            let truth = TrueShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
+            tallies.entry(m.class.to_string()).or_default().add(&reconstruction, &self.gripper, &truth);
         })?;
         Ok(tallies)
     }
@@ -170,11 +186,8 @@ fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
         for shape in lib.split(class, true) {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let reconstruction = mesh::extract(&cells, grid.resolution, 0.5);
-            let cast = |o: [f32; 3], d: [f32; 3], max: f32| {
-                shape.cast_local_ray(Vector::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2]), max)
-            };
-            tally.add(&reconstruction, gripper, cast);
+            let reconstruction = mesh::extract(&mesh::close(&cells, grid.resolution), grid.resolution, 0.5);
+            tally.add(&reconstruction, gripper, &TrueShape { shape, yaw: 0.0 });
         }
     }
     tallies
