@@ -39,9 +39,10 @@ fn shipped_household_a_weights_keep_their_quality() {
     }
 }
 
-/// Floors at 10 / 25 / 50 observations: the committed weights (7,500 iterations) measured .771 / .835 /
-/// .888 on this set; the floors leave 0.07 for platform differences in float rounding; chance is .125.
-const FLOOR_A: [f64; 3] = [0.70, 0.765, 0.82];
+/// Floors at 10 / 25 / 50 observations: the committed weights (15,000 iterations) measured .870 / .921 /
+/// .927 on this set (the 7,500-iteration weights before them: .771 / .835 / .888); the floors leave
+/// about 0.07 for platform differences in float rounding; chance is .125.
+const FLOOR_A: [f64; 3] = [0.80, 0.85, 0.855];
 
 #[test]
 fn shipped_clustering_normal_weights_keep_their_quality() {
@@ -82,8 +83,8 @@ fn shipped_shape_head_keeps_its_quality() {
     assert!(t.iou() >= SHAPE_IOU_FLOOR && t.accuracy() >= SHAPE_ACCURACY_FLOOR, "{t:?}");
 }
 
-/// The committed head (3,000 iterations on household A) measured IoU .366 and voxel accuracy .9553 on
-/// this set (75 objects); an all-empty grid scores accuracy about .96 and IoU 0, so the IoU floor is the
-/// one that catches a regression.
-const SHAPE_IOU_FLOOR: f64 = 0.30;
+/// The committed head (3,000 iterations on the 15,000-iteration household A filter) measured IoU .447
+/// and voxel accuracy .9690 on this set (75 objects; the head before it .366 and .9553); an all-empty
+/// grid scores accuracy about .96 and IoU 0, so the IoU floor is the one that catches a regression.
+const SHAPE_IOU_FLOOR: f64 = 0.38;
 const SHAPE_ACCURACY_FLOOR: f64 = 0.94;
