@@ -6,7 +6,7 @@
 //! Planning ([`plan`]) proposes, from every triangle of the mesh (a stride of them on large meshes), to
 //! close along its inward normal through the mesh to the far side, and keeps the grasps that pass
 //! [`check`] on the mesh itself: a pad-sized planar contact on both sides, opposed within the friction
-//! cone. A plane of a pad's size is what a finger needs, so curved shapes (a bowl's rim, a pot) offer
+//! cone. A plane of a pad's size is what a finger needs, so curved shapes (a pot, a can) offer
 //! grasps as long as they are flat at that scale. Grasps are ranked by robustness: how many of the
 //! nearby grasps of [`perturbations`] (the centre a voxel off, the axis tilted) also hold on the mesh,
 //! since a reconstruction is a voxel off here and there; then the narrower (more of the opening to
@@ -184,6 +184,7 @@ pub fn plan(mesh: &Mesh, gripper: &Gripper) -> Vec<Grasp> {
         let holding = near_grasps.iter().filter(|g| check(g, gripper, &solid).is_ok()).count();
         grasp.score = holding as f32 / near_grasps.len() as f32;
         let off_centre = dot(sub(center, centre), sub(center, centre)).sqrt();
+        // Widths within a voxel of each other rank as equal, and the more central grasp goes first.
         ranked.push((grasp, (width / ROBUSTNESS_SHIFT).round() as i32, off_centre));
     }
     ranked.sort_by(|a, b| b.0.score.total_cmp(&a.0.score).then(a.1.cmp(&b.1)).then(a.2.total_cmp(&b.2)));
