@@ -29,7 +29,8 @@ pub struct Gripper {
     /// Largest angle between a contact's normal and the closing axis (radians).
     pub friction_angle: f32,
     /// How much wider than the planned width the fingers open before closing, on each side (metres),
-    /// within `max_opening`: room for the reconstruction's error, without reaching past a bowl's rim.
+    /// within `max_opening`: room for the reconstruction's error (1, 2 and 5 cm did alike on the
+    /// reconstructions: docs/RESULTS.md, Grasps).
     #[serde(default = "default_clearance")]
     pub clearance: f32,
 }
@@ -183,7 +184,8 @@ pub fn plan(mesh: &Mesh, gripper: &Gripper) -> Vec<Grasp> {
         let near_grasps = perturbations(&grasp);
         let holding = near_grasps.iter().filter(|g| check(g, gripper, &solid).is_ok()).count();
         grasp.score = holding as f32 / near_grasps.len() as f32;
-        let off_centre = dot(sub(center, centre), sub(center, centre)).sqrt();
+        let from_centre = sub(center, centre);
+        let off_centre = dot(from_centre, from_centre).sqrt();
         // Widths within a voxel of each other rank as equal, and the more central grasp goes first.
         ranked.push((grasp, (width / ROBUSTNESS_SHIFT).round() as i32, off_centre));
     }
@@ -342,16 +344,7 @@ mod tests {
     #[test]
     fn a_voxel_box_reconstruction_is_grasped_and_holds_on_the_true_box() {
         // A box as an occupancy grid (what a shape head would predict), meshed, planned, checked.
-        let voxel = 0.005;
-        let grid: Vec<f32> = (0..32 * 32 * 32)
-            .map(|n| {
-                let (i, j, k) = (n % 32, (n / 32) % 32, n / 1024);
-                let x = -0.08 + (i as f32 + 0.5) * voxel;
-                let y = -0.08 + (j as f32 + 0.5) * voxel;
-                let z = (k as f32 + 0.5) * voxel;
-                f32::from(u8::from(x.abs() < 0.025 && y.abs() < 0.04 && z < 0.06))
-            })
-            .collect();
+        let grid = crate::mesh::tests::grid_of(32, |[x, y, z]| x.abs() < 0.025 && y.abs() < 0.04 && z < 0.06);
         let mesh = crate::mesh::extract(&grid, 32, 0.5);
         let gripper = Gripper::default();
         let best = *plan(&mesh, &gripper).first().expect("a voxel box has flat faces");
@@ -382,16 +375,7 @@ mod tests {
     fn a_voxel_cylinder_is_grasped_across_its_diameter_and_holds_on_the_true_one() {
         // Curved, but flat at a pad's scale: the pair of opposed planar contacts is found by the rays.
         let (radius, height) = (0.03, 0.07);
-        let voxel = 0.005;
-        let grid: Vec<f32> = (0..32 * 32 * 32)
-            .map(|n| {
-                let (i, j, k) = (n % 32, (n / 32) % 32, n / 1024);
-                let x = -0.08 + (i as f32 + 0.5) * voxel;
-                let y = -0.08 + (j as f32 + 0.5) * voxel;
-                let z = (k as f32 + 0.5) * voxel;
-                f32::from(u8::from(x.hypot(y) < radius && z < height))
-            })
-            .collect();
+        let grid = crate::mesh::tests::grid_of(32, |[x, y, z]| x.hypot(y) < radius && z < height);
         let gripper = Gripper::default();
         let grasps = plan(&crate::mesh::extract(&grid, 32, 0.5), &gripper);
         let best = grasps.first().expect("a cylinder has grasps");

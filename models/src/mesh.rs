@@ -123,13 +123,17 @@ pub fn close(grid: &[f32], resolution: usize) -> Vec<f32> {
     assert_eq!(grid.len(), resolution.pow(3), "a {resolution}^3 grid");
     let (r, p) = (resolution as isize, resolution as isize + 2);
     let index = |i: isize, j: isize, k: isize| ((k * p + j) * p + i) as usize;
+    // Cell n of the grid in the padded one.
+    let inner = |n: usize| {
+        let n = n as isize;
+        index(n % r + 1, (n / r) % r + 1, n / (r * r) + 1)
+    };
     let mut padded = vec![0.0f32; (p * p * p) as usize];
     for (n, &v) in grid.iter().enumerate() {
-        let n = n as isize;
-        padded[index(n % r + 1, (n / r) % r + 1, n / (r * r) + 1)] = v;
+        padded[inner(n)] = v;
     }
     let filter = |values: &[f32], pick: fn(f32, f32) -> f32| -> Vec<f32> {
-        let mut out = values.to_vec();
+        let mut out = Vec::with_capacity(values.len());
         for k in 0..p {
             for j in 0..p {
                 for i in 0..p {
@@ -141,38 +145,39 @@ pub fn close(grid: &[f32], resolution: usize) -> Vec<f32> {
                             }
                         }
                     }
-                    out[index(i, j, k)] = v;
+                    out.push(v);
                 }
             }
         }
         out
     };
     let closed = filter(&filter(&padded, f32::max), f32::min);
-    (0..grid.len() as isize).map(|n| closed[index(n % r + 1, (n / r) % r + 1, n / (r * r) + 1)]).collect()
+    (0..grid.len()).map(|n| closed[inner(n)]).collect()
 }
 
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
 
+    /// A `resolution`^3 occupancy grid of the world's frame (x, y in [-0.08, 0.08], z from 0), 1 where
+    /// `inside` holds at the voxel's centre.
+    pub(crate) fn grid_of(resolution: usize, inside: impl Fn([f32; 3]) -> bool) -> Vec<f32> {
+        let voxel = 2.0 * GRID_HALF_EXTENT / resolution as f32;
+        let at = |i: usize| -GRID_HALF_EXTENT + (i as f32 + 0.5) * voxel;
+        (0..resolution.pow(3))
+            .map(|n| {
+                let (i, j, k) = (n % resolution, (n / resolution) % resolution, n / (resolution * resolution));
+                f32::from(u8::from(inside([at(i), at(j), (k as f32 + 0.5) * voxel])))
+            })
+            .collect()
+    }
+
     /// Occupancy of a ball of `radius` around `center` (object frame), sampled at voxel centres.
     pub(crate) fn ball(radius: f32, center: [f32; 3], resolution: usize) -> Vec<f32> {
-        let voxel = 2.0 * GRID_HALF_EXTENT / resolution as f32;
-        let mut grid = Vec::with_capacity(resolution.pow(3));
-        for k in 0..resolution {
-            for j in 0..resolution {
-                for i in 0..resolution {
-                    let p = [
-                        -GRID_HALF_EXTENT + (i as f32 + 0.5) * voxel,
-                        -GRID_HALF_EXTENT + (j as f32 + 0.5) * voxel,
-                        (k as f32 + 0.5) * voxel,
-                    ];
-                    let d = sub(p, center);
-                    grid.push(if dot(d, d).sqrt() <= radius { 1.0 } else { 0.0 });
-                }
-            }
-        }
-        grid
+        grid_of(resolution, |p| {
+            let d = sub(p, center);
+            dot(d, d).sqrt() <= radius
+        })
     }
 
     #[test]

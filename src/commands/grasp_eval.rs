@@ -52,6 +52,12 @@ impl ClassTally {
     }
 }
 
+/// The mesh grasps are planned on: the grid closed by a voxel (its thin walls are porous, see
+/// [`mesh::close`]), then its isosurface at `level`.
+fn grasp_mesh(grid: &[f32], resolution: usize, level: f32) -> mesh::Mesh {
+    mesh::extract(&mesh::close(grid, resolution), resolution, level)
+}
+
 /// A test mesh turned by `yaw` about z (the frame the reconstruction is in), as the truth grasps are
 /// checked on.
 struct TrueShape<'a> {
@@ -93,7 +99,7 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
-            let reconstruction = mesh::extract(&mesh::close(grid, GRID_RESOLUTION), GRID_RESOLUTION, threshold);
+            let reconstruction = grasp_mesh(grid, GRID_RESOLUTION, threshold);
             let truth = TrueShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
             tallies.entry(m.class.to_string()).or_default().add(&reconstruction, &self.gripper, &truth);
         })?;
@@ -186,7 +192,7 @@ fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
         for shape in lib.split(class, true) {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let reconstruction = mesh::extract(&mesh::close(&cells, grid.resolution), grid.resolution, 0.5);
+            let reconstruction = grasp_mesh(&cells, grid.resolution, 0.5);
             tally.add(&reconstruction, gripper, &TrueShape { shape, yaw: 0.0 });
         }
     }
