@@ -1,5 +1,6 @@
 //! Prints what OBM-Net does on one test episode, step by step: relevance, confidences, the matched
-//! truth. `cargo run --release -p obm-models --example inspect -- WEIGHTS [EPISODE]`.
+//! truth, and the table each slot shows (`*` marks the slot the observation went to most).
+//! `cargo run --release -p obm-models --example inspect -- WEIGHTS [EPISODE] [CONFIG]`.
 
 use obm_models::Estimator;
 use obm_models::metrics::score;
@@ -11,8 +12,10 @@ fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
     let weights = args.next().unwrap_or_else(|| "models/weights/household-a.safetensors".into());
     let index: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(0);
+    let configuration: Configuration =
+        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
     let mut est = ObmEstimator::from_checkpoint(std::path::Path::new(&weights))?;
-    let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 1, index);
+    let sim = household::generate(&HouseholdConfig::new(configuration), Split::Test, 1, index);
     for (t, step) in sim.episode.steps.iter().enumerate() {
         let out = est.observe(&step.obs);
         let conf: Vec<String> = out.hypotheses.iter().map(|h| format!("{:.2}", h.confidence)).collect();
@@ -25,12 +28,19 @@ fn main() -> anyhow::Result<()> {
             _ => "empty".into(),
         };
         let att: Vec<String> = out.attention.iter().map(|a| format!("{a:.2}")).collect();
+        let most = (0..out.attention.len()).max_by(|&a, &b| out.attention[a].total_cmp(&out.attention[b]));
+        let tables: Vec<String> = out
+            .hypotheses
+            .iter()
+            .map(|h| format!("{}{}", h.table(), if Some(h.slot) == most { "*" } else { "" }))
+            .collect();
         println!(
-            "t={t:>2} {what:<18} r={:.2} tables right {right}/{} conf [{}] att [{}]",
+            "t={t:>2} {what:<18} r={:.2} tables right {right}/{} conf [{}] att [{}] slot tables [{}]",
             out.relevance,
             scores.len(),
             conf.join(" "),
-            att.join(" ")
+            att.join(" "),
+            tables.join(" ")
         );
     }
     Ok(())

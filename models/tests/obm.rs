@@ -257,3 +257,18 @@ fn the_per_detection_place_loss_trains_the_slots_and_ignores_empty_looks() {
     let loss = detection_place_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
     assert_eq!(loss.to_scalar::<f32>().unwrap(), 0.0);
 }
+
+#[test]
+fn the_place_warm_up_fades_to_zero_at_its_share_and_a_constant_weight_stays() {
+    use obm_models::obm::train::TrainConfig;
+    let mut c = TrainConfig::household(Configuration::B);
+    c.iterations = 1000;
+    c.detection_place_weight = 0.3;
+    assert_eq!(c.detection_place_weight_at(0), 0.3);
+    assert_eq!(c.detection_place_weight_at(999), 0.3, "without a share the weight is constant");
+    c.detection_place_until = Some(0.2);
+    assert_eq!(c.detection_place_weight_at(0), 0.3);
+    assert!((c.detection_place_weight_at(100) - 0.15).abs() < 1e-12, "half way down at half the share");
+    assert_eq!(c.detection_place_weight_at(200), 0.0);
+    assert_eq!(c.detection_place_weight_at(700), 0.0);
+}

@@ -53,6 +53,10 @@ pub struct TrainArgs {
     /// `TrainConfig::detection_place_weight`).
     #[arg(long, default_value_t = 0.0)]
     pub detection_place_weight: f64,
+    /// Make the place loss a warm-up: its weight falls linearly to 0 at this share of the run (e.g.
+    /// 0.2) and the paper's loss alone trains the rest (default: constant weight).
+    #[arg(long, value_name = "SHARE")]
+    pub detection_place_until: Option<f64>,
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
@@ -83,6 +87,12 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.class_weight = args.class_weight.unwrap_or(config.class_weight);
     config.detection_class_weight = args.detection_class_weight;
     config.detection_place_weight = args.detection_place_weight;
+    if let Some(until) = args.detection_place_until {
+        if !(until > 0.0 && until <= 1.0) {
+            bail!("--detection-place-until must be a share of the run in (0, 1], got {until}");
+        }
+        config.detection_place_until = Some(until);
+    }
     if args.paper_obj_weighting {
         config.share_cap = false;
     }

@@ -137,6 +137,12 @@ pub struct TrainConfig {
     /// after the update (docs/RESULTS.md, Shapes).
     #[serde(default)]
     pub detection_place_weight: f64,
+    /// When set, the place loss is a warm-up: its weight falls linearly from `detection_place_weight`
+    /// to 0 at this share of training and stays 0 after it, so the paper's loss alone finishes the run
+    /// (the constant weight made a run unstable after 3,500 iterations: models/weights/runs/README.md).
+    /// `None`: the weight is constant.
+    #[serde(default)]
+    pub detection_place_until: Option<f64>,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -168,6 +174,7 @@ impl TrainConfig {
             share_cap: true,
             detection_class_weight: 0.0,
             detection_place_weight: 0.0,
+            detection_place_until: None,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -228,6 +235,16 @@ impl TrainConfig {
             share_cap: self.share_cap,
         };
         (gumbel, weights, lr)
+    }
+
+    /// The weight of the per-detection place loss at `iteration` (see
+    /// [`TrainConfig::detection_place_until`]).
+    pub fn detection_place_weight_at(&self, iteration: u64) -> f64 {
+        let p = iteration as f64 / self.iterations.max(1) as f64;
+        match self.detection_place_until {
+            None => self.detection_place_weight,
+            Some(until) => self.detection_place_weight * (1.0 - p / until.max(f64::EPSILON)).max(0.0),
+        }
     }
 }
 
@@ -510,8 +527,9 @@ fn train_model<M: SlotFilter>(
         if config.detection_class_weight > 0.0 {
             total = (total + (detection_class_loss(&outputs, &tensors)? * config.detection_class_weight)?)?;
         }
-        if config.detection_place_weight > 0.0 {
-            total = (total + (detection_place_loss(&outputs, &tensors)? * config.detection_place_weight)?)?;
+        let place_weight = config.detection_place_weight_at(it);
+        if place_weight > 0.0 {
+            total = (total + (detection_place_loss(&outputs, &tensors)? * place_weight)?)?;
         }
         let steps = outputs.len() as f64;
         let loss = (total / steps)?;
