@@ -29,20 +29,32 @@ fn household_accuracy(config: Configuration) -> Option<[f64; 3]> {
     Some([acc(10), acc(25), acc(50)])
 }
 
-#[test]
-fn shipped_household_a_weights_keep_their_quality() {
-    let acc = household_accuracy(Configuration::A).expect("models/weights/household-a.safetensors is shipped");
-    println!("household A, {EPISODES} test episodes: table accuracy {acc:?}");
-    let floor = FLOOR_A;
+fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
+    let acc = household_accuracy(config).unwrap_or_else(|| panic!("the household-{config} weights are shipped"));
+    println!("household {config}, {EPISODES} test episodes: table accuracy {acc:?}");
     for (a, f) in acc.iter().zip(floor) {
         assert!(*a >= f, "table accuracy {acc:?} fell below the floor {floor:?}");
     }
+}
+
+#[test]
+fn shipped_household_a_weights_keep_their_quality() {
+    assert_household_floor(Configuration::A, FLOOR_A);
 }
 
 /// Floors at 10 / 25 / 50 observations: the committed weights (15,000 iterations) measured .870 / .921 /
 /// .927 on this set (the 7,500-iteration weights before them: .771 / .835 / .888); the floors leave
 /// about 0.07 for platform differences in float rounding; chance is .125.
 const FLOOR_A: [f64; 3] = [0.80, 0.85, 0.855];
+
+#[test]
+fn shipped_household_c_weights_keep_their_quality() {
+    assert_household_floor(Configuration::C, FLOOR_C);
+}
+
+/// The committed weights (15,000 iterations) measured .791 / .844 / .855 on this set (the 7,500-iteration
+/// weights before them: .602 / .753 / .757, which fail it); the same margin as A's.
+const FLOOR_C: [f64; 3] = [0.72, 0.775, 0.785];
 
 #[test]
 fn shipped_clustering_normal_weights_keep_their_quality() {
