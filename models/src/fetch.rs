@@ -2,7 +2,9 @@
 //!
 //! Pure logic over the memory's hypotheses and the house; no model, no HTTP. The rule is the paper's
 //! fetch task: visit the slots predicted to be of the class in order of confidence (ties broken by
-//! distance from where the robot is), at most [`MAX_VISITS`] of them. Between two places the robot
+//! distance from where the robot is), then the slots that give the class some probability, at most
+//! [`MAX_VISITS`] of them; a slot that a planned look already covers (same table, within
+//! [`LOOK_RADIUS`]) is not visited again. Between two places the robot
 //! walks through the doors of the rooms on the way: the fewest rooms (breadth-first on the rooms'
 //! door graph), each door at the middle of the wall two rooms share.
 
@@ -18,6 +20,15 @@ pub const MAX_VISITS: usize = 10;
 
 /// Slots below this confidence are not worth a visit: they hold no object (yet).
 pub const MIN_CONFIDENCE: f64 = 0.02;
+
+/// A slot whose most likely class is another one is still visited (after those of the class) when it
+/// gives the class at least this probability.
+pub const MIN_CLASS_PROBABILITY: f64 = 0.1;
+
+/// How far from the spot it looks at one look sees (m): half the 0.3 m table, the paper's wrong-table
+/// penalty. A slot within it of a spot already planned on the same table gets no visit of its own:
+/// that look covers it (two slots often hold one object).
+pub const LOOK_RADIUS: f64 = 0.15;
 
 /// Confidences closer than this count as tied.
 const TIE: f64 = 1e-6;
@@ -57,26 +68,51 @@ pub struct FetchPlan {
 }
 
 /// Plans where to look for an object of `class`, starting at `start` on the floor.
+///
+/// First the slots whose most likely class is `class`, by confidence (the paper's rule); then, while
+/// the plan has room, the slots that only give the class some probability (at least
+/// [`MIN_CLASS_PROBABILITY`]), by the confidence they put on it (confidence times class probability).
+/// A memory that half-believes a cushion is a basket then still sends the robot there rather than
+/// answering with an empty plan; each visit carries the class probability it was planned on.
 pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, start: [f64; 2]) -> FetchPlan {
-    let mut candidates: Vec<&Hypothesis> =
-        hypotheses.iter().filter(|h| h.confidence >= MIN_CONFIDENCE && h.class() == Some(class)).collect();
-    candidates.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+    let p = |h: &Hypothesis| h.class_probs.get(class.index()).copied().unwrap_or(0.0);
+    let worth_a_visit = |h: &&Hypothesis| h.confidence >= MIN_CONFIDENCE;
+    let mut of_class: Vec<(&Hypothesis, f64)> = hypotheses
+        .iter()
+        .filter(worth_a_visit)
+        .filter(|h| h.class() == Some(class))
+        .map(|h| (h, h.confidence))
+        .collect();
+    let mut maybe: Vec<(&Hypothesis, f64)> = hypotheses
+        .iter()
+        .filter(worth_a_visit)
+        .filter(|h| h.class() != Some(class) && p(h) >= MIN_CLASS_PROBABILITY)
+        .map(|h| (h, h.confidence * p(h)))
+        .collect();
     let mut plan = FetchPlan { class: Some(class), start, visits: vec![], path: vec![start], length: 0.0 };
     let mut here = start;
-    let mut remaining = candidates;
-    while plan.visits.len() < MAX_VISITS && !remaining.is_empty() {
-        // Among the slots tied with the most confident one left, the nearest.
-        let top = remaining[0].confidence;
-        let tied = remaining.iter().take_while(|h| top - h.confidence <= TIE).count();
-        let (i, _) = remaining[..tied]
-            .iter()
-            .enumerate()
-            .filter_map(|(i, h)| Some((i, walk(house, here, floor_of(house, h)?).1)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .unwrap_or((0, 0.0));
-        let h = remaining.remove(i);
-        if let Some(to) = push_visit(&mut plan, house, here, h, Some(h.class_probs[class.index()])) {
-            here = to;
+    for remaining in [&mut of_class, &mut maybe] {
+        remaining.sort_by(|a, b| b.1.total_cmp(&a.1));
+        while plan.visits.len() < MAX_VISITS && !remaining.is_empty() {
+            // Among the slots tied with the best one left, the nearest.
+            let top = remaining[0].1;
+            let tied = remaining.iter().take_while(|(_, score)| top - score <= TIE).count();
+            let (i, _) = remaining[..tied]
+                .iter()
+                .enumerate()
+                .filter_map(|(i, (h, _))| Some((i, walk(house, here, floor_of(house, h)?).1)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((0, 0.0));
+            let (h, _) = remaining.remove(i);
+            let covered = plan.visits.iter().any(|v| {
+                house.table(h.table()).is_some_and(|t| t.id == v.table) && dist(v.offset, h.offset) <= LOOK_RADIUS
+            });
+            if covered {
+                continue;
+            }
+            if let Some(to) = push_visit(&mut plan, house, here, h, Some(p(h))) {
+                here = to;
+            }
         }
     }
     plan
@@ -246,12 +282,39 @@ mod tests {
     }
 
     #[test]
+    fn a_slot_next_to_a_planned_look_gets_no_visit_of_its_own() {
+        let mut near = slot(1, 0.3, 1, ObjectClass::Plant);
+        near.offset = [0.1, 0.0]; // 0.1 m from slot 0's spot on the same table: the same look
+        let mut far = slot(2, 0.2, 1, ObjectClass::Plant);
+        far.offset = [0.1, 0.12]; // 0.156 m away: a look of its own
+        let h = vec![slot(0, 0.5, 1, ObjectClass::Plant), near, far, slot(3, 0.1, 0, ObjectClass::Plant)];
+        let plan = plan_class(&h, &house(), ObjectClass::Plant, [1.0, 0.5]);
+        assert_eq!(plan.visits.iter().map(|v| v.slot).collect::<Vec<_>>(), vec![0, 2, 3]);
+    }
+
+    #[test]
     fn ties_go_to_the_nearest_slot_first() {
         let h = vec![slot(0, 0.4, 1, ObjectClass::Mug), slot(1, 0.4, 0, ObjectClass::Mug)];
         let plan = plan_class(&h, &house(), ObjectClass::Mug, [0.5, 0.5]);
         assert_eq!(plan.visits.iter().map(|v| v.slot).collect::<Vec<_>>(), vec![1, 0]);
         let from_far = plan_class(&h, &house(), ObjectClass::Mug, [5.5, 0.5]);
         assert_eq!(from_far.visits.iter().map(|v| v.slot).collect::<Vec<_>>(), vec![0, 1]);
+    }
+
+    #[test]
+    fn slots_that_only_may_be_of_the_class_come_after_those_that_are() {
+        let mut unsure = slot(0, 0.6, 0, ObjectClass::Plant);
+        unsure.class_probs[ObjectClass::Basket.index()] = 0.3; // plant .9 > basket .3
+        let mut less_sure = slot(1, 0.9, 1, ObjectClass::Cushion);
+        less_sure.class_probs[ObjectClass::Basket.index()] = 0.15; // .9 x .15 < .6 x .3
+        let mut barely = slot(2, 0.9, 1, ObjectClass::Cushion);
+        barely.class_probs[ObjectClass::Basket.index()] = 0.05; // below MIN_CLASS_PROBABILITY
+        let mut sure = slot(3, 0.1, 1, ObjectClass::Basket);
+        sure.offset = [0.0, 0.3]; // not where slot 1 is: a look of its own
+        let plan = plan_class(&[unsure, less_sure, barely, sure], &house(), ObjectClass::Basket, [0.5, 0.5]);
+        assert_eq!(plan.visits.iter().map(|v| v.slot).collect::<Vec<_>>(), vec![3, 0, 1]);
+        let p: Vec<f64> = plan.visits.iter().map(|v| v.class_probability.unwrap()).collect();
+        assert_eq!(p, vec![0.9, 0.3, 0.15]);
     }
 
     #[test]

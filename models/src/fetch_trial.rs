@@ -21,9 +21,9 @@ use serde::{Deserialize, Serialize};
 use crate::estimator::Hypothesis;
 use crate::fetch::{self, FetchPlan};
 
-/// How near the planned offset an object must stand to be found: half the 0.3 m table, the paper's
-/// wrong-table penalty (the robot looks at the spot the memory gives and sees around it).
-pub const FOUND_RADIUS: f64 = 0.15;
+/// How near the planned offset an object must stand to be found: what one look sees
+/// ([`fetch::LOOK_RADIUS`]; the robot looks at the spot the memory gives and sees around it).
+pub const FOUND_RADIUS: f64 = fetch::LOOK_RADIUS;
 
 /// What the robot is asked for and where it stands when asked.
 #[derive(Debug, Clone, Copy, PartialEq)]
