@@ -13,7 +13,9 @@ use obm_world::sim::{ClusteringVariant, Configuration, HouseholdConfig, TaskSpec
 const EPISODES: u64 = 48;
 const SEED: u64 = 1;
 
-fn household_accuracy(config: Configuration) -> Option<[f64; 3]> {
+/// Table accuracy at 10 / 25 / 50 observations, and how often the slot a detection is written to shows
+/// the detection's table right after the update.
+fn household_quality(config: Configuration) -> Option<([f64; 3], f64)> {
     let weights = TrainTask::Household(config).shipped_weights();
     if !weights.exists() {
         return None;
@@ -26,16 +28,28 @@ fn household_accuracy(config: Configuration) -> Option<[f64; 3]> {
         panic!("a household model validates as household")
     };
     let acc = |s| report.tally(s).unwrap().table_accuracy();
-    Some([acc(10), acc(25), acc(50)])
+    Some(([acc(10), acc(25), acc(50)], report.updated_slot_table_accuracy().expect("OBM-Net attends")))
 }
 
 fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
-    let acc = household_accuracy(config).unwrap_or_else(|| panic!("the household-{config} weights are shipped"));
-    println!("household {config}, {EPISODES} test episodes: table accuracy {acc:?}");
+    let (acc, written) =
+        household_quality(config).unwrap_or_else(|| panic!("the household-{config} weights are shipped"));
+    println!("household {config}, {EPISODES} test episodes: table accuracy {acc:?}, updated slot's table {written:.3}");
     for (a, f) in acc.iter().zip(floor) {
         assert!(*a >= f, "table accuracy {acc:?} fell below the floor {floor:?}");
     }
+    assert!(
+        written >= WRITTEN_FLOOR,
+        "the slot a detection goes to shows its table {written:.3} of the time (floor {WRITTEN_FLOOR}): the memory no longer holds what it is given"
+    );
 }
+
+/// Every shipped household filter must write a detection where it reads it back: the slot a detection
+/// goes to shows the detection's table at least this often right after the update. The committed
+/// weights measure .87-.94 on this set; a memory that stops listening and parks a slot on every table
+/// (B's 15,000-iteration run in models/weights/runs/) measures about .13 (chance: .125) while its table
+/// accuracy at 25 and 50 observations still passes, so this is the check that catches it.
+const WRITTEN_FLOOR: f64 = 0.75;
 
 #[test]
 fn shipped_household_a_weights_keep_their_quality() {
@@ -46,6 +60,16 @@ fn shipped_household_a_weights_keep_their_quality() {
 /// .927 on this set (the 7,500-iteration weights before them: .771 / .835 / .888); the floors leave
 /// about 0.07 for platform differences in float rounding; chance is .125.
 const FLOOR_A: [f64; 3] = [0.80, 0.85, 0.855];
+
+#[test]
+fn shipped_household_b_weights_keep_their_quality() {
+    assert_household_floor(Configuration::B, FLOOR_B);
+}
+
+/// The committed weights (7,500 iterations with the place-loss warm-up) measured .631 / .689 / .729 on
+/// this set (the weights before them, whose memory stopped listening: .369 / .670 / .726, and they fail
+/// [`WRITTEN_FLOOR`]); the same margin as A's.
+const FLOOR_B: [f64; 3] = [0.56, 0.62, 0.66];
 
 #[test]
 fn shipped_household_c_weights_keep_their_quality() {
