@@ -66,10 +66,11 @@ fn shipped_household_b_weights_keep_their_quality() {
     assert_household_floor(Configuration::B, FLOOR_B);
 }
 
-/// The committed weights (7,500 iterations with the place-loss warm-up) measured .631 / .689 / .729 on
-/// this set (the weights before them, whose memory stopped listening: .369 / .670 / .726, and they fail
-/// [`WRITTEN_FLOOR`]); the same margin as A's.
-const FLOOR_B: [f64; 3] = [0.56, 0.62, 0.66];
+/// The committed weights (15,000 iterations, the place-loss warm-up in the first 30% of the first
+/// 7,500) measured .703 / .730 / .797 on this set (at 7,500: .631 / .689 / .729; the weights before
+/// them, whose memory stopped listening: .369 / .670 / .726, and they fail [`WRITTEN_FLOOR`]); the
+/// same margin as A's.
+const FLOOR_B: [f64; 3] = [0.63, 0.66, 0.725];
 
 #[test]
 fn shipped_household_c_weights_keep_their_quality() {
