@@ -15,11 +15,9 @@ const SEED: u64 = 1;
 
 /// Table accuracy at 10 / 25 / 50 observations, and how often the slot a detection is written to shows
 /// the detection's table right after the update.
-fn household_quality(config: Configuration) -> Option<([f64; 3], f64)> {
+fn household_quality(config: Configuration) -> ([f64; 3], f64) {
     let weights = TrainTask::Household(config).shipped_weights();
-    if !weights.exists() {
-        return None;
-    }
+    assert!(weights.exists(), "{} is shipped", weights.display());
     let (net, _, _) = checkpoint::load::<ObmNet>(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
     let episodes = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, SEED, 0..EPISODES);
     let Validation::Household(report) =
@@ -28,12 +26,11 @@ fn household_quality(config: Configuration) -> Option<([f64; 3], f64)> {
         panic!("a household model validates as household")
     };
     let acc = |s| report.tally(s).unwrap().table_accuracy();
-    Some(([acc(10), acc(25), acc(50)], report.updated_slot_table_accuracy().expect("OBM-Net attends")))
+    ([acc(10), acc(25), acc(50)], report.updated_slot_table_accuracy().expect("OBM-Net attends"))
 }
 
 fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
-    let (acc, written) =
-        household_quality(config).unwrap_or_else(|| panic!("the household-{config} weights are shipped"));
+    let (acc, written) = household_quality(config);
     println!("household {config}, {EPISODES} test episodes: table accuracy {acc:?}, updated slot's table {written:.3}");
     for (a, f) in acc.iter().zip(floor) {
         assert!(*a >= f, "table accuracy {acc:?} fell below the floor {floor:?}");
@@ -46,7 +43,7 @@ fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
 
 /// Every shipped household filter must write a detection where it reads it back: the slot a detection
 /// goes to shows the detection's table at least this often right after the update. The committed
-/// weights measure .87-.94 on this set; a memory that stops listening and parks a slot on every table
+/// weights measure .942 / .939 / .862 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
 /// (B's 15,000-iteration run in models/weights/runs/) measures about .13 (chance: .125) while its table
 /// accuracy at 25 and 50 observations still passes, so this is the check that catches it.
 const WRITTEN_FLOOR: f64 = 0.75;

@@ -76,19 +76,16 @@ pub struct FetchPlan {
 /// answering with an empty plan; each visit carries the class probability it was planned on.
 pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, start: [f64; 2]) -> FetchPlan {
     let p = |h: &Hypothesis| h.class_probs.get(class.index()).copied().unwrap_or(0.0);
-    let worth_a_visit = |h: &&Hypothesis| h.confidence >= MIN_CONFIDENCE;
-    let mut of_class: Vec<(&Hypothesis, f64)> = hypotheses
-        .iter()
-        .filter(worth_a_visit)
-        .filter(|h| h.class() == Some(class))
-        .map(|h| (h, h.confidence))
-        .collect();
-    let mut maybe: Vec<(&Hypothesis, f64)> = hypotheses
-        .iter()
-        .filter(worth_a_visit)
-        .filter(|h| h.class() != Some(class) && p(h) >= MIN_CLASS_PROBABILITY)
-        .map(|h| (h, h.confidence * p(h)))
-        .collect();
+    // Each slot worth a visit goes to one of the two groups, with the score it is ranked by.
+    let mut of_class: Vec<(&Hypothesis, f64)> = vec![];
+    let mut maybe: Vec<(&Hypothesis, f64)> = vec![];
+    for h in hypotheses.iter().filter(|h| h.confidence >= MIN_CONFIDENCE) {
+        if h.class() == Some(class) {
+            of_class.push((h, h.confidence));
+        } else if p(h) >= MIN_CLASS_PROBABILITY {
+            maybe.push((h, h.confidence * p(h)));
+        }
+    }
     let mut plan = FetchPlan { class: Some(class), start, visits: vec![], path: vec![start], length: 0.0 };
     let mut here = start;
     for remaining in [&mut of_class, &mut maybe] {
@@ -104,9 +101,7 @@ pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, 
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap_or((0, 0.0));
             let (h, _) = remaining.remove(i);
-            let covered = plan.visits.iter().any(|v| {
-                house.table(h.table()).is_some_and(|t| t.id == v.table) && dist(v.offset, h.offset) <= LOOK_RADIUS
-            });
+            let covered = plan.visits.iter().any(|v| v.table == h.table() && dist(v.offset, h.offset) <= LOOK_RADIUS);
             if covered {
                 continue;
             }

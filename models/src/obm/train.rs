@@ -218,7 +218,7 @@ impl TrainConfig {
 
     /// The schedule at `iteration`: (Gumbel scale, loss weights, learning rate).
     pub fn schedule(&self, iteration: u64) -> (f64, LossWeights, f64) {
-        let p = iteration as f64 / self.iterations.max(1) as f64;
+        let p = self.share_done(iteration);
         let gumbel = self.gumbel_scale * (1.0 - p / self.gumbel_until).max(0.0);
         let eps = if p >= self.eps_until {
             self.eps_end
@@ -240,11 +240,17 @@ impl TrainConfig {
     /// The weight of the per-detection place loss at `iteration` (see
     /// [`TrainConfig::detection_place_until`]).
     pub fn detection_place_weight_at(&self, iteration: u64) -> f64 {
-        let p = iteration as f64 / self.iterations.max(1) as f64;
         match self.detection_place_until {
             None => self.detection_place_weight,
-            Some(until) => self.detection_place_weight * (1.0 - p / until.max(f64::EPSILON)).max(0.0),
+            Some(until) => {
+                self.detection_place_weight * (1.0 - self.share_done(iteration) / until.max(f64::EPSILON)).max(0.0)
+            }
         }
+    }
+
+    /// The share of the run done at `iteration`, what every schedule is a function of.
+    fn share_done(&self, iteration: u64) -> f64 {
+        iteration as f64 / self.iterations.max(1) as f64
     }
 }
 
