@@ -14,7 +14,7 @@ use linfa_clustering::KMeans;
 use ndarray::Array2;
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, argmax, pad_slots};
+use crate::estimator::{Estimator, Hypothesis, Step, argmax, by_table_id, pad_slots};
 use crate::segment::Segment;
 
 pub struct Clustering {
@@ -64,6 +64,7 @@ impl Clustering {
                     table_probs[s.table] += 1.0 / members.len() as f64;
                 }
                 let table = argmax(&table_probs);
+                let table_probs = by_table_id(&self.house, &table_probs);
                 let on: Vec<_> = members.iter().filter(|s| s.table == table).collect();
                 let offset = [
                     on.iter().map(|s| s.offset[0]).sum::<f64>() / on.len() as f64,
@@ -93,7 +94,7 @@ impl Estimator for Clustering {
         for (slot, h) in hypotheses.iter_mut().enumerate() {
             h.slot = slot;
         }
-        pad_slots(&mut hypotheses, self.slots, self.house.tables.len());
+        pad_slots(&mut hypotheses, self.slots, Some(&self.house));
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 

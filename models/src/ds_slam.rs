@@ -105,7 +105,6 @@ impl Estimator for DsSlam {
         if let Some(s) = Segment::of(obs, &self.house) {
             self.integrate(s);
         }
-        let tables = self.house.tables.len();
         let p = self.params;
         // Confirmed landmarks outrank every candidate; within each group, evidence orders them.
         let weights: Vec<f64> = self
@@ -121,9 +120,11 @@ impl Estimator for DsSlam {
             .iter()
             .zip(shares(&weights))
             .enumerate()
-            .map(|(slot, (l, conf))| Hypothesis::on_table(slot, conf, l.segment.table, tables, l.segment.offset))
+            .map(|(slot, (l, conf))| {
+                Hypothesis::on_table(slot, conf, self.house.tables[l.segment.table].id, &self.house, l.segment.offset)
+            })
             .collect();
-        pad_slots(&mut hypotheses, self.slots, tables);
+        pad_slots(&mut hypotheses, self.slots, Some(&self.house));
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 

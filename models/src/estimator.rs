@@ -1,6 +1,6 @@
 //! The one seam between methods and everything that uses them (evaluation, server, viewer).
 
-use obm_world::{ObjectClass, Observation, TableId};
+use obm_world::{House, ObjectClass, Observation, TableId};
 use serde::{Deserialize, Serialize};
 
 /// One memory slot's belief: an object hypothesis.
@@ -9,7 +9,9 @@ pub struct Hypothesis {
     pub slot: usize,
     /// Share of the memory's confidence (confidences of all slots sum to 1).
     pub confidence: f64,
-    /// Probability of each table, in the house's table order.
+    /// Probability of each table, indexed by table id (ids the house lacks get 0). The learned models'
+    /// table channels are table ids, and so are the metrics' and the API's lookups; the hand-built
+    /// methods, which number tables by their position in the house, convert with [`by_table_id`].
     pub table_probs: Vec<f64>,
     /// Offset on the most likely table (table frame).
     pub offset: [f64; 2],
@@ -18,7 +20,7 @@ pub struct Hypothesis {
 }
 
 impl Hypothesis {
-    /// The most likely table.
+    /// The id of the most likely table.
     pub fn table(&self) -> TableId {
         argmax(&self.table_probs) as TableId
     }
@@ -28,29 +30,44 @@ impl Hypothesis {
         (!self.class_probs.is_empty()).then(|| ObjectClass::ALL[argmax(&self.class_probs)])
     }
 
-    /// A slot that believes nothing: no confidence, every table equally likely.
-    pub fn unused(slot: usize, tables: usize) -> Self {
+    /// A slot that believes nothing: no confidence, every table of `house` equally likely (no table
+    /// distribution at all without a house: vector tasks).
+    pub fn unused(slot: usize, house: Option<&House>) -> Self {
+        let uniform = house.map(|house| {
+            let share = 1.0 / house.tables.len().max(1) as f64;
+            by_table_id(house, &vec![share; house.tables.len()])
+        });
         Hypothesis {
             slot,
             confidence: 0.0,
-            table_probs: vec![1.0 / tables.max(1) as f64; tables],
+            table_probs: uniform.unwrap_or_default(),
             offset: [0.0; 2],
             class_probs: vec![],
         }
     }
 
-    /// A slot sure of its table (`table` is an index in the house's table order), without classes.
-    pub fn on_table(slot: usize, confidence: f64, table: usize, tables: usize, offset: [f64; 2]) -> Self {
-        let mut table_probs = vec![0.0; tables];
-        table_probs[table] = 1.0;
+    /// A slot sure of table `table` (an id of `house`), without classes.
+    pub fn on_table(slot: usize, confidence: f64, table: TableId, house: &House, offset: [f64; 2]) -> Self {
+        let mut table_probs = vec![0.0; house.table_id_bound().max(table as usize + 1)];
+        table_probs[table as usize] = 1.0;
         Hypothesis { slot, confidence, table_probs, offset, class_probs: vec![] }
     }
 }
 
+/// A distribution over `house.tables` in their order (how the hand-built methods number tables) as
+/// [`Hypothesis::table_probs`], indexed by table id.
+pub fn by_table_id(house: &House, by_position: &[f64]) -> Vec<f64> {
+    let mut by_id = vec![0.0; house.table_id_bound()];
+    for (table, p) in house.tables.iter().zip(by_position) {
+        by_id[table.id as usize] = *p;
+    }
+    by_id
+}
+
 /// Completes `hypotheses` (slots 0..n) with unused slots up to `slots`.
-pub fn pad_slots(hypotheses: &mut Vec<Hypothesis>, slots: usize, tables: usize) {
+pub fn pad_slots(hypotheses: &mut Vec<Hypothesis>, slots: usize, house: Option<&House>) {
     for slot in hypotheses.len()..slots {
-        hypotheses.push(Hypothesis::unused(slot, tables));
+        hypotheses.push(Hypothesis::unused(slot, house));
     }
 }
 

@@ -163,8 +163,7 @@ mod tests {
     /// A slot that believes exactly what frame `frame` shows of object `object`.
     fn belief_of(frame: &Frame, house: &House, object: usize, slot: usize, confidence: f64) -> Hypothesis {
         let o = frame.objects[object];
-        let index = house.table_index(o.table).unwrap();
-        let mut h = Hypothesis::on_table(slot, confidence, index, house.tables.len(), o.offset);
+        let mut h = Hypothesis::on_table(slot, confidence, o.table, house, o.offset);
         h.class_probs = ObjectClass::ALL.iter().map(|&c| f64::from(u8::from(c == o.class))).collect();
         h
     }
@@ -189,10 +188,11 @@ mod tests {
         let empty_table = house
             .tables
             .iter()
-            .position(|t| later.iter().all(|f| f.objects.iter().all(|o| o.table != t.id || o.class != class)))
-            .expect("some table never holds the class");
+            .find(|t| later.iter().all(|f| f.objects.iter().all(|o| o.table != t.id || o.class != class)))
+            .expect("some table never holds the class")
+            .id;
         let mut wrong = right[0].clone();
-        wrong.table_probs = (0..house.tables.len()).map(|i| f64::from(u8::from(i == empty_table))).collect();
+        wrong.table_probs = Hypothesis::on_table(0, 0.0, empty_table, &house, [0.0; 2]).table_probs;
         let outcome = play(&[wrong.clone()], &house, &query, later);
         assert_eq!(outcome.found_at, None);
 

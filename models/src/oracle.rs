@@ -111,7 +111,6 @@ impl Estimator for Oracle {
             }
         }
         self.step += 1;
-        let tables = self.house.tables.len();
         let known = self.beliefs.len().max(1) as f64;
         let mut hypotheses: Vec<Hypothesis> = self
             .beliefs
@@ -120,13 +119,12 @@ impl Estimator for Oracle {
             .enumerate()
             .map(|(slot, b)| {
                 let (table, offset) = self.predict(b, t - b.seen_at);
-                let index = self.house.table_index(table).expect("known table");
-                let mut h = Hypothesis::on_table(slot, 1.0 / known, index, tables, offset);
+                let mut h = Hypothesis::on_table(slot, 1.0 / known, table, &self.house, offset);
                 h.class_probs = ObjectClass::ALL.iter().map(|&c| if c == b.class { 1.0 } else { 0.0 }).collect();
                 h
             })
             .collect();
-        pad_slots(&mut hypotheses, self.slots, tables);
+        pad_slots(&mut hypotheses, self.slots, Some(&self.house));
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 

@@ -214,7 +214,8 @@ mod tests {
             let class = ObjectClass::Plant;
             TruthEntry::Object { object, class, table, offset, mesh: MeshId { class, index: 0 }, yaw: 0.0 }
         };
-        let hyp = |slot, confidence, table| Hypothesis::on_table(slot, confidence, table, 8, [0.0, 0.01]);
+        let house = obm_world::sim::household::default_house();
+        let hyp = |slot, confidence, table| Hypothesis::on_table(slot, confidence, table, &house, [0.0, 0.01]);
         let mut report = HouseholdReport::new();
         let hs = vec![hyp(0, 0.6, 1), hyp(1, 0.4, 3)];
         let ts = vec![truth(0, 1, [0.0, 0.0]), truth(1, 2, [0.0, 0.0])];

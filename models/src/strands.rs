@@ -120,16 +120,17 @@ impl Estimator for Strands {
                 None => self.clusters.push(Cluster { segment: s, last_seen: t, observations: 1, missed: 0 }),
             }
         }
-        let tables = self.house.tables.len();
         let confidence = shares(&self.clusters.iter().map(|c| c.observations as f64).collect::<Vec<_>>());
         let mut hypotheses: Vec<Hypothesis> = self
             .clusters
             .iter()
             .zip(confidence)
             .enumerate()
-            .map(|(slot, (c, conf))| Hypothesis::on_table(slot, conf, c.segment.table, tables, c.segment.offset))
+            .map(|(slot, (c, conf))| {
+                Hypothesis::on_table(slot, conf, self.house.tables[c.segment.table].id, &self.house, c.segment.offset)
+            })
             .collect();
-        pad_slots(&mut hypotheses, self.slots, tables);
+        pad_slots(&mut hypotheses, self.slots, Some(&self.house));
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 

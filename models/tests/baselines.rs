@@ -188,3 +188,59 @@ fn ds_slam_replaces_an_object_that_moved_on_its_table() {
     assert!(near(used[0].offset, [0.1, 0.05], 1e-9));
     assert!(used[1].confidence < 0.01, "the old place is only a candidate now: {used:?}");
 }
+
+/// The house and episode with table ids 0, 1, 2 renamed to these (sparse and out of order).
+const RENAMED: [u32; 3] = [7, 3, 12];
+
+fn renamed_house() -> House {
+    let mut house = house();
+    for t in &mut house.tables {
+        t.id = RENAMED[t.id as usize];
+    }
+    house
+}
+
+fn renamed(obs: &Observation) -> Observation {
+    let mut obs = obs.clone();
+    if let Observation::Detection { detection, .. } = &mut obs {
+        detection.table = RENAMED[detection.table as usize];
+    }
+    obs
+}
+
+#[test]
+fn table_distributions_are_indexed_by_table_id_whatever_the_ids() {
+    // The hand-built methods number tables by position in the house; what they report must be by id
+    // (the learned models', the metrics' and the API's convention), so renaming the tables renames
+    // every answer and changes nothing else. (Clustering is left out: k-means restarts are random.)
+    type Build = fn(&House) -> Box<dyn Estimator>;
+    let methods: [(&str, Build); 4] = [
+        ("daf", |h| {
+            Box::new(Tracker::household(Association::MaximumLikelihood, h, &config(), TrackerParams::default(), 10))
+        }),
+        ("jpda", |h| {
+            Box::new(Tracker::household(Association::JointProbabilistic, h, &config(), TrackerParams::default(), 10))
+        }),
+        ("strands", |h| Box::new(Strands::new(h, StrandsParams { window: 5, ..StrandsParams::default() }, 10))),
+        ("ds-slam", |h| Box::new(DsSlam::new(h, DsSlamParams::default(), 10))),
+    ];
+    for (name, build) in methods {
+        let (mut plain, mut renamed_memory) = (build(&house()), build(&renamed_house()));
+        for obs in episode() {
+            let (a, b) = (plain.observe(&obs), renamed_memory.observe(&renamed(&obs)));
+            for (x, y) in a.hypotheses.iter().zip(&b.hypotheses) {
+                assert_eq!(y.table_probs.len(), 13, "{name}: one entry per id up to the largest");
+                for (position, id) in RENAMED.iter().enumerate() {
+                    assert_eq!(x.table_probs[position], y.table_probs[*id as usize], "{name}, t = {}", obs.t());
+                }
+                let total: f64 = y.table_probs.iter().sum();
+                assert!((total - 1.0).abs() < 1e-9, "{name}: ids the house lacks get nothing: {y:?}");
+                if x.confidence > 0.0 {
+                    // (An unused slot's uniform distribution has no most likely table.)
+                    assert_eq!(RENAMED[x.table() as usize], y.table(), "{name}, t = {}", obs.t());
+                }
+                assert_eq!((x.offset, x.confidence), (y.offset, y.confidence), "{name}, t = {}", obs.t());
+            }
+        }
+    }
+}

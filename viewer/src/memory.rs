@@ -46,7 +46,7 @@ const SLOT_HEIGHT: f64 = 0.03;
 
 /// Where a slot's belief lies in the world: on its most likely table, at its offset.
 pub fn slot_position(house: &House, h: &Hypothesis) -> Option<[f32; 3]> {
-    let table = house.tables.get(h.table() as usize)?;
+    let table = house.table(h.table())?;
     Some(table.to_world([h.offset[0], h.offset[1], SLOT_HEIGHT]).map(|v| v as f32))
 }
 

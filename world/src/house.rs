@@ -114,6 +114,12 @@ impl House {
         self.tables.iter().position(|t| t.id == id)
     }
 
+    /// One more than the largest table id: the width of a distribution indexed by table id
+    /// (every method's `table_probs`).
+    pub fn table_id_bound(&self) -> usize {
+        self.tables.iter().map(|t| t.id as usize + 1).max().unwrap_or(0)
+    }
+
     pub fn room(&self, id: u32) -> Option<&Room> {
         self.rooms.iter().find(|r| r.id == id)
     }

@@ -193,7 +193,7 @@ impl Estimator for ConstantVelocityTracker {
                 class_probs: vec![],
             })
             .collect();
-        pad_slots(&mut hypotheses, self.slots, 0);
+        pad_slots(&mut hypotheses, self.slots, None);
         Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
     }
 

@@ -27,7 +27,7 @@ pub mod updater;
 use obm_world::sim::HouseholdConfig;
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, pad_slots, shares};
+use crate::estimator::{Estimator, Hypothesis, Step, by_table_id, pad_slots, shares};
 use associator::{Assignment, Target};
 use hypothesiser::Hypothesiser;
 use predictor::MotionModel;
@@ -223,12 +223,13 @@ impl Tracker {
             .zip(confidence)
             .enumerate()
             .map(|(slot, (track, confidence))| {
-                let table_probs = track.table_probs(tables);
-                let table = crate::estimator::argmax(&table_probs);
-                Hypothesis { slot, confidence, offset: track.offset_on(table), table_probs, class_probs: vec![] }
+                let by_position = track.table_probs(tables);
+                let offset = track.offset_on(crate::estimator::argmax(&by_position));
+                let table_probs = by_table_id(&self.house, &by_position);
+                Hypothesis { slot, confidence, offset, table_probs, class_probs: vec![] }
             })
             .collect();
-        pad_slots(&mut out, self.slots, tables);
+        pad_slots(&mut out, self.slots, Some(&self.house));
         out
     }
 }
