@@ -98,27 +98,53 @@ fn shipped_clustering_normal_weights_keep_their_quality() {
     assert!(matched <= 0.26, "matched error after 30 observations {matched} rose above 0.26");
 }
 
-#[test]
-fn shipped_shape_head_keeps_its_quality() {
+/// The shipped shape head of `config`'s OBM-Net on 8 fixed test episodes after 50 observations:
+/// voxel accuracy and IoU, checked against floors. An all-empty grid scores accuracy about .96 and
+/// IoU 0, so the IoU floor is the one that catches a regression.
+fn assert_shape_floor(config: Configuration, iou_floor: f64) {
     use obm_models::shape;
     use obm_models::shape::eval::evaluate_shapes;
-    let task = TrainTask::Household(Configuration::A);
+    let task = TrainTask::Household(config);
     let (net, _, _) = checkpoint::load::<ObmNet>(&task.shipped_weights(), &Device::Cpu).expect("the filter loads");
     let head = shape::load(&shape::head_beside(&task.shipped_weights()), &Device::Cpu).expect("the head loads").0;
-    let episodes = TaskSpec::Household(HouseholdConfig::new(Configuration::A)).generate_range(Split::Test, SEED, 0..8);
+    let episodes = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, SEED, 0..8);
     let report = evaluate_shapes(&net, &head, &episodes, &[50], &Device::Cpu).expect("evaluation runs");
     let t = report.last();
     println!(
-        "shape head, 8 test episodes, after 50 observations: voxel accuracy {:.4}, IoU {:.3} ({} objects)",
+        "shape head {config:?}, 8 test episodes, after 50 observations: voxel accuracy {:.4}, IoU {:.3} ({} objects)",
         t.accuracy(),
         t.iou(),
         t.objects
     );
-    assert!(t.iou() >= SHAPE_IOU_FLOOR && t.accuracy() >= SHAPE_ACCURACY_FLOOR, "{t:?}");
+    assert!(t.iou() >= iou_floor && t.accuracy() >= SHAPE_ACCURACY_FLOOR, "{t:?}");
+}
+
+const SHAPE_ACCURACY_FLOOR: f64 = 0.94;
+
+#[test]
+fn shipped_shape_head_a_keeps_its_quality() {
+    assert_shape_floor(Configuration::A, SHAPE_IOU_FLOOR_A);
 }
 
 /// The committed head (3,000 iterations on the 15,000-iteration household A filter) measured IoU .447
-/// and voxel accuracy .9690 on this set (75 objects; the head before it .366 and .9553); an all-empty
-/// grid scores accuracy about .96 and IoU 0, so the IoU floor is the one that catches a regression.
-const SHAPE_IOU_FLOOR: f64 = 0.38;
-const SHAPE_ACCURACY_FLOOR: f64 = 0.94;
+/// and voxel accuracy .9690 on this set (75 objects; the head before it .366 and .9553).
+const SHAPE_IOU_FLOOR_A: f64 = 0.38;
+
+#[test]
+fn shipped_shape_head_b_keeps_its_quality() {
+    assert_shape_floor(Configuration::B, SHAPE_IOU_FLOOR_B);
+}
+
+/// The committed head (3,000 iterations on the shipped household B filter) measured IoU .247 and
+/// voxel accuracy .9665 on this set (76 objects). B's slots mostly lack their object's class, so its
+/// heads blend the classes' shapes (docs/RESULTS.md, Shapes).
+const SHAPE_IOU_FLOOR_B: f64 = 0.21;
+
+#[test]
+fn shipped_shape_head_c_keeps_its_quality() {
+    assert_shape_floor(Configuration::C, SHAPE_IOU_FLOOR_C);
+}
+
+/// The committed head (3,000 iterations on the shipped household C filter) measured IoU .387 and
+/// voxel accuracy .9639 on this set (80 objects).
+const SHAPE_IOU_FLOOR_C: f64 = 0.33;
