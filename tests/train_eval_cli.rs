@@ -325,3 +325,24 @@ fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_templat
         Command::new(env!("CARGO_BIN_EXE_obm")).args(["eval", "--task", "shape", "--model", "daf"]).output().unwrap();
     assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("no shape head"));
 }
+
+#[test]
+fn slot_dim_widens_obm_net_and_is_refused_for_the_baselines() {
+    let tmp = scratch_dir();
+    let weights = tmp.path().join("wide.safetensors");
+    let w = weights.to_str().unwrap();
+    let run = ["train", "--task", "clustering", "--batch", "2", "--iterations", "1", "--validate-every", "1"];
+    let mut wide = run.to_vec();
+    wide.extend(["--slot-dim", "20", "--out", w]);
+    obm(&wide);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(meta["config"]["slot_dim"], 20, "{meta}");
+
+    let lstm_weights = tmp.path().join("lstm.safetensors");
+    let mut lstm = run.to_vec();
+    lstm.extend(["--model", "lstm", "--slot-dim", "20", "--out", lstm_weights.to_str().unwrap()]);
+    let refused = Command::new(env!("CARGO_BIN_EXE_obm")).args(&lstm).output().unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--slot-dim sets OBM-Net's slot width"));
+}

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use obm_models::learned::LearnedKind;
+use obm_models::learned::{LearnedConfig, LearnedKind};
 use obm_models::obm::train::{TrainConfig, TrainTask, Validation, train};
 use obm_world::episode::Task;
 
@@ -60,6 +60,10 @@ pub struct TrainArgs {
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
+    /// Width of OBM-Net's slot state (default: ObmConfig's 48). A fresh run only: a resumed one keeps
+    /// its checkpoint's architecture.
+    #[arg(long)]
+    pub slot_dim: Option<usize>,
     /// Use the paper's L_obj weighting 1/(c + eps) (the default for clustering and tracking) rather than
     /// the share-capped one (the household default).
     #[arg(long)]
@@ -92,6 +96,13 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
             bail!("--detection-place-until must be a share of the run in (0, 1], got {until}");
         }
         config.detection_place_until = Some(until);
+    }
+    if let Some(width) = args.slot_dim {
+        match &mut config.model {
+            LearnedConfig::Obm(c) if width > 0 => c.slot_dim = width,
+            LearnedConfig::Obm(_) => bail!("--slot-dim must be positive"),
+            _ => bail!("--slot-dim sets OBM-Net's slot width; the {} has none", args.model.title()),
+        }
     }
     if args.paper_obj_weighting {
         config.share_cap = false;
