@@ -63,11 +63,11 @@ fn shipped_household_b_weights_keep_their_quality() {
     assert_household_floor(Configuration::B, FLOOR_B);
 }
 
-/// The committed weights (15,000 iterations, the place-loss warm-up in the first 30% of the first
-/// 7,500) measured .703 / .730 / .797 on this set (at 7,500: .631 / .689 / .729; the weights before
-/// them, whose memory stopped listening: .369 / .670 / .726, and they fail [`WRITTEN_FLOOR`]); the
-/// same margin as A's.
-const FLOOR_B: [f64; 3] = [0.63, 0.66, 0.725];
+/// The committed weights (20,000 iterations: the place-loss warm-up in the first 30% of the first
+/// 7,500, the per-detection class loss in the last 5,000) measured .718 / .773 / .793 on this set
+/// (at 15,000: .703 / .730 / .797; at 7,500: .631 / .689 / .729; the weights before them, whose
+/// memory stopped listening: .369 / .670 / .726, and they fail [`WRITTEN_FLOOR`]); about A's margin.
+const FLOOR_B: [f64; 3] = [0.65, 0.70, 0.725];
 
 #[test]
 fn shipped_household_c_weights_keep_their_quality() {
@@ -93,9 +93,10 @@ fn shipped_clustering_normal_weights_keep_their_quality() {
     };
     let (error, matched, _) = report.errors(30).unwrap();
     println!("clustering-normal, 200 test problems: error {error:.3}, matched {matched:.3} after 30 observations");
-    // Measured .149 / .232 on this set when committed; an untrained model scores about .76.
-    assert!(error <= 0.17, "error after 30 observations {error} rose above 0.17");
-    assert!(matched <= 0.26, "matched error after 30 observations {matched} rose above 0.26");
+    // Measured .131 / .195 on this set when committed (the 48-wide weights before them: .149 / .232);
+    // an untrained model scores about .76.
+    assert!(error <= 0.15, "error after 30 observations {error} rose above 0.15");
+    assert!(matched <= 0.22, "matched error after 30 observations {matched} rose above 0.22");
 }
 
 /// The shipped shape head of `config`'s OBM-Net on 8 fixed test episodes after 50 observations:
@@ -135,8 +136,9 @@ fn shipped_shape_head_b_keeps_its_quality() {
     assert_shape_floor(Configuration::B, SHAPE_IOU_FLOOR_B);
 }
 
-/// The committed head (3,000 iterations on the shipped household B filter) measured IoU .247 and
-/// voxel accuracy .9665 on this set (76 objects). B's slots mostly lack their object's class, so its
+/// The committed head (3,000 iterations on the shipped 20,000-iteration household B filter) measured
+/// IoU .250 and voxel accuracy .9638 on this set (76 objects; the head of the 15,000-iteration filter
+/// .247 and .9665). B's slots mostly lack their object's class, so its
 /// heads blend the classes' shapes (docs/RESULTS.md, Shapes).
 const SHAPE_IOU_FLOOR_B: f64 = 0.21;
 
