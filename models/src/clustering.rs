@@ -14,7 +14,7 @@ use linfa_clustering::KMeans;
 use ndarray::Array2;
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, argmax, by_table_id, pad_slots};
+use crate::estimator::{Estimator, Hypothesis, Step, by_table_id, most_likely_position, pad_slots};
 use crate::segment::Segment;
 
 pub struct Clustering {
@@ -59,12 +59,12 @@ impl Clustering {
                 if members.is_empty() {
                     return None;
                 }
-                let mut table_probs = vec![0.0; tables];
+                let mut by_position = vec![0.0; tables];
                 for s in &members {
-                    table_probs[s.table] += 1.0 / members.len() as f64;
+                    by_position[s.table] += 1.0 / members.len() as f64;
                 }
-                let table = argmax(&table_probs);
-                let table_probs = by_table_id(&self.house, &table_probs);
+                let table_probs = by_table_id(&self.house, &by_position);
+                let table = most_likely_position(&self.house, &table_probs).expect("members lie on the house's tables");
                 let on: Vec<_> = members.iter().filter(|s| s.table == table).collect();
                 let offset = [
                     on.iter().map(|s| s.offset[0]).sum::<f64>() / on.len() as f64,

@@ -64,10 +64,21 @@ pub fn by_table_id(house: &House, by_position: &[f64]) -> Vec<f64> {
     by_id
 }
 
+/// The position in `house.tables` of the most likely table of `table_probs` (by id): the table
+/// [`Hypothesis::table`] reports, so that an offset taken on it agrees with it when tables tie.
+pub fn most_likely_position(house: &House, table_probs: &[f64]) -> Option<usize> {
+    house.table_index(argmax(table_probs) as TableId)
+}
+
 /// Completes `hypotheses` (slots 0..n) with unused slots up to `slots`.
 pub fn pad_slots(hypotheses: &mut Vec<Hypothesis>, slots: usize, house: Option<&House>) {
+    if hypotheses.len() >= slots {
+        return;
+    }
+    // Every unused slot believes the same: build it once.
+    let unused = Hypothesis::unused(0, house);
     for slot in hypotheses.len()..slots {
-        hypotheses.push(Hypothesis::unused(slot, house));
+        hypotheses.push(Hypothesis { slot, ..unused.clone() });
     }
 }
 

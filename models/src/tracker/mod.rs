@@ -27,7 +27,7 @@ pub mod updater;
 use obm_world::sim::HouseholdConfig;
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, by_table_id, pad_slots, shares};
+use crate::estimator::{Estimator, Hypothesis, Step, by_table_id, most_likely_position, pad_slots, shares};
 use associator::{Assignment, Target};
 use hypothesiser::Hypothesiser;
 use predictor::MotionModel;
@@ -223,9 +223,10 @@ impl Tracker {
             .zip(confidence)
             .enumerate()
             .map(|(slot, (track, confidence))| {
-                let by_position = track.table_probs(tables);
-                let offset = track.offset_on(crate::estimator::argmax(&by_position));
-                let table_probs = by_table_id(&self.house, &by_position);
+                let table_probs = by_table_id(&self.house, &track.table_probs(tables));
+                // (A track whose modes carry no weight has no most likely table: the first one.)
+                let table = most_likely_position(&self.house, &table_probs).unwrap_or(0);
+                let offset = track.offset_on(table);
                 Hypothesis { slot, confidence, offset, table_probs, class_probs: vec![] }
             })
             .collect();
