@@ -68,6 +68,10 @@ pub struct TrainArgs {
     /// the share-capped one (the household default).
     #[arg(long)]
     pub paper_obj_weighting: bool,
+    /// Clip each tensor's gradient to the norm on its own (`per-tensor`) instead of the global norm
+    /// (`global`, the shipped recipes): see `optim::Clipping`.
+    #[arg(long, default_value = "global")]
+    pub clipping: obm_models::optim::Clipping,
 }
 
 fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
@@ -107,6 +111,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     if args.paper_obj_weighting {
         config.share_cap = false;
     }
+    config.clipping = args.clipping;
     Ok(config)
 }
 
@@ -159,13 +164,19 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         bar.set_position(p.iteration);
         if let Some(v) = &p.validation {
             let line = format!(
-                "iteration {}: loss {:.4} (obj {:.4} slot {:.4} sparse {:.3}) |g| {:.2}, {:.1} seq/s; validation: {}",
+                "iteration {}: loss {:.4} (obj {:.4} slot {:.4} sparse {:.3}) |g| {:.2} (max {:.2} since the last line; {}), {:.1} seq/s; validation: {}",
                 p.iteration,
                 p.loss,
                 p.obj,
                 p.slot,
                 p.sparse,
                 p.grad_norm,
+                p.grad_norm_max,
+                p.gradient_shares
+                    .iter()
+                    .map(|(name, share)| format!("{name} {:.0}%", share * 100.0))
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 p.sequences_per_second,
                 show(v)
             );

@@ -30,7 +30,7 @@ use super::{BatchTensors, parameter_count};
 use crate::features::{EpisodeBatch, FeatureDims};
 use crate::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet, SlotFilter, StepOutput, build};
 use crate::metrics::{HouseholdReport, KitchenReport, LastSeen, VectorReport};
-use crate::optim::AdamW;
+use crate::optim::{AdamW, Clipping};
 
 /// What to train on.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -110,6 +110,9 @@ pub struct TrainConfig {
     pub lr_min: f64,
     pub weight_decay: f64,
     pub clip_norm: f64,
+    /// Whether `clip_norm` bounds the global gradient norm (the shipped recipes) or each tensor's.
+    #[serde(default)]
+    pub clipping: Clipping,
     pub gumbel_scale: f64,
     /// Share of training over which the Gumbel noise ramps to 0.
     pub gumbel_until: f64,
@@ -161,6 +164,7 @@ impl TrainConfig {
             lr_min: 5e-5,
             weight_decay: 1e-4,
             clip_norm: 1.0,
+            clipping: Clipping::Global,
             gumbel_scale: 1.0,
             gumbel_until: 0.4,
             eps_start: 1.0,
@@ -264,10 +268,50 @@ pub struct Progress {
     pub slot: f64,
     pub sparse: f64,
     pub grad_norm: f64,
+    /// At a validation: the largest gradient norm (before clipping) since the previous one, and the
+    /// variables that carried most of the squared gradient over those iterations, with their shares
+    /// (at most [`GRADIENT_SHARES`], largest first). Empty otherwise.
+    pub grad_norm_max: f64,
+    pub gradient_shares: Vec<(String, f64)>,
     pub sequences_per_second: f64,
     /// Validation figures when validated: table accuracy at 10 / 25 / 50 observations on held-out test
     /// meshes (household), or errors per observation count (clustering, tracking).
     pub validation: Option<Vec<(String, f64)>>,
+}
+
+/// How many variables a validation line names as carrying the gradient.
+pub const GRADIENT_SHARES: usize = 3;
+
+/// Squared gradient norms per variable, summed since the last validation: which parameters the large
+/// norms come from (the household runs clip norms of 10-10,000 to 1).
+struct GradientTally {
+    squared: Vec<f64>,
+    max_norm: f64,
+}
+
+impl GradientTally {
+    fn new(variables: usize) -> Self {
+        GradientTally { squared: vec![0.0; variables], max_norm: 0.0 }
+    }
+
+    fn add(&mut self, norm: f64, squared: &[f64]) {
+        self.max_norm = self.max_norm.max(norm);
+        for (sum, x) in self.squared.iter_mut().zip(squared) {
+            *sum += x;
+        }
+    }
+
+    /// The largest shares, by name, and resets the tally.
+    fn take<'a>(&mut self, names: impl Iterator<Item = &'a str>) -> (f64, Vec<(String, f64)>) {
+        let total: f64 = self.squared.iter().sum();
+        let mut shares: Vec<(String, f64)> =
+            names.zip(&self.squared).map(|(n, &x)| (n.to_string(), x / total.max(f64::MIN_POSITIVE))).collect();
+        shares.sort_by(|a, b| b.1.total_cmp(&a.1));
+        shares.truncate(GRADIENT_SHARES);
+        let max = self.max_norm;
+        *self = GradientTally::new(self.squared.len());
+        (max, shares)
+    }
 }
 
 /// The truth of step `t` of a batch.
@@ -509,6 +553,7 @@ fn train_model<M: SlotFilter>(
     });
 
     let mut last_report = None;
+    let mut gradients = GradientTally::new(opt.var_names().count());
     let started = Instant::now();
     let mut done = 0u64;
     for (it, batch) in rx.iter() {
@@ -540,7 +585,8 @@ fn train_model<M: SlotFilter>(
         let steps = outputs.len() as f64;
         let loss = (total / steps)?;
         let mut grads = loss.backward()?;
-        let grad_norm = opt.clip(&mut grads, config.clip_norm)?;
+        let (grad_norm, squared) = opt.clip_reporting(&mut grads, config.clip_norm, config.clipping)?;
+        gradients.add(grad_norm, &squared);
         opt.apply(&grads)?;
         done += 1;
 
@@ -553,6 +599,8 @@ fn train_model<M: SlotFilter>(
             slot: slot / steps,
             sparse: sparse / steps,
             grad_norm,
+            grad_norm_max: 0.0,
+            gradient_shares: vec![],
             sequences_per_second: (done * config.batch as u64) as f64 / started.elapsed().as_secs_f64(),
             validation: None,
         };
@@ -561,6 +609,7 @@ fn train_model<M: SlotFilter>(
         if iteration % config.validate_every == 0 || last {
             let report = validate(&net, &config.task, &validation, &device)?;
             progress.validation = Some(report.figures());
+            (progress.grad_norm_max, progress.gradient_shares) = gradients.take(opt.var_names());
             last_report = Some(report);
         }
         if iteration % config.checkpoint_every == 0 || last {
@@ -584,4 +633,26 @@ fn train_model<M: SlotFilter>(
     last_report.ok_or_else(|| {
         anyhow::anyhow!("nothing to train: the run had already reached {} iterations", config.iterations)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_gradient_tally_names_the_largest_shares_since_the_last_take_and_starts_over() {
+        let names = ["a", "b", "c", "d"];
+        let mut tally = GradientTally::new(names.len());
+        tally.add(3.0, &[1.0, 6.0, 0.0, 2.0]);
+        tally.add(10.0, &[1.0, 90.0, 0.0, 0.0]);
+        let (max, shares) = tally.take(names.into_iter());
+        assert_eq!(max, 10.0);
+        let named: Vec<&str> = shares.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(named, ["b", "a", "d"]);
+        assert!((shares[0].1 - 0.96).abs() < 1e-12, "{shares:?}");
+        assert!((shares[1].1 - 0.02).abs() < 1e-12, "{shares:?}");
+        let (max, shares) = tally.take(names.into_iter());
+        assert_eq!(max, 0.0);
+        assert!(shares.iter().all(|(_, s)| *s == 0.0));
+    }
 }
