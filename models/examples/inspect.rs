@@ -34,8 +34,14 @@ fn main() -> anyhow::Result<()> {
             .iter()
             .map(|h| format!("{}{}", h.table(), if Some(h.slot) == most { "*" } else { "" }))
             .collect();
+        // The largest entry of any slot's state (the features' first entries; the class
+        // probabilities follow them): a growing state is what makes the recurrence's gradients explode.
+        let width = est.net().config.slot_dim;
+        let state_max = est
+            .slot_features()
+            .map_or(0.0, |f| f.iter().flat_map(|s| &s[..width.min(s.len())]).fold(0f32, |m, x| m.max(x.abs())));
         println!(
-            "t={t:>2} {what:<18} r={:.2} tables right {right}/{} conf [{}] att [{}] slot tables [{}]",
+            "t={t:>2} {what:<18} r={:.2} tables right {right}/{} conf [{}] att [{}] slot tables [{}] |s|max {state_max:.2}",
             out.relevance,
             scores.len(),
             conf.join(" "),

@@ -272,3 +272,23 @@ fn the_place_warm_up_fades_to_zero_at_its_share_and_a_constant_weight_stays() {
     assert_eq!(c.detection_place_weight_at(200), 0.0);
     assert_eq!(c.detection_place_weight_at(700), 0.0);
 }
+
+#[test]
+fn a_bounded_update_keeps_slot_states_in_the_unit_box_where_the_linear_one_leaves_it() {
+    let largest_state = |bounded_update: bool| {
+        let c = ObmConfig { bounded_update, ..small_config() };
+        let (net, _) = build(c, 3, &Device::Cpu).unwrap();
+        let valid = Tensor::ones((1, 1), DType::F32, &Device::Cpu).unwrap();
+        let mut state = net.initial_state(1).unwrap();
+        let mut largest = 0f32;
+        for t in 0..20 {
+            // Large, varied encodings: what a trained encoder's activations can reach.
+            let e = Tensor::randn(0f32, 30.0 + t as f32, (1, c.hidden), &Device::Cpu).unwrap();
+            state = net.step(&state, &EncodedStep { e, valid: valid.clone() }, None).unwrap().0;
+            largest = largest.max(state.s.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap());
+        }
+        largest
+    };
+    assert!(largest_state(true) <= 1.0, "{}", largest_state(true));
+    assert!(largest_state(false) > 1.0, "{}", largest_state(false));
+}

@@ -72,6 +72,10 @@ pub struct TrainArgs {
     /// (`global`, the shipped recipes): see `optim::Clipping`.
     #[arg(long, default_value = "global")]
     pub clipping: obm_models::optim::Clipping,
+    /// Bound OBM-Net's slot updates with tanh (`ObmConfig::bounded_update`), so slot states stay in
+    /// [-1, 1]. A fresh run only, like --slot-dim; pass it again to resume such a run.
+    #[arg(long)]
+    pub bounded_update: bool,
 }
 
 fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
@@ -106,6 +110,12 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
             LearnedConfig::Obm(c) if width > 0 => c.slot_dim = width,
             LearnedConfig::Obm(_) => bail!("--slot-dim must be positive"),
             _ => bail!("--slot-dim sets OBM-Net's slot width; the {} has none", args.model.title()),
+        }
+    }
+    if args.bounded_update {
+        match &mut config.model {
+            LearnedConfig::Obm(c) => c.bounded_update = true,
+            _ => bail!("--bounded-update bounds OBM-Net's slot updates; the {} has none", args.model.title()),
         }
     }
     if args.paper_obj_weighting {

@@ -4,7 +4,7 @@
 //! 1. `e = encode(z)`: a shared per-point MLP with max pooling over the cloud, joined by the table one-hot
 //!    and the offset, then two dense layers;
 //! 2. `w = softmax_k(attend(s_k, 1/(1+n_k), e))`, `a = suppress(w)`: the top-M weights, renormalised;
-//! 3. `u_k = update(s_k, 1/(1+n_k), e)`;
+//! 3. `u_k = update(s_k, 1/(1+n_k), e)` (optionally through tanh: [`ObmConfig::bounded_update`]);
 //! 4. `r = sigmoid(NN2(mean_k NN1(s_k, 1/(1+n_k), e)))`, forced to 0 for empty looks (they carry no
 //!    object, only the passage of time);
 //! 5. `s_k <- (1 - r a_k) s_k + r a_k u_k`, `n_k += a_k`, `c = n / sum n`;
@@ -54,6 +54,12 @@ pub struct ObmConfig {
     pub dims: FeatureDims,
     /// Soft count every slot starts with.
     pub initial_count: f64,
+    /// `u_k = tanh(update(...))` instead of the linear output: with the convex update of step 5 and the
+    /// GRU, slot states then stay in [-1, 1]. Unbounded, they reach 20-55 in the shipped household
+    /// weights, and the gradients through the recurrence explode (norms up to 10^5 before clipping).
+    /// Off in the shipped checkpoints (absent from their configs); `obm train --bounded-update`.
+    #[serde(default)]
+    pub bounded_update: bool,
 }
 
 impl Default for ObmConfig {
@@ -67,6 +73,7 @@ impl Default for ObmConfig {
             relevance_hidden: 32,
             dims: FeatureDims::default(),
             initial_count: 0.01,
+            bounded_update: false,
         }
     }
 }
@@ -163,7 +170,10 @@ impl SlotFilter for ObmNet {
         let attention_raw = candle_nn::ops::softmax(&logits, D::Minus1)?;
         let attention = suppress(&attention_raw, c.top_m.min(k))?;
 
-        let u = self.update.forward(&x)?.reshape((b, k, d))?;
+        let mut u = self.update.forward(&x)?.reshape((b, k, d))?;
+        if c.bounded_update {
+            u = u.tanh()?;
+        }
         let rel_hidden = self.relevance_in.forward(&x)?.reshape((b, k, c.relevance_hidden))?.mean(1)?;
         let relevance = (candle_nn::ops::sigmoid(&self.relevance_out.forward(&rel_hidden)?)? * &obs.valid)?; // [B, 1]
 
