@@ -1,4 +1,4 @@
-//! Quality floor of the shipped household weights on a small fixed test set (unseen meshes).
+//! Quality floor of the shipped weights on small fixed test sets (unseen meshes for the household).
 //!
 //! The floor sits below what the weights measured on this set when they were committed (see
 //! models/weights/README.md), far above chance (1/8 table accuracy): a regression in the model code, the
@@ -150,3 +150,24 @@ fn shipped_shape_head_c_keeps_its_quality() {
 /// The committed head (3,000 iterations on the shipped household C filter) measured IoU .387 and
 /// voxel accuracy .9639 on this set (80 objects).
 const SHAPE_IOU_FLOOR_C: f64 = 0.33;
+
+#[test]
+fn shipped_tracking_weights_keep_their_quality() {
+    let task = TrainTask::Tracking;
+    let (net, _, _) =
+        checkpoint::load::<ObmNet>(&task.shipped_weights(), &Device::Cpu).expect("the shipped checkpoint loads");
+    let episodes = task.spec().generate_range(Split::Test, SEED, 0..200);
+    let Validation::Vector(report) = validate(&net, &task, &episodes, &Device::Cpu).expect("validation runs") else {
+        panic!("a tracking model validates as a vector task")
+    };
+    let (_, _, mse_20) = report.errors(20).unwrap();
+    let (_, _, mse_40) = report.errors(40).unwrap();
+    println!("tracking, 200 test episodes: matched MSE {mse_20:.3} after 20 observations, {mse_40:.3} after 40");
+    assert!(mse_20 <= TRACKING_MSE_FLOOR[0], "matched MSE after 20 observations {mse_20} rose above the floor");
+    assert!(mse_40 <= TRACKING_MSE_FLOOR[1], "matched MSE after 40 observations {mse_40} rose above the floor");
+}
+
+/// Matched MSE after 20 and 40 observations on the 200 fixed episodes: measured .346 / .466 when
+/// committed (the 64-wide 6,000-iteration weights), about 13% below; the 48-wide 3,000-iteration
+/// weights before them scored .414 / .523 here and fail it.
+const TRACKING_MSE_FLOOR: [f64; 2] = [0.40, 0.52];
