@@ -11,6 +11,7 @@ use obm_world::{ObjectClass, Observation};
 
 /// The shapes of a household problem's features.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FeatureDims {
     pub tables: usize,
     pub points: usize,

@@ -292,3 +292,19 @@ fn a_bounded_update_keeps_slot_states_in_the_unit_box_where_the_linear_one_leave
     assert!(largest_state(true) <= 1.0, "{}", largest_state(true));
     assert!(largest_state(false) > 1.0, "{}", largest_state(false));
 }
+
+#[test]
+fn a_checkpoint_with_an_architecture_field_this_build_does_not_know_is_refused() {
+    let c = small_config();
+    let (_, varmap) = build(c, 5, &Device::Cpu).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
+    let meta = checkpoint::CheckpointMeta::new::<ObmNet>(&c, serde_json::json!({"seed": 5})).unwrap();
+    checkpoint::save(&varmap, &meta, &path).unwrap();
+    let json = path.with_extension("json");
+    let mut text: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    text["config"]["gated_transition"] = serde_json::json!(true);
+    std::fs::write(&json, text.to_string()).unwrap();
+    let err = format!("{:#}", checkpoint::load::<ObmNet>(&path, &Device::Cpu).err().expect("refused"));
+    assert!(err.contains("gated_transition") && err.contains("newer obm"), "{err}");
+}

@@ -18,6 +18,7 @@ use super::{
 use crate::features::FeatureDims;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LstmConfig {
     /// K: slots written per step.
     pub slots: usize,

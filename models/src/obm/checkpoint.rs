@@ -59,7 +59,10 @@ impl CheckpointMeta {
             self.model,
             M::KIND.name()
         );
-        serde_json::from_value(self.config.clone()).context("the checkpoint's architecture is unreadable")
+        // Configs refuse unknown fields: a field this build does not know is an architecture it would
+        // otherwise silently build without (a checkpoint written by a newer obm).
+        serde_json::from_value(self.config.clone())
+            .context("the checkpoint's architecture is unreadable (one written by a newer obm?)")
     }
 }
 

@@ -38,6 +38,7 @@ use crate::learned::{Mlp2, ObservationEncoder, slot_output_width};
 
 /// The architecture; defaults give about 50,000 parameters, as the paper's models.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ObmConfig {
     /// K: memory slots.
     pub slots: usize,

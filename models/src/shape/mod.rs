@@ -33,6 +33,7 @@ pub const SHAPE_HEAD_MODEL: &str = "shape-head";
 
 /// The head's architecture.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ShapeHeadConfig {
     /// The filter whose slot features the head reads.
     pub filter: LearnedKind,
