@@ -63,11 +63,12 @@ fn shipped_household_b_weights_keep_their_quality() {
     assert_household_floor(Configuration::B, FLOOR_B);
 }
 
-/// The committed weights (20,000 iterations: the place-loss warm-up in the first 30% of the first
-/// 7,500, the per-detection class loss in the last 5,000) measured .718 / .773 / .793 on this set
-/// (at 15,000: .703 / .730 / .797; at 7,500: .631 / .689 / .729; the weights before them, whose
-/// memory stopped listening: .369 / .670 / .726, and they fail [`WRITTEN_FLOOR`]); about A's margin.
-const FLOOR_B: [f64; 3] = [0.65, 0.70, 0.725];
+/// The committed weights (4,500 iterations of the paper's loss with the bounded slot update)
+/// measured .944 / .986 / .998 on this set, the updated slot's table .910; the unbounded
+/// 20,000-iteration weights before them measured .718 / .773 / .793 and fail it (the ones before
+/// those, whose memory stopped listening: .369 / .670 / .726, and they fail [`WRITTEN_FLOOR`]);
+/// about A's margin.
+const FLOOR_B: [f64; 3] = [0.87, 0.91, 0.92];
 
 #[test]
 fn shipped_household_c_weights_keep_their_quality() {
@@ -136,11 +137,11 @@ fn shipped_shape_head_b_keeps_its_quality() {
     assert_shape_floor(Configuration::B, SHAPE_IOU_FLOOR_B);
 }
 
-/// The committed head (3,000 iterations on the shipped 20,000-iteration household B filter) measured
-/// IoU .250 and voxel accuracy .9638 on this set (76 objects; the head of the 15,000-iteration filter
-/// .247 and .9665). B's slots mostly lack their object's class, so its
-/// heads blend the classes' shapes (docs/RESULTS.md, Shapes).
-const SHAPE_IOU_FLOOR_B: f64 = 0.21;
+/// The committed head (3,000 iterations on the shipped household B filter, 4,500 bounded iterations)
+/// measured IoU .284 and voxel accuracy .9776 on this set (76 objects; the head of the unbounded
+/// 20,000-iteration filter before it: .250 and .9638). B's slots often lack their object's class, so
+/// its heads blend the classes' shapes (docs/RESULTS.md, Shapes).
+const SHAPE_IOU_FLOOR_B: f64 = 0.24;
 
 #[test]
 fn shipped_shape_head_c_keeps_its_quality() {
