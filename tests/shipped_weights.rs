@@ -5,6 +5,7 @@
 //! checkpoint format or the simulator that the weights were trained on fails it.
 
 use candle_core::Device;
+use obm_models::metrics::VectorReport;
 use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::obm::{ObmNet, checkpoint};
 use obm_world::episode::Split;
@@ -79,19 +80,26 @@ fn shipped_household_c_weights_keep_their_quality() {
 /// weights before them: .602 / .753 / .757, which fail it); the same margin as A's.
 const FLOOR_C: [f64; 3] = [0.72, 0.775, 0.785];
 
+/// The shipped weights of a vector task (clustering, tracking) validated on the first 200 test
+/// episodes of `spec`.
+fn vector_report(task: TrainTask, spec: TaskSpec) -> VectorReport {
+    let (net, _, _) =
+        checkpoint::load::<ObmNet>(&task.shipped_weights(), &Device::Cpu).expect("the shipped checkpoint loads");
+    let episodes = spec.generate_range(Split::Test, SEED, 0..200);
+    let Validation::Vector(report) = validate(&net, &task, &episodes, &Device::Cpu).expect("validation runs") else {
+        panic!("{task:?} validates as a vector task")
+    };
+    report
+}
+
 #[test]
 fn shipped_clustering_normal_weights_keep_their_quality() {
-    let weights = TrainTask::Clustering(ClusteringVariant::Normal).shipped_weights();
-    let (net, _, _) = checkpoint::load::<ObmNet>(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
     let task = TrainTask::Clustering(ClusteringVariant::Normal);
     let mut spec = task.spec();
     if let TaskSpec::Clustering(c) = &mut spec {
         c.steps = 30;
     }
-    let episodes = spec.generate_range(Split::Test, SEED, 0..200);
-    let Validation::Vector(report) = validate(&net, &task, &episodes, &Device::Cpu).expect("validation runs") else {
-        panic!("a clustering model validates as a vector task")
-    };
+    let report = vector_report(task, spec);
     let (error, matched, _) = report.errors(30).unwrap();
     println!("clustering-normal, 200 test problems: error {error:.3}, matched {matched:.3} after 30 observations");
     // Measured .131 / .195 on this set when committed (the 48-wide weights before them: .149 / .232);
@@ -154,13 +162,7 @@ const SHAPE_IOU_FLOOR_C: f64 = 0.33;
 
 #[test]
 fn shipped_tracking_weights_keep_their_quality() {
-    let task = TrainTask::Tracking;
-    let (net, _, _) =
-        checkpoint::load::<ObmNet>(&task.shipped_weights(), &Device::Cpu).expect("the shipped checkpoint loads");
-    let episodes = task.spec().generate_range(Split::Test, SEED, 0..200);
-    let Validation::Vector(report) = validate(&net, &task, &episodes, &Device::Cpu).expect("validation runs") else {
-        panic!("a tracking model validates as a vector task")
-    };
+    let report = vector_report(TrainTask::Tracking, TrainTask::Tracking.spec());
     let (_, _, mse_20) = report.errors(20).unwrap();
     let (_, _, mse_40) = report.errors(40).unwrap();
     println!("tracking, 200 test episodes: matched MSE {mse_20:.3} after 20 observations, {mse_40:.3} after 40");

@@ -150,14 +150,20 @@ fn a_tiny_training_run_lowers_the_loss() {
     assert_training_lowers_the_loss(&net, &varmap, &b);
 }
 
-#[test]
-fn a_checkpoint_round_trip_gives_identical_outputs() {
-    let c = small_config();
+/// A freshly built `c` saved as a checkpoint in a temporary directory (kept alive by the guard).
+fn saved_checkpoint(c: ObmConfig) -> (tempfile::TempDir, std::path::PathBuf, ObmNet, checkpoint::CheckpointMeta) {
     let (net, varmap) = build(c, 5, &Device::Cpu).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.safetensors");
     let meta = checkpoint::CheckpointMeta::new::<ObmNet>(&c, serde_json::json!({"seed": 5})).unwrap();
     checkpoint::save(&varmap, &meta, &path).unwrap();
+    (dir, path, net, meta)
+}
+
+#[test]
+fn a_checkpoint_round_trip_gives_identical_outputs() {
+    let c = small_config();
+    let (_dir, path, net, meta) = saved_checkpoint(c);
     let (loaded, _, loaded_meta) = checkpoint::load::<ObmNet>(&path, &Device::Cpu).unwrap();
     assert_eq!(loaded_meta, meta);
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(2, 6), &c.dims).unwrap(), &Device::Cpu).unwrap();
@@ -295,13 +301,8 @@ fn a_bounded_update_keeps_slot_states_in_the_unit_box_where_the_linear_one_leave
 
 #[test]
 fn a_checkpoint_with_an_architecture_field_this_build_does_not_know_is_refused() {
-    let c = small_config();
-    let (_, varmap) = build(c, 5, &Device::Cpu).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("m.safetensors");
-    let meta = checkpoint::CheckpointMeta::new::<ObmNet>(&c, serde_json::json!({"seed": 5})).unwrap();
-    checkpoint::save(&varmap, &meta, &path).unwrap();
-    let json = path.with_extension("json");
+    let (_dir, path, _, _) = saved_checkpoint(small_config());
+    let json = checkpoint::meta_path(&path);
     let mut text: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     text["config"]["gated_transition"] = serde_json::json!(true);
     std::fs::write(&json, text.to_string()).unwrap();
