@@ -1,5 +1,6 @@
 //! Prints what OBM-Net does on one test episode, step by step: relevance, confidences, the matched
-//! truth, and the table each slot shows (`*` marks the slot the observation went to most).
+//! truth, and the table each slot shows (`*` marks the slot the observation went to most), how far
+//! that slot's offset lands from the detected one, and the mean position error of the matched truth.
 //! `cargo run --release -p obm-models --example inspect -- WEIGHTS [EPISODE] [CONFIG]`.
 
 use obm_models::Estimator;
@@ -21,14 +22,19 @@ fn main() -> anyhow::Result<()> {
         let conf: Vec<String> = out.hypotheses.iter().map(|h| format!("{:.2}", h.confidence)).collect();
         let scores = score(&out.hypotheses, &step.truth);
         let right = scores.iter().filter(|s| s.correct_table).count();
+        let att: Vec<String> = out.attention.iter().map(|a| format!("{a:.2}")).collect();
+        let most = (0..out.attention.len()).max_by(|&a, &b| out.attention[a].total_cmp(&out.attention[b]));
+        // How far the slot the detection went to most now puts it: what the update kept of the offset.
         let what = match (&step.obs, step.observed) {
             (obm_world::Observation::Detection { detection, .. }, Some(o)) => {
-                format!("obj {o:>2} on table {}", detection.table)
+                let kept = most
+                    .and_then(|m| out.hypotheses.iter().find(|h| h.slot == m))
+                    .map_or(f64::NAN, |h| (h.offset[0] - detection.offset[0]).hypot(h.offset[1] - detection.offset[1]));
+                format!("obj {o:>2} on table {} (slot off by {kept:.3})", detection.table)
             }
             _ => "empty".into(),
         };
-        let att: Vec<String> = out.attention.iter().map(|a| format!("{a:.2}")).collect();
-        let most = (0..out.attention.len()).max_by(|&a, &b| out.attention[a].total_cmp(&out.attention[b]));
+        let position_error = scores.iter().map(|s| s.position_error).sum::<f64>() / scores.len().max(1) as f64;
         let tables: Vec<String> = out
             .hypotheses
             .iter()
@@ -41,7 +47,7 @@ fn main() -> anyhow::Result<()> {
             .slot_features()
             .map_or(0.0, |f| f.iter().flat_map(|s| &s[..width.min(s.len())]).fold(0f32, |m, x| m.max(x.abs())));
         println!(
-            "t={t:>2} {what:<18} r={:.2} tables right {right}/{} conf [{}] att [{}] slot tables [{}] |s|max {state_max:.2}",
+            "t={t:>2} {what:<38} r={:.2} tables right {right}/{} pos err {position_error:.3} conf [{}] att [{}] slot tables [{}] |s|max {state_max:.2}",
             out.relevance,
             scores.len(),
             conf.join(" "),
