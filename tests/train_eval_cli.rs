@@ -338,6 +338,7 @@ fn slot_dim_widens_obm_net_and_is_refused_for_the_baselines() {
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap();
     assert_eq!(meta["config"]["slot_dim"], 20, "{meta}");
+    assert_eq!(meta["config"]["bounded_update"], false, "the vector tasks keep the linear update: {meta}");
 
     let lstm_weights = tmp.path().join("lstm.safetensors");
     let mut lstm = run.to_vec();
@@ -345,4 +346,45 @@ fn slot_dim_widens_obm_net_and_is_refused_for_the_baselines() {
     let refused = Command::new(env!("CARGO_BIN_EXE_obm")).args(&lstm).output().unwrap();
     assert!(!refused.status.success());
     assert!(String::from_utf8_lossy(&refused.stderr).contains("--slot-dim sets OBM-Net's slot width"));
+}
+
+#[test]
+fn household_runs_default_to_the_bounded_update_and_a_resume_keeps_its_checkpoints() {
+    let tmp = scratch_dir();
+    let meta_of = |weights: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap()
+    };
+    let run = |out: &std::path::Path, iterations: &str, extra: &[&str]| {
+        let mut args =
+            vec!["train", "--task", "household", "--batch", "2", "--validate-every", "1", "--iterations", iterations];
+        args.extend(["--out", out.to_str().unwrap()]);
+        args.extend(extra);
+        Command::new(env!("CARGO_BIN_EXE_obm")).args(&args).output().unwrap()
+    };
+    let bounded = tmp.path().join("bounded.safetensors");
+    assert!(run(&bounded, "1", &[]).status.success());
+    assert_eq!(meta_of(&bounded)["config"]["bounded_update"], true, "the household default");
+
+    // A run of the linear update (the household architecture before) resumes as one without the flag.
+    let linear = tmp.path().join("linear.safetensors");
+    assert!(run(&linear, "1", &["--linear-update"]).status.success());
+    assert_eq!(meta_of(&linear)["config"]["bounded_update"], false);
+    let resumed = run(&linear, "2", &["--resume"]);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    assert!(String::from_utf8_lossy(&resumed.stderr).contains("with its linear slot update"));
+    let meta = meta_of(&linear);
+    assert_eq!(
+        (meta["config"]["bounded_update"].clone(), meta["training"]["iteration"].clone()),
+        (false.into(), 2.into())
+    );
+
+    // Asking a resumed run for another architecture is refused, and the checkpoint stays as it was.
+    let refused = run(&linear, "3", &["--resume", "--bounded-update"]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("was trained with the linear slot update"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    assert_eq!(meta_of(&linear)["training"]["iteration"], 2);
 }

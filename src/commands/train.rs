@@ -1,12 +1,14 @@
 //! `obm train`: trains OBM-Net (or a learned baseline) with a progress bar; checkpoints are resumable
 //! with `--resume`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use obm_models::learned::{LearnedConfig, LearnedKind};
+use obm_models::obm::ObmNet;
+use obm_models::obm::checkpoint;
 use obm_models::obm::train::{TrainConfig, TrainTask, Validation, train};
 use obm_world::episode::Task;
 
@@ -73,9 +75,28 @@ pub struct TrainArgs {
     #[arg(long, default_value = "global")]
     pub clipping: obm_models::optim::Clipping,
     /// Bound OBM-Net's slot updates with tanh (`ObmConfig::bounded_update`), so slot states stay in
-    /// [-1, 1]. A fresh run only, like --slot-dim; pass it again to resume such a run.
+    /// [-1, 1]: the household default. A fresh run only, like --slot-dim.
     #[arg(long)]
     pub bounded_update: bool,
+    /// OBM-Net's linear slot update of the paper's 2-layer MLP (the default for the other tasks, and the
+    /// architecture of household runs before the bounded one became their default). A fresh run only.
+    #[arg(long, conflicts_with = "bounded_update")]
+    pub linear_update: bool,
+}
+
+impl TrainArgs {
+    /// The slot update asked for on the command line, if any: `Some(true)` for the bounded one.
+    fn slot_update(&self) -> Option<bool> {
+        match (self.bounded_update, self.linear_update) {
+            (true, _) => Some(true),
+            (_, true) => Some(false),
+            _ => None,
+        }
+    }
+}
+
+fn update_name(bounded: bool) -> &'static str {
+    if bounded { "bounded (tanh)" } else { "linear" }
 }
 
 fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
@@ -112,10 +133,13 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
             _ => bail!("--slot-dim sets OBM-Net's slot width; the {} has none", args.model.title()),
         }
     }
-    if args.bounded_update {
+    if let Some(bounded) = args.slot_update() {
         match &mut config.model {
-            LearnedConfig::Obm(c) => c.bounded_update = true,
-            _ => bail!("--bounded-update bounds OBM-Net's slot updates; the {} has none", args.model.title()),
+            LearnedConfig::Obm(c) => c.bounded_update = bounded,
+            _ => bail!(
+                "--bounded-update and --linear-update choose OBM-Net's slot update; the {} has none",
+                args.model.title()
+            ),
         }
     }
     if args.paper_obj_weighting {
@@ -129,6 +153,44 @@ fn show(figures: &[(String, f64)]) -> String {
     figures.iter().map(|(k, v)| format!("{k} {v:.3}")).collect::<Vec<_>>().join(", ")
 }
 
+/// A resumed OBM-Net run keeps the architecture of its checkpoint (defaults change between versions;
+/// the run must not): options that would change it are refused with what the checkpoint holds.
+fn keep_checkpoint_architecture(args: &TrainArgs, mut config: TrainConfig, out: &Path) -> Result<TrainConfig> {
+    let LearnedConfig::Obm(asked) = &config.model else {
+        return Ok(config);
+    };
+    let meta = checkpoint::load_meta(out)?;
+    if meta.model != LearnedKind::Obm.name() {
+        return Ok(config); // the resume itself reports the mismatch of kinds
+    }
+    let held = meta.config_of::<ObmNet>().with_context(|| format!("cannot resume {}", out.display()))?;
+    if args.slot_dim.is_some() && asked.slot_dim != held.slot_dim {
+        bail!(
+            "{} has {}-wide slots and a resumed run keeps them: drop --slot-dim (or pass --force to start over)",
+            out.display(),
+            held.slot_dim
+        );
+    }
+    if args.slot_update().is_some_and(|bounded| bounded != held.bounded_update) {
+        bail!(
+            "{} was trained with the {} slot update and a resumed run keeps it: drop --bounded-update / \
+             --linear-update (or pass --force to start over)",
+            out.display(),
+            update_name(held.bounded_update)
+        );
+    }
+    if held.bounded_update != asked.bounded_update {
+        eprintln!(
+            "resuming {} with its {} slot update (the default for a fresh run is {})",
+            out.display(),
+            update_name(held.bounded_update),
+            update_name(asked.bounded_update)
+        );
+    }
+    config.model = LearnedConfig::Obm(held);
+    Ok(config)
+}
+
 pub fn run(args: &TrainArgs) -> Result<()> {
     let config = config_of(args)?;
     let name = config.weights_name();
@@ -140,6 +202,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             out.display()
         );
     }
+    let config = if args.resume && out.exists() { keep_checkpoint_architecture(args, config, &out)? } else { config };
     let command = std::env::args().collect::<Vec<_>>().join(" ");
 
     let bar = ProgressBar::new(config.iterations).with_style(

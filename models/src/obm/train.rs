@@ -185,11 +185,18 @@ impl TrainConfig {
             checkpoint_every: 100,
             model: LearnedKind::Obm.default_config(FeatureDims::default()),
         }
+        .with_model(LearnedKind::Obm)
     }
 
     /// The same recipe for another learned model (its default architecture for the task).
+    /// On the household task OBM-Net's slot update is the bounded one ([`super::ObmConfig::bounded_update`]):
+    /// measured better on every configuration (docs/training.md); the vector tasks keep the linear one
+    /// (no better on tracking).
     pub fn with_model(mut self, kind: LearnedKind) -> Self {
         self.model = kind.default_config(self.task.dims());
+        if let (LearnedConfig::Obm(c), TrainTask::Household(_)) = (&mut self.model, self.task) {
+            c.bounded_update = true;
+        }
         self
     }
 
@@ -205,7 +212,8 @@ impl TrainConfig {
         c.task = TrainTask::Kitchen;
         c.iterations = 1500;
         c.validation_episodes = 256;
-        c
+        // The shipped kitchen weights have the linear slot update: the bounded one is unmeasured there.
+        c.with_model(LearnedKind::Obm)
     }
 
     /// The illustrative tasks: TRAINING-NOTES' measured recipe (batch 64, the paper's L_obj weighting).
