@@ -64,12 +64,12 @@ fn shipped_household_b_weights_keep_their_quality() {
     assert_household_floor(Configuration::B, FLOOR_B);
 }
 
-/// The committed weights (4,500 iterations of the paper's loss with the bounded slot update)
-/// measured .944 / .986 / .998 on this set, the updated slot's table .910; the unbounded
-/// 20,000-iteration weights before them measured .718 / .773 / .793 and fail it (the ones before
-/// those, whose memory stopped listening: .369 / .670 / .726, and they fail [`WRITTEN_FLOOR`]);
-/// about A's margin.
-const FLOOR_B: [f64; 3] = [0.87, 0.91, 0.92];
+/// The committed weights (9,000 iterations of the paper's loss with the bounded slot update)
+/// measured .959 / .986 / 1.000 on this set, the updated slot's table .943 (their first 4,500
+/// iterations: .944 / .986 / .998, .910); the unbounded 20,000-iteration weights before those
+/// measured .718 / .773 / .793 and fail it (the ones before them, whose memory stopped listening:
+/// .369 / .670 / .726, and they fail [`WRITTEN_FLOOR`]); about A's margin.
+const FLOOR_B: [f64; 3] = [0.89, 0.915, 0.93];
 
 #[test]
 fn shipped_household_c_weights_keep_their_quality() {
@@ -145,11 +145,12 @@ fn shipped_shape_head_b_keeps_its_quality() {
     assert_shape_floor(Configuration::B, SHAPE_IOU_FLOOR_B);
 }
 
-/// The committed head (3,000 iterations on the shipped household B filter, 4,500 bounded iterations)
-/// measured IoU .284 and voxel accuracy .9776 on this set (76 objects; the head of the unbounded
-/// 20,000-iteration filter before it: .250 and .9638). B's slots often lack their object's class, so
-/// its heads blend the classes' shapes (docs/RESULTS.md, Shapes).
-const SHAPE_IOU_FLOOR_B: f64 = 0.24;
+/// The committed head (3,000 iterations on the shipped household B filter, 9,000 bounded iterations)
+/// measured IoU .334 and voxel accuracy .9787 on this set (76 objects; the head of the filter's first
+/// 4,500 iterations: .284 and .9776; of the unbounded 20,000-iteration filter: .250 and .9638). B's
+/// slots often lack their object's class, so its heads blend the classes' shapes (docs/RESULTS.md,
+/// Shapes).
+const SHAPE_IOU_FLOOR_B: f64 = 0.29;
 
 #[test]
 fn shipped_shape_head_c_keeps_its_quality() {
