@@ -44,7 +44,7 @@ fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
 
 /// Every shipped household filter must write a detection where it reads it back: the slot a detection
 /// goes to shows the detection's table at least this often right after the update. The committed
-/// weights measure .942 / .939 / .862 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
+/// weights measure .950 / .943 / .862 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
 /// (B's 15,000-iteration run in models/weights/runs/) measures about .13 (chance: .125) while its table
 /// accuracy at 25 and 50 observations still passes, so this is the check that catches it.
 const WRITTEN_FLOOR: f64 = 0.75;
@@ -54,10 +54,11 @@ fn shipped_household_a_weights_keep_their_quality() {
     assert_household_floor(Configuration::A, FLOOR_A);
 }
 
-/// Floors at 10 / 25 / 50 observations: the committed weights (15,000 iterations) measured .870 / .921 /
-/// .927 on this set (the 7,500-iteration weights before them: .771 / .835 / .888); the floors leave
-/// about 0.07 for platform differences in float rounding; chance is .125.
-const FLOOR_A: [f64; 3] = [0.80, 0.85, 0.855];
+/// Floors at 10 / 25 / 50 observations: the committed weights (15,000 iterations with the bounded slot
+/// update) measured .943 / .945 / .948 on this set (the unbounded 15,000 iterations before them: .870
+/// / .921 / .927; the 7,500-iteration weights: .771 / .835 / .888); the floors leave about 0.07 for
+/// platform differences in float rounding; chance is .125.
+const FLOOR_A: [f64; 3] = [0.87, 0.875, 0.88];
 
 #[test]
 fn shipped_household_b_weights_keep_their_quality() {
@@ -136,9 +137,10 @@ fn shipped_shape_head_a_keeps_its_quality() {
     assert_shape_floor(Configuration::A, SHAPE_IOU_FLOOR_A);
 }
 
-/// The committed head (3,000 iterations on the 15,000-iteration household A filter) measured IoU .447
-/// and voxel accuracy .9690 on this set (75 objects; the head before it .366 and .9553).
-const SHAPE_IOU_FLOOR_A: f64 = 0.38;
+/// The committed head (3,000 iterations on the bounded 15,000-iteration household A filter) measured
+/// IoU .467 and voxel accuracy .9686 on this set (75 objects; the head of the unbounded filter before
+/// it .447 and .9690, of the 7,500-iteration one .366 and .9553).
+const SHAPE_IOU_FLOOR_A: f64 = 0.42;
 
 #[test]
 fn shipped_shape_head_b_keeps_its_quality() {
