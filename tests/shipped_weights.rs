@@ -44,7 +44,7 @@ fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
 
 /// Every shipped household filter must write a detection where it reads it back: the slot a detection
 /// goes to shows the detection's table at least this often right after the update. The committed
-/// weights measure .950 / .943 / .862 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
+/// weights measure .950 / .943 / .947 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
 /// (B's 15,000-iteration run in models/weights/runs/) measures about .13 (chance: .125) while its table
 /// accuracy at 25 and 50 observations still passes, so this is the check that catches it.
 const WRITTEN_FLOOR: f64 = 0.75;
@@ -77,9 +77,10 @@ fn shipped_household_c_weights_keep_their_quality() {
     assert_household_floor(Configuration::C, FLOOR_C);
 }
 
-/// The committed weights (15,000 iterations) measured .791 / .844 / .855 on this set (the 7,500-iteration
-/// weights before them: .602 / .753 / .757, which fail it); the same margin as A's.
-const FLOOR_C: [f64; 3] = [0.72, 0.775, 0.785];
+/// The committed weights (household A's bounded weights fine-tuned on C) measured .913 / .911 / .922
+/// on this set (the unbounded 15,000 iterations on C before them: .791 / .844 / .855, which fail it;
+/// the 7,500-iteration ones: .602 / .753 / .757); the same margin as A's.
+const FLOOR_C: [f64; 3] = [0.84, 0.84, 0.85];
 
 /// The shipped weights of a vector task (clustering, tracking) validated on the first 200 test
 /// episodes of `spec`.
@@ -159,9 +160,10 @@ fn shipped_shape_head_c_keeps_its_quality() {
     assert_shape_floor(Configuration::C, SHAPE_IOU_FLOOR_C);
 }
 
-/// The committed head (3,000 iterations on the shipped household C filter) measured IoU .387 and
-/// voxel accuracy .9639 on this set (80 objects).
-const SHAPE_IOU_FLOOR_C: f64 = 0.33;
+/// The committed head (3,000 iterations on the shipped household C filter, A's fine-tuned on C)
+/// measured IoU .412 and voxel accuracy .9702 on this set (80 objects; the head of the unbounded C
+/// filter before it: .387 and .9639).
+const SHAPE_IOU_FLOOR_C: f64 = 0.365;
 
 #[test]
 fn shipped_tracking_weights_keep_their_quality() {
