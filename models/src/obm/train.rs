@@ -190,8 +190,8 @@ impl TrainConfig {
 
     /// The same recipe for another learned model (its default architecture for the task).
     /// On the household task OBM-Net's slot update is the bounded one ([`super::ObmConfig::bounded_update`]):
-    /// measured better on every configuration (docs/training.md); the vector tasks keep the linear one
-    /// (no better on tracking).
+    /// measured better on A and B (docs/training.md; fresh runs on C learnt a degenerate memory with
+    /// either); the vector tasks keep the linear one (no better on tracking).
     pub fn with_model(mut self, kind: LearnedKind) -> Self {
         self.model = kind.default_config(self.task.dims());
         if let (LearnedConfig::Obm(c), TrainTask::Household(_)) = (&mut self.model, self.task) {
