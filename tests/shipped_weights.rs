@@ -175,7 +175,7 @@ fn shipped_tracking_weights_keep_their_quality() {
     assert!(mse_40 <= TRACKING_MSE_FLOOR[1], "matched MSE after 40 observations {mse_40} rose above the floor");
 }
 
-/// Matched MSE after 20 and 40 observations on the 200 fixed episodes: measured .346 / .466 when
-/// committed (the 64-wide 6,000-iteration weights), about 13% below; the 48-wide 3,000-iteration
-/// weights before them scored .414 / .523 here and fail it.
-const TRACKING_MSE_FLOOR: [f64; 2] = [0.40, 0.52];
+/// Matched MSE after 20 and 40 observations on the 200 fixed episodes: measured .195 / .348 when
+/// committed (the 64-wide weights of 12,000 iterations), about 12% below; the 6,000-iteration
+/// weights before them scored .346 / .466 here and fail it.
+const TRACKING_MSE_FLOOR: [f64; 2] = [0.22, 0.39];
