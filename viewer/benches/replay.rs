@@ -55,6 +55,20 @@ fn replay(c: &mut Criterion) {
             MemoryRecorder::new(rec, &house).unwrap().finish();
         })
     });
+    // The same, split: the stream alone (its threads, the file, the recording's properties), then
+    // with the blueprint; the difference to `open_and_finish_only` is the house.
+    group.bench_function("stream_only", |b| {
+        b.iter(|| {
+            let rec = rerun::RecordingStreamBuilder::new("obm").recording_id("bench").send_properties(true);
+            drop(rec.set_sinks((rerun::sink::FileSink::new(&path).unwrap(),)).unwrap());
+        })
+    });
+    group.bench_function("stream_and_blueprint", |b| {
+        b.iter(|| {
+            let sinks = Sinks { file: Some(path.clone()), connect: None };
+            drop(recording::open("bench", &sinks, memory_blueprint(&[""])).unwrap());
+        })
+    });
     group.finish();
 }
 
