@@ -1,5 +1,5 @@
 //! What recording costs: one 50-step household episode through OBM-Net, with and without a memory
-//! recording to a file. `cargo bench -p obm-viewer --bench replay`; the ratio of the two cases (same
+//! recording to a file. `cargo bench --workspace --bench replay`; the ratio of the two cases (same
 //! run) is the recording overhead quoted in docs/BENCHMARKS.md (issue bar: at most 25%).
 
 use std::hint::black_box;
