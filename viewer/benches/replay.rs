@@ -8,6 +8,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use obm_models::Estimator;
 use obm_models::obm::{ObmConfig, ObmEstimator, build};
 use obm_viewer::recording::{self, Sinks};
+use obm_viewer::simulation::APPLICATION_ID;
 use obm_viewer::{MemoryRecorder, memory_blueprint};
 use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
@@ -59,7 +60,7 @@ fn replay(c: &mut Criterion) {
     // with the blueprint; the difference to `open_and_finish_only` is the house.
     group.bench_function("stream_only", |b| {
         b.iter(|| {
-            let rec = rerun::RecordingStreamBuilder::new("obm").recording_id("bench").send_properties(true);
+            let rec = rerun::RecordingStreamBuilder::new(APPLICATION_ID).recording_id("bench").send_properties(true);
             drop(rec.set_sinks((rerun::sink::FileSink::new(&path).unwrap(),)).unwrap());
         })
     });
