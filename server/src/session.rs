@@ -18,7 +18,7 @@ use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet};
 use obm_models::obm::estimator::MemorySnapshot;
 use obm_models::obm::{LearnedEstimator, ObmEstimator, ObmNet};
 use obm_viewer::recording::{self, Sinks};
-use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_viewer::{MemoryRecorder, memory_layout};
 use obm_world::sim::{Configuration, HouseholdConfig};
 use obm_world::{House, ObjectClass, Observation};
 use serde::{Deserialize, Serialize};
@@ -155,7 +155,8 @@ impl Session {
         let recorder = match &recording {
             Some(path) => {
                 let sinks = Sinks { file: Some(path.clone()), connect: None };
-                let rec = recording::open(&format!("session-{id}"), &sinks, memory_blueprint(&[""]))?;
+                let layout = memory_layout(&[""])?;
+                let rec = recording::open(&format!("session-{id}"), &sinks, &layout)?;
                 // Sessions send their buffered steps at different steps (the phase comes from the id).
                 let phase = id.bytes().fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(usize::from(b)));
                 Some(MemoryRecorder::new(rec, &spec.house)?.with_flush_phase(phase))

@@ -13,7 +13,7 @@ use obm_models::methods::{self, LearnedWeights, SimulatedContext};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape;
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
-use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_viewer::{MemoryRecorder, memory_layout};
 use obm_world::episode::{Episode, Split, Task};
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 
@@ -144,7 +144,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let roots: Vec<&str> = if names.len() == 1 { vec![""] } else { names.clone() };
     let id = format!("replay-{}-{}-{}-{}", episode.split, episode.seed, episode.episode, names.join("-vs-"));
-    let rec = recording::open(&id, &sinks, memory_blueprint(&roots))?;
+    let layout = memory_layout(&roots)?;
+    let rec = recording::open(&id, &sinks, &layout)?;
     let mut recorder = MemoryRecorder::new(rec, &house)?;
     if !args.no_meshes {
         for (i, ((&m, w), est)) in models.iter().zip(&weights).zip(&estimators).enumerate() {

@@ -7,9 +7,9 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use obm_models::Estimator;
 use obm_models::obm::{ObmConfig, ObmEstimator, build};
-use obm_viewer::recording::{self, Sinks};
+use obm_viewer::recording::{self, EncodedBlueprint, Sinks};
 use obm_viewer::simulation::APPLICATION_ID;
-use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_viewer::{MemoryRecorder, memory_blueprint, memory_layout};
 use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 
@@ -18,6 +18,12 @@ use obm_world::sim::{Configuration, HouseholdConfig, household};
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn replay(c: &mut Criterion) {
+    // What `obm replay` and `obm serve` set at start (src/main.rs): unset, candle 0.11 reads
+    // /proc/cpuinfo on every matrix product and the model case measures that instead of the model.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: first thing in the bench, before any thread exists that could read the environment.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 1, 0);
     let (net, _) = build(ObmConfig::default(), 0, &candle_core::Device::Cpu).unwrap();
     let house = sim.episode.house.clone().unwrap();
@@ -36,7 +42,7 @@ fn replay(c: &mut Criterion) {
         b.iter(|| {
             let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
             let sinks = Sinks { file: Some(path.clone()), connect: None };
-            let rec = recording::open("bench", &sinks, memory_blueprint(&[""])).unwrap();
+            let rec = recording::open("bench", &sinks, &memory_layout(&[""]).unwrap()).unwrap();
             let mut recorder = MemoryRecorder::new(rec, &house).unwrap();
             for (i, s) in sim.episode.steps.iter().enumerate() {
                 recorder.begin_step(i as u64, i as f64 / 60.0);
@@ -52,7 +58,7 @@ fn replay(c: &mut Criterion) {
     group.bench_function("open_and_finish_only", |b| {
         b.iter(|| {
             let sinks = Sinks { file: Some(path.clone()), connect: None };
-            let rec = recording::open("bench", &sinks, memory_blueprint(&[""])).unwrap();
+            let rec = recording::open("bench", &sinks, &memory_layout(&[""]).unwrap()).unwrap();
             MemoryRecorder::new(rec, &house).unwrap().finish();
         })
     });
@@ -67,8 +73,12 @@ fn replay(c: &mut Criterion) {
     group.bench_function("stream_and_blueprint", |b| {
         b.iter(|| {
             let sinks = Sinks { file: Some(path.clone()), connect: None };
-            drop(recording::open("bench", &sinks, memory_blueprint(&[""])).unwrap());
+            drop(recording::open("bench", &sinks, &memory_layout(&[""]).unwrap()).unwrap());
         })
+    });
+    // Encoding the layout, which `memory_layout` does once per process (every recording did before).
+    group.bench_function("encode_blueprint", |b| {
+        b.iter(|| black_box(EncodedBlueprint::new(&memory_blueprint(&[""])).unwrap()))
     });
     group.finish();
 }

@@ -17,6 +17,6 @@ pub mod simulation;
 pub mod training;
 
 pub use memory::MemoryRecorder;
-pub use recording::{Sinks, memory_blueprint};
+pub use recording::{Sinks, memory_blueprint, memory_layout};
 pub use simulation::record_household_episode;
 pub use training::TrainingRecorder;

@@ -1,12 +1,15 @@
 //! Where a memory recording goes (a file, a live viewer, or both) and the layout it opens with.
 
+use std::collections::HashMap;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use anyhow::{Context, Result, bail};
 use rerun::blueprint::{
-    BarChartView, Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextDocumentView, TextLogView,
-    TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial3DView, Tabs, TextDocumentView,
+    TextLogView, TimeSeriesView, Vertical,
 };
+use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg, StoreKind};
 use rerun::sink::{FileSink, GrpcSink};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
@@ -25,12 +28,58 @@ pub struct Sinks {
 /// The URL `rerun` listens on by default.
 pub const DEFAULT_VIEWER_URL: &str = rerun::DEFAULT_CONNECT_URL;
 
-/// Opens a recording on `sinks`, with `blueprint` as its active layout.
-pub fn open(recording_id: &str, sinks: &Sinks, blueprint: Blueprint) -> Result<RecordingStream> {
-    let builder = RecordingStreamBuilder::new(APPLICATION_ID)
-        .recording_id(recording_id)
-        .send_properties(true)
-        .with_blueprint(blueprint);
+/// A blueprint turned into the messages that carry it (an entity per view and container) and the
+/// command that activates it, once. Building them opens a recording stream of its own (threads, a
+/// batcher), which cost more than the blueprint's share of the file (docs/BENCHMARKS.md): a process
+/// that opens many recordings with one layout (the server, a session each) encodes it once and
+/// sends copies (cheap: the rows are shared).
+#[derive(Clone)]
+pub struct EncodedBlueprint {
+    messages: Vec<LogMsg>,
+    activation: BlueprintActivationCommand,
+}
+
+impl EncodedBlueprint {
+    /// Encodes `blueprint` as the active and default layout of [`APPLICATION_ID`] recordings.
+    pub fn new(blueprint: &Blueprint) -> Result<Self> {
+        let (rec, storage) = RecordingStreamBuilder::new(APPLICATION_ID).memory()?;
+        blueprint.send(&rec, BlueprintActivation { make_active: true, make_default: true })?;
+        let mut messages = vec![];
+        let mut activation = None;
+        // The memory stream's own recording announces itself too: keep the blueprint store only.
+        for msg in storage.take() {
+            match msg {
+                LogMsg::BlueprintActivationCommand(cmd) => activation = Some(cmd),
+                msg if msg.store_id().kind() == StoreKind::Blueprint => messages.push(msg),
+                _ => {}
+            }
+        }
+        let activation = activation.context("rerun sent no activation command with the blueprint")?;
+        Ok(EncodedBlueprint { messages, activation })
+    }
+
+    /// Messages that carry the blueprint (its store's announcement and one per view and container).
+    pub fn message_count(&self) -> usize {
+        self.messages.len()
+    }
+}
+
+/// [`memory_blueprint`] for `roots`, encoded on first use and shared after.
+pub fn memory_layout(roots: &[&str]) -> Result<Arc<EncodedBlueprint>> {
+    static LAYOUTS: OnceLock<Mutex<HashMap<Vec<String>, Arc<EncodedBlueprint>>>> = OnceLock::new();
+    let key: Vec<String> = roots.iter().map(|r| r.to_string()).collect();
+    let mut layouts = LAYOUTS.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(layout) = layouts.get(&key) {
+        return Ok(layout.clone());
+    }
+    let layout = Arc::new(EncodedBlueprint::new(&memory_blueprint(roots))?);
+    layouts.insert(key, layout.clone());
+    Ok(layout)
+}
+
+/// Opens a recording on `sinks`, with `blueprint` as its active layout (sent first, before any data).
+pub fn open(recording_id: &str, sinks: &Sinks, blueprint: &EncodedBlueprint) -> Result<RecordingStream> {
+    let builder = RecordingStreamBuilder::new(APPLICATION_ID).recording_id(recording_id).send_properties(true);
     let grpc = |url: &str| -> Result<GrpcSink> {
         let uri =
             url.parse().with_context(|| format!("{url:?} is not a Rerun viewer URL (try {DEFAULT_VIEWER_URL})"))?;
@@ -52,6 +101,7 @@ pub fn open(recording_id: &str, sinks: &Sinks, blueprint: Blueprint) -> Result<R
         (None, Some(url)) => builder.set_sinks((grpc(url)?,))?,
         (None, None) => bail!("a recording needs a file or a viewer to go to"),
     };
+    rec.send_blueprint(blueprint.messages.clone(), blueprint.activation.clone());
     Ok(rec)
 }
 

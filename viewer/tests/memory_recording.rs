@@ -8,7 +8,7 @@ use obm_models::estimator::Step;
 use obm_models::obm::{ObmConfig, ObmEstimator, build};
 use obm_viewer::memory::{slot_position, slot_radius};
 use obm_viewer::recording::{self, Sinks};
-use obm_viewer::{MemoryRecorder, memory_blueprint};
+use obm_viewer::{MemoryRecorder, memory_layout};
 use obm_world::House;
 use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
@@ -26,7 +26,7 @@ fn record(sinks: &Sinks) -> (Vec<Step>, House) {
     let (net, _) = build(ObmConfig::default(), 7, &candle_core::Device::Cpu).unwrap();
     let mut est = ObmEstimator::on_cpu(net).unwrap();
     let house = sim.episode.house.clone().unwrap();
-    let rec = recording::open("test", sinks, memory_blueprint(&[""])).unwrap();
+    let rec = recording::open("test", sinks, &memory_layout(&[""]).unwrap()).unwrap();
     let mut recorder = MemoryRecorder::new(rec, &house).unwrap();
     let mut steps = Vec::new();
     for (i, s) in sim.episode.steps.iter().enumerate() {
@@ -145,9 +145,9 @@ fn a_live_viewer_that_is_not_there_does_not_fail_the_run() {
 #[test]
 fn a_bad_viewer_url_is_a_clear_error() {
     let sinks = Sinks { file: None, connect: Some("localhost:9876".into()) };
-    let err = recording::open("test", &sinks, memory_blueprint(&[""])).unwrap_err();
+    let err = recording::open("test", &sinks, &memory_layout(&[""]).unwrap()).unwrap_err();
     assert!(format!("{err:#}").contains("not a Rerun viewer URL"), "{err:#}");
-    let err = recording::open("test", &Sinks::default(), memory_blueprint(&[""])).unwrap_err();
+    let err = recording::open("test", &Sinks::default(), &memory_layout(&[""]).unwrap()).unwrap_err();
     assert!(err.to_string().contains("needs a file or a viewer"));
 }
 
@@ -162,7 +162,8 @@ fn a_recording_still_being_written_has_a_finalised_copy() {
     let house = sim.episode.house.clone().unwrap();
     let sinks = Sinks { file: Some(path.clone()), connect: None };
     let mut recorder =
-        MemoryRecorder::new(recording::open("growing", &sinks, memory_blueprint(&[""])).unwrap(), &house).unwrap();
+        MemoryRecorder::new(recording::open("growing", &sinks, &memory_layout(&[""]).unwrap()).unwrap(), &house)
+            .unwrap();
     for (i, s) in sim.episode.steps.iter().take(10).enumerate() {
         recorder.begin_step(i as u64, i as f64);
         let step = est.observe(&s.obs);
@@ -192,7 +193,7 @@ fn a_flush_phase_sends_the_first_buffer_early() {
     let relevance_rows = |phase: usize| {
         let path = tmp.path().join(format!("phase-{phase}.rrd"));
         let sinks = Sinks { file: Some(path.clone()), connect: None };
-        let rec = recording::open("phase", &sinks, memory_blueprint(&[""])).unwrap();
+        let rec = recording::open("phase", &sinks, &memory_layout(&[""]).unwrap()).unwrap();
         let mut recorder = MemoryRecorder::new(rec, &house).unwrap().with_flush_every(8).with_flush_phase(phase);
         let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
         for (i, s) in sim.episode.steps.iter().take(4).enumerate() {
@@ -234,7 +235,7 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
     let house = sim.episode.house.clone().unwrap();
     let mut est = ObmEstimator::on_cpu(net).unwrap();
     let sinks = Sinks { file: Some(path.clone()), connect: None };
-    let rec = recording::open("test-meshes", &sinks, memory_blueprint(&[""])).unwrap();
+    let rec = recording::open("test-meshes", &sinks, &memory_layout(&[""]).unwrap()).unwrap();
     let mut recorder = MemoryRecorder::new(rec, &house).unwrap();
     recorder.set_shape_head("", head.clone());
     let mut features = Vec::new();
@@ -277,4 +278,50 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
         checked += 1;
     }
     assert!(checked > 0, "some slot has a mesh");
+}
+
+/// The layout is encoded once per process and sent to every recording: each file still carries the
+/// whole blueprint store and the command that activates it (what makes the viewer open with it).
+#[test]
+fn every_recording_of_a_shared_layout_carries_and_activates_the_blueprint() {
+    use rerun::external::re_log_encoding::DecoderApp;
+    use rerun::external::re_log_types::LogMsg;
+    let layout = memory_layout(&[""]).unwrap();
+    assert!(std::sync::Arc::ptr_eq(&layout, &memory_layout(&[""]).unwrap()), "encoded once");
+    assert!(!std::sync::Arc::ptr_eq(&layout, &memory_layout(&["obm", "daf"]).unwrap()), "one per set of roots");
+    let tmp = scratch_dir();
+    let house = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 0).episode.house.unwrap();
+    for name in ["first.rrd", "second.rrd"] {
+        let path = tmp.path().join(name);
+        let sinks = Sinks { file: Some(path.clone()), connect: None };
+        MemoryRecorder::new(recording::open(name, &sinks, &layout).unwrap(), &house).unwrap().finish();
+        let messages: Vec<LogMsg> =
+            DecoderApp::decode_lazy(std::io::BufReader::new(std::fs::File::open(&path).unwrap()))
+                .collect::<Result<_, _>>()
+                .unwrap();
+        // rerun's memory sink announces the blueprint store twice; one store all the same.
+        let blueprint_ids: std::collections::BTreeSet<_> = messages
+            .iter()
+            .filter_map(|m| match m {
+                LogMsg::SetStoreInfo(info) if info.info.store_id.kind() == StoreKind::Blueprint => {
+                    Some(info.info.store_id.clone())
+                }
+                _ => None,
+            })
+            .collect();
+        let activations: Vec<_> = messages
+            .iter()
+            .filter_map(|m| match m {
+                LogMsg::BlueprintActivationCommand(cmd) => Some(cmd),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(blueprint_ids.len(), 1, "{name}: one blueprint store");
+        assert_eq!(activations.len(), 1, "{name}: one activation");
+        assert!(blueprint_ids.contains(&activations[0].blueprint_id), "{name}: it activates that store");
+        assert!(activations[0].make_active, "{name}: opened with the layout at once");
+        let views =
+            messages.iter().filter(|m| matches!(m, LogMsg::ArrowMsg(id, _) if id.kind() == StoreKind::Blueprint));
+        assert_eq!(views.count() + 2, layout.message_count(), "{name}: every view and container");
+    }
 }
