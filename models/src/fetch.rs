@@ -7,6 +7,11 @@
 //! [`LOOK_RADIUS`]) is not visited again. Between two places the robot
 //! walks through the doors of the rooms on the way: the fewest rooms (breadth-first on the rooms'
 //! door graph), each door at the middle of the wall two rooms share.
+//!
+//! A plan by class ends with a search: when every place the memory gives comes up empty (the object
+//! moved since it was seen, or the memory never held it), the robot looks at the tables no visit went
+//! to, nearest first, while the plan has room. The paper's rule is the visits alone; the search is
+//! what a robot does next, and the fetch evaluation reports both.
 
 use std::collections::{HashMap, VecDeque};
 
@@ -65,6 +70,40 @@ pub struct FetchPlan {
     pub path: Vec<[f64; 2]>,
     /// Total length of `path`.
     pub length: f64,
+    /// After the visits, if none found it: the tables no visit went to, nearest first, one look at
+    /// each table's middle, [`MAX_VISITS`] looks in all (none for a query by slot).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub search: Vec<SearchLook>,
+}
+
+/// A look at a table the memory gave no reason to visit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SearchLook {
+    pub table: u32,
+    /// The table's middle, in the world, on the table top.
+    pub position: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub room: Option<u32>,
+    /// Length of the way from the previous look (the last visit, or the start).
+    pub distance: f64,
+}
+
+impl FetchPlan {
+    /// Every place the plan looks, in order: the visits, then the search.
+    pub fn looks(&self) -> impl Iterator<Item = Look> + '_ {
+        let visits = self.visits.iter().map(|v| Look { table: v.table, offset: v.offset, distance: v.distance });
+        visits.chain(self.search.iter().map(|s| Look { table: s.table, offset: [0.0; 2], distance: s.distance }))
+    }
+}
+
+/// Where one look of a plan looks (a visit or a search look).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Look {
+    pub table: u32,
+    /// On the table, in its frame.
+    pub offset: [f64; 2],
+    /// Length of the way from the previous look (or the start).
+    pub distance: f64,
 }
 
 /// Plans where to look for an object of `class`, starting at `start` on the floor.
@@ -86,7 +125,8 @@ pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, 
             maybe.push((h, h.confidence * p(h)));
         }
     }
-    let mut plan = FetchPlan { class: Some(class), start, visits: vec![], path: vec![start], length: 0.0 };
+    let mut plan =
+        FetchPlan { class: Some(class), start, visits: vec![], path: vec![start], length: 0.0, search: vec![] };
     let mut here = start;
     for remaining in [&mut of_class, &mut maybe] {
         remaining.sort_by(|a, b| b.1.total_cmp(&a.1));
@@ -110,13 +150,38 @@ pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, 
             }
         }
     }
+    push_search(&mut plan, house, here);
     plan
+}
+
+/// Appends the search: the tables no visit went to, each time the nearest (on foot) from where the
+/// robot is, until the plan holds [`MAX_VISITS`] looks.
+fn push_search(plan: &mut FetchPlan, house: &House, mut here: [f64; 2]) {
+    let mut left: Vec<&obm_world::Table> =
+        house.tables.iter().filter(|t| plan.visits.iter().all(|v| v.table != t.id)).collect();
+    while plan.visits.len() + plan.search.len() < MAX_VISITS && !left.is_empty() {
+        let middle = |t: &obm_world::Table| [t.pose.x, t.pose.y];
+        let (i, distance) = left
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (i, walk(house, here, middle(t)).1))
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+            .expect("non-empty");
+        let table = left.remove(i);
+        here = middle(table);
+        plan.search.push(SearchLook {
+            table: table.id,
+            position: table.to_world([0.0, 0.0, 0.0]),
+            room: table.room.or_else(|| room_at(house, here).map(|r| r.id)),
+            distance,
+        });
+    }
 }
 
 /// The way to one slot (a query by slot id); `None` for an unknown slot.
 pub fn plan_slot(hypotheses: &[Hypothesis], house: &House, slot: usize, start: [f64; 2]) -> Option<FetchPlan> {
     let h = hypotheses.iter().find(|h| h.slot == slot)?;
-    let mut plan = FetchPlan { class: None, start, visits: vec![], path: vec![start], length: 0.0 };
+    let mut plan = FetchPlan { class: None, start, visits: vec![], path: vec![start], length: 0.0, search: vec![] };
     push_visit(&mut plan, house, start, h, None)?;
     Some(plan)
 }
@@ -313,12 +378,38 @@ mod tests {
     }
 
     #[test]
-    fn a_class_nobody_holds_gives_an_empty_plan_and_a_slot_query_one_visit() {
+    fn a_class_nobody_holds_gives_no_visits_but_a_search_and_a_slot_query_one_visit() {
         let h = vec![slot(0, 0.9, 0, ObjectClass::Plant)];
-        let plan = plan_class(&h, &house(), ObjectClass::Basket, [0.5, 0.5]);
+        let plan = plan_class(&h, &house(), ObjectClass::Basket, [4.5, 0.5]);
         assert!(plan.visits.is_empty() && plan.length == 0.0);
+        // Nearest first from the start in room 2: table 1 (in it), then table 0 through two doors.
+        assert_eq!(plan.search.iter().map(|s| s.table).collect::<Vec<_>>(), vec![1, 0]);
+        assert!((plan.search[0].distance - (0.25f64 + 0.25).sqrt()).abs() < 1e-12);
+        assert!((plan.search[1].distance - 4.0).abs() < 1e-12);
+        assert_eq!(plan.search[1].room, Some(0));
         let plan = plan_slot(&h, &house(), 0, [0.5, 0.5]).unwrap();
         assert_eq!(plan.visits.len(), 1);
+        assert!(plan.search.is_empty(), "a query by slot goes to the slot only");
         assert!(plan_slot(&h, &house(), 7, [0.5, 0.5]).is_none());
+    }
+
+    #[test]
+    fn the_search_skips_the_visited_tables_and_stops_at_the_plan_size() {
+        let plan = plan_class(&[slot(0, 0.9, 0, ObjectClass::Plant)], &house(), ObjectClass::Plant, [0.5, 0.5]);
+        assert_eq!(plan.visits.len(), 1);
+        assert_eq!(plan.search.iter().map(|s| s.table).collect::<Vec<_>>(), vec![1], "table 0 had its visit");
+        let looks: Vec<u32> = plan.looks().map(|l| l.table).collect();
+        assert_eq!(looks, vec![0, 1]);
+
+        // Ten slots of the class on ten spots of table 0 fill the plan: no room for a search.
+        let spread: Vec<Hypothesis> = (0..12)
+            .map(|i| {
+                let mut h = slot(i, 0.9 - 0.01 * i as f64, 0, ObjectClass::Plant);
+                h.offset = [0.0, 0.2 * i as f64];
+                h
+            })
+            .collect();
+        let plan = plan_class(&spread, &house(), ObjectClass::Plant, [0.5, 0.5]);
+        assert_eq!((plan.visits.len(), plan.search.len()), (MAX_VISITS, 0));
     }
 }

@@ -57,24 +57,40 @@ pub struct FetchOutcome {
     pub class: ObjectClass,
     /// Visits the plan holds (at most [`fetch::MAX_VISITS`]).
     pub planned: usize,
-    /// The visit (from 1) that found the object, if one did.
+    /// Search looks after them ([`FetchPlan::search`]).
+    #[serde(default)]
+    pub searched: usize,
+    /// The look (from 1; the visits first, then the search) that found the object, if one did.
     pub found_at: Option<usize>,
     /// Walking distance until found (or over the whole plan).
     pub distance: f64,
 }
 
+impl FetchOutcome {
+    /// Found by one of the memory's visits (the paper's rule), not by the search after them.
+    pub fn found_by_memory(&self) -> bool {
+        self.found_at.is_some_and(|v| v <= self.planned)
+    }
+}
+
 /// Plans with `hypotheses` and plays the plan against the world after the episode: `later[i]` is the
-/// world at visit `i`.
+/// world at look `i` (a visit, or a search look after the visits).
 pub fn play(hypotheses: &[Hypothesis], house: &House, query: &FetchQuery, later: &[Frame]) -> FetchOutcome {
     let plan: FetchPlan = fetch::plan_class(hypotheses, house, query.class, query.start);
-    let mut outcome = FetchOutcome { class: query.class, planned: plan.visits.len(), found_at: None, distance: 0.0 };
-    for (i, visit) in plan.visits.iter().enumerate() {
-        outcome.distance += visit.distance;
+    let mut outcome = FetchOutcome {
+        class: query.class,
+        planned: plan.visits.len(),
+        searched: plan.search.len(),
+        found_at: None,
+        distance: 0.0,
+    };
+    for (i, look) in plan.looks().enumerate() {
+        outcome.distance += look.distance;
         let Some(frame) = later.get(i) else { break };
         let found = frame.objects.iter().any(|o| {
             o.class == query.class
-                && o.table == visit.table
-                && (o.offset[0] - visit.offset[0]).hypot(o.offset[1] - visit.offset[1]) <= FOUND_RADIUS
+                && o.table == look.table
+                && (o.offset[0] - look.offset[0]).hypot(o.offset[1] - look.offset[1]) <= FOUND_RADIUS
         });
         if found {
             outcome.found_at = Some(i + 1);
@@ -84,17 +100,25 @@ pub fn play(hypotheses: &[Hypothesis], house: &House, query: &FetchQuery, later:
     outcome
 }
 
-/// Success rate and visits, over queries (and per class).
+/// Success rate and visits, over queries (and per class): by the memory's visits alone (the paper's
+/// rule), and with the search after them.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FetchTally {
     pub queries: usize,
+    /// Queries one of the memory's visits found.
     pub found: usize,
-    /// Sum of the visits of the successful queries.
+    /// Sum of the visits of those queries.
     pub visits_when_found: usize,
-    /// Sum of the walking distance of the successful queries.
+    /// Sum of their walking distance.
     pub distance_when_found: f64,
-    /// Queries whose plan was empty (no slot believed to be of the class).
+    /// Queries whose plan had no visit (no slot believed to be of the class).
     pub empty_plans: usize,
+    /// Queries found by a visit or, after the visits, by the search.
+    #[serde(default)]
+    pub found_with_search: usize,
+    /// Sum of the looks (visits and search looks) of those queries.
+    #[serde(default)]
+    pub looks_when_found_with_search: usize,
 }
 
 impl FetchTally {
@@ -102,9 +126,13 @@ impl FetchTally {
         self.queries += 1;
         self.empty_plans += usize::from(o.planned == 0);
         if let Some(v) = o.found_at {
-            self.found += 1;
-            self.visits_when_found += v;
-            self.distance_when_found += o.distance;
+            self.found_with_search += 1;
+            self.looks_when_found_with_search += v;
+            if o.found_by_memory() {
+                self.found += 1;
+                self.visits_when_found += v;
+                self.distance_when_found += o.distance;
+            }
         }
     }
 
@@ -114,9 +142,12 @@ impl FetchTally {
         self.visits_when_found += other.visits_when_found;
         self.distance_when_found += other.distance_when_found;
         self.empty_plans += other.empty_plans;
+        self.found_with_search += other.found_with_search;
+        self.looks_when_found_with_search += other.looks_when_found_with_search;
     }
 
-    /// Share of queries that found the object within [`fetch::MAX_VISITS`] visits.
+    /// Share of queries that one of the memory's visits found (at most [`fetch::MAX_VISITS`]): the
+    /// paper's success rate.
     pub fn success_rate(&self) -> f64 {
         self.found as f64 / self.queries.max(1) as f64
     }
@@ -129,6 +160,16 @@ impl FetchTally {
     /// Mean walking distance of the successful queries (metres).
     pub fn mean_distance(&self) -> f64 {
         self.distance_when_found / self.found.max(1) as f64
+    }
+
+    /// Share of queries found within [`fetch::MAX_VISITS`] looks, the search after the visits included.
+    pub fn success_rate_with_search(&self) -> f64 {
+        self.found_with_search as f64 / self.queries.max(1) as f64
+    }
+
+    /// Mean number of looks (visits and search looks) of the queries found with the search.
+    pub fn mean_looks_with_search(&self) -> f64 {
+        self.looks_when_found_with_search as f64 / self.found_with_search.max(1) as f64
     }
 }
 
@@ -194,7 +235,16 @@ mod tests {
         let mut wrong = right[0].clone();
         wrong.table_probs = Hypothesis::on_table(0, 0.0, empty_table, &house, [0.0; 2]).table_probs;
         let outcome = play(&[wrong.clone()], &house, &query, later);
-        assert_eq!(outcome.found_at, None);
+        assert!(!outcome.found_by_memory());
+        // The search after it looks at the other tables, nearest first, and finds one there unless
+        // the object stands off their middles (or keeps moving away from the looks).
+        assert_eq!((outcome.planned, outcome.searched), (1, house.tables.len() - 1));
+        if let Some(v) = outcome.found_at {
+            assert!(v > 1, "found by the search, not by the wrong visit");
+            let plan = fetch::plan_class(&[wrong.clone()], &house, class, query.start);
+            let look = plan.looks().nth(v - 1).unwrap();
+            assert!(later[v - 1].objects.iter().any(|o| o.class == class && o.table == look.table));
+        }
 
         // Wrong first (more confident), right second: found at the second visit.
         wrong.confidence = 2.0;
@@ -205,8 +255,10 @@ mod tests {
 
         let mut tally = FetchTally::default();
         tally.add(&outcome);
-        tally.add(&FetchOutcome { class, planned: 0, found_at: None, distance: 0.0 });
-        assert_eq!((tally.success_rate(), tally.mean_visits(), tally.empty_plans), (0.5, 2.0, 1));
+        tally.add(&FetchOutcome { class, planned: 0, searched: 8, found_at: None, distance: 0.0 });
+        tally.add(&FetchOutcome { class, planned: 1, searched: 7, found_at: Some(4), distance: 3.0 });
+        assert_eq!((tally.success_rate(), tally.mean_visits(), tally.empty_plans), (1.0 / 3.0, 2.0, 1));
+        assert_eq!((tally.success_rate_with_search(), tally.mean_looks_with_search()), (2.0 / 3.0, 3.0));
     }
 
     #[test]

@@ -137,10 +137,13 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 matches!(e, TruthEntry::Object { class: c, table, .. } if *c == class && v["table"].as_u64() == Some(u64::from(*table)))
             })
         });
+        let search: Vec<String> =
+            plan["search"].as_array().into_iter().flatten().map(|l| l["table"].to_string()).collect();
         println!(
-            "- {class}: {} ({:.1} m){}",
+            "- {class}: {} ({:.1} m){}{}",
             if places.is_empty() { "nowhere to look yet".to_string() } else { places.join(" -> ") },
             plan["length"].as_f64().unwrap_or(0.0),
+            if search.is_empty() { String::new() } else { format!(", then search tables {}", search.join(", ")) },
             if first_holds { "; the first place holds one" } else { "" }
         );
     }

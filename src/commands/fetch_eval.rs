@@ -64,19 +64,26 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     );
     println!(
         "found: an object of the class within {FOUND_RADIUS} m of a visited slot's offset on its table, \
-         within {MAX_VISITS} visits; one visit per observation interval while the objects keep moving"
+         within {MAX_VISITS} visits (the paper's rule); with search: then the tables no visit went to, \
+         nearest first, a look at each one's middle, {MAX_VISITS} looks in all; one look per observation \
+         interval while the objects keep moving"
     );
-    println!("| method | success | slots visited (found) | distance walked (found) | empty plans | success by class |");
-    println!("|---|---|---|---|---|---|");
+    println!(
+        "| method | success | slots visited (found) | distance walked (found) | empty plans | success with search \
+         | looks (found with search) | success by class |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for (method, r) in methods.iter().zip(&reports) {
         let by_class: Vec<String> =
             r.by_class.iter().map(|(c, t)| format!("{c} {:.3} ({})", t.success_rate(), t.queries)).collect();
         println!(
-            "| {method} | {:.3} | {:.2} | {:.2} m | {} | {} |",
+            "| {method} | {:.3} | {:.2} | {:.2} m | {} | {:.3} | {:.2} | {} |",
             r.all.success_rate(),
             r.all.mean_visits(),
             r.all.mean_distance(),
             r.all.empty_plans,
+            r.all.success_rate_with_search(),
+            r.all.mean_looks_with_search(),
             by_class.join(", ")
         );
     }
@@ -95,8 +102,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                     "mean_visits": r.all.mean_visits(),
                     "mean_distance": r.all.mean_distance(),
                     "empty_plans": r.all.empty_plans,
+                    "success_rate_with_search": r.all.success_rate_with_search(),
+                    "mean_looks_with_search": r.all.mean_looks_with_search(),
                     "by_class": r.by_class.iter().map(|(c, t)| (c.clone(), serde_json::json!({
                         "queries": t.queries, "success_rate": t.success_rate(), "mean_visits": t.mean_visits(),
+                        "success_rate_with_search": t.success_rate_with_search(),
                     }))).collect::<serde_json::Map<_, _>>(),
                 });
                 if let Some(path) = loaded.weights_of(*method) {

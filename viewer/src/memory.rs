@@ -454,7 +454,11 @@ impl MemoryRecorder {
                 v.distance
             );
         }
-        text += &format!("\nTotal way: {:.2} m.\n", plan.length);
+        if !plan.search.is_empty() {
+            let tables: Vec<String> = plan.search.iter().map(|l| l.table.to_string()).collect();
+            text += &format!("\nIf none holds one, search tables {} (nearest first).\n", tables.join(", "));
+        }
+        text += &format!("\nTotal way: {:.2} m (the visits).\n", plan.length);
         self.rec.log(under(root, &format!("{name}/visits")), &rerun::TextDocument::from_markdown(text))?;
         Ok(())
     }
