@@ -95,7 +95,15 @@ fn the_walk_through_works_end_to_end() {
     let (status, plan) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/fetch?class=plant"), None);
     assert_eq!(status, 200, "{plan}");
     assert_eq!(plan["class"], "plant");
-    assert!(plan["visits"].as_array().unwrap().len() <= 10);
+    let visits = plan["visits"].as_array().unwrap();
+    let search = plan["search"].as_array().cloned().unwrap_or_default();
+    assert!(visits.len() + search.len() <= 10, "ten looks at most: {plan}");
+    // The search looks at the tables no visit goes to, each once.
+    let visited: Vec<&serde_json::Value> = visits.iter().map(|v| &v["table"]).collect();
+    let searched: Vec<&serde_json::Value> = search.iter().map(|l| &l["table"]).collect();
+    assert!(searched.iter().all(|t| !visited.contains(t)), "{plan}");
+    assert_eq!(searched.iter().collect::<std::collections::HashSet<_>>().len(), searched.len(), "{plan}");
+    assert!(visits.len() == 10 || visited.len() + searched.len() >= 8, "eight tables, all looked at: {plan}");
 
     let rec = a.get(&format!("{base}/v1/sessions/{id}/recording")).call().unwrap();
     assert_eq!(rec.status().as_u16(), 200);
