@@ -15,7 +15,7 @@
 
 use std::collections::{HashMap, VecDeque};
 
-use obm_world::{House, ObjectClass, Room};
+use obm_world::{House, ObjectClass, Room, Table};
 use serde::{Deserialize, Serialize};
 
 use crate::estimator::Hypothesis;
@@ -74,6 +74,10 @@ pub struct FetchPlan {
     /// each table's middle, [`MAX_VISITS`] looks in all (none for a query by slot).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub search: Vec<SearchLook>,
+    /// The search's way on the floor: from the last visit (or the start) through the doors to every
+    /// searched table's middle (empty without a search; not counted in `length`, the paper's figure).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub search_path: Vec<[f64; 2]>,
 }
 
 /// A look at a table the memory gave no reason to visit.
@@ -89,6 +93,11 @@ pub struct SearchLook {
 }
 
 impl FetchPlan {
+    /// A plan that has not left `start` yet.
+    fn empty(class: Option<ObjectClass>, start: [f64; 2]) -> Self {
+        FetchPlan { class, start, visits: vec![], path: vec![start], length: 0.0, search: vec![], search_path: vec![] }
+    }
+
     /// Every place the plan looks, in order: the visits, then the search.
     pub fn looks(&self) -> impl Iterator<Item = Look> + '_ {
         let visits = self.visits.iter().map(|v| Look { table: v.table, offset: v.offset, distance: v.distance });
@@ -125,8 +134,7 @@ pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, 
             maybe.push((h, h.confidence * p(h)));
         }
     }
-    let mut plan =
-        FetchPlan { class: Some(class), start, visits: vec![], path: vec![start], length: 0.0, search: vec![] };
+    let mut plan = FetchPlan::empty(Some(class), start);
     let mut here = start;
     for remaining in [&mut of_class, &mut maybe] {
         remaining.sort_by(|a, b| b.1.total_cmp(&a.1));
@@ -157,22 +165,24 @@ pub fn plan_class(hypotheses: &[Hypothesis], house: &House, class: ObjectClass, 
 /// Appends the search: the tables no visit went to, each time the nearest (on foot) from where the
 /// robot is, until the plan holds [`MAX_VISITS`] looks.
 fn push_search(plan: &mut FetchPlan, house: &House, mut here: [f64; 2]) {
-    let mut left: Vec<&obm_world::Table> =
-        house.tables.iter().filter(|t| plan.visits.iter().all(|v| v.table != t.id)).collect();
+    let mut left: Vec<&Table> = house.tables.iter().filter(|t| plan.visits.iter().all(|v| v.table != t.id)).collect();
     while plan.visits.len() + plan.search.len() < MAX_VISITS && !left.is_empty() {
-        let middle = |t: &obm_world::Table| [t.pose.x, t.pose.y];
-        let (i, distance) = left
+        let (i, (way, distance)) = left
             .iter()
+            .map(|t| walk(house, here, floor_at(t, [0.0, 0.0])))
             .enumerate()
-            .map(|(i, t)| (i, walk(house, here, middle(t)).1))
-            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+            .min_by(|a, b| a.1.1.total_cmp(&b.1.1).then(a.0.cmp(&b.0)))
             .expect("non-empty");
         let table = left.remove(i);
-        here = middle(table);
+        if plan.search_path.is_empty() {
+            plan.search_path.push(here);
+        }
+        plan.search_path.extend(way.into_iter().skip(1));
+        here = floor_at(table, [0.0, 0.0]);
         plan.search.push(SearchLook {
             table: table.id,
             position: table.to_world([0.0, 0.0, 0.0]),
-            room: table.room.or_else(|| room_at(house, here).map(|r| r.id)),
+            room: room_of(house, table, here),
             distance,
         });
     }
@@ -181,7 +191,7 @@ fn push_search(plan: &mut FetchPlan, house: &House, mut here: [f64; 2]) {
 /// The way to one slot (a query by slot id); `None` for an unknown slot.
 pub fn plan_slot(hypotheses: &[Hypothesis], house: &House, slot: usize, start: [f64; 2]) -> Option<FetchPlan> {
     let h = hypotheses.iter().find(|h| h.slot == slot)?;
-    let mut plan = FetchPlan { class: None, start, visits: vec![], path: vec![start], length: 0.0, search: vec![] };
+    let mut plan = FetchPlan::empty(None, start);
     push_visit(&mut plan, house, start, h, None)?;
     Some(plan)
 }
@@ -196,7 +206,7 @@ fn push_visit(
 ) -> Option<[f64; 2]> {
     let table = house.table(h.table())?;
     let position = table.to_world([h.offset[0], h.offset[1], 0.0]);
-    let to = [position[0], position[1]];
+    let to = floor_at(table, h.offset);
     let (way, distance) = walk(house, from, to);
     plan.path.extend(way.into_iter().skip(1));
     plan.length += distance;
@@ -207,15 +217,25 @@ fn push_visit(
         table: table.id,
         offset: h.offset,
         position,
-        room: table.room.or_else(|| room_at(house, to).map(|r| r.id)),
+        room: room_of(house, table, to),
         distance,
     });
     Some(to)
 }
 
 fn floor_of(house: &House, h: &Hypothesis) -> Option<[f64; 2]> {
-    let p = house.table(h.table())?.to_world([h.offset[0], h.offset[1], 0.0]);
-    Some([p[0], p[1]])
+    Some(floor_at(house.table(h.table())?, h.offset))
+}
+
+/// The floor below a point of a table's top, given in the table's frame.
+fn floor_at(table: &Table, offset: [f64; 2]) -> [f64; 2] {
+    let p = table.to_world([offset[0], offset[1], 0.0]);
+    [p[0], p[1]]
+}
+
+/// The room a table stands in: the house's record of it, else the room holding `floor` (on it).
+fn room_of(house: &House, table: &Table, floor: [f64; 2]) -> Option<u32> {
+    table.room.or_else(|| room_at(house, floor).map(|r| r.id))
 }
 
 fn room_at(house: &House, p: [f64; 2]) -> Option<&Room> {
@@ -387,9 +407,12 @@ mod tests {
         assert!((plan.search[0].distance - (0.25f64 + 0.25).sqrt()).abs() < 1e-12);
         assert!((plan.search[1].distance - 4.0).abs() < 1e-12);
         assert_eq!(plan.search[1].room, Some(0));
+        // The search's way: from the start to table 1's middle, then back through both doors to table 0.
+        assert_eq!(plan.search_path, vec![[4.5, 0.5], [5.0, 1.0], [4.0, 1.0], [2.0, 1.0], [1.0, 1.0]]);
+        assert_eq!(plan.path, vec![[4.5, 0.5]], "the visits' way goes nowhere");
         let plan = plan_slot(&h, &house(), 0, [0.5, 0.5]).unwrap();
         assert_eq!(plan.visits.len(), 1);
-        assert!(plan.search.is_empty(), "a query by slot goes to the slot only");
+        assert!(plan.search.is_empty() && plan.search_path.is_empty(), "a query by slot goes to the slot only");
         assert!(plan_slot(&h, &house(), 7, [0.5, 0.5]).is_none());
     }
 
@@ -400,6 +423,7 @@ mod tests {
         assert_eq!(plan.search.iter().map(|s| s.table).collect::<Vec<_>>(), vec![1], "table 0 had its visit");
         let looks: Vec<u32> = plan.looks().map(|l| l.table).collect();
         assert_eq!(looks, vec![0, 1]);
+        assert_eq!(plan.search_path.first(), plan.path.last(), "the search starts where the visits end");
 
         // Ten slots of the class on ten spots of table 0 fill the plan: no room for a search.
         let spread: Vec<Hypothesis> = (0..12)

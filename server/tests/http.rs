@@ -104,6 +104,14 @@ fn the_walk_through_works_end_to_end() {
     assert!(searched.iter().all(|t| !visited.contains(t)), "{plan}");
     assert_eq!(searched.iter().collect::<std::collections::HashSet<_>>().len(), searched.len(), "{plan}");
     assert!(visits.len() == 10 || visited.len() + searched.len() >= 8, "eight tables, all looked at: {plan}");
+    // Its way on the floor ends at the last searched table's middle.
+    if let Some(last) = search.last() {
+        let way = plan["search_path"].as_array().expect("a search has its way");
+        let end = way.last().unwrap();
+        for axis in 0..2 {
+            assert!((end[axis].as_f64().unwrap() - last["position"][axis].as_f64().unwrap()).abs() < 1e-9, "{plan}");
+        }
+    }
 
     let rec = a.get(&format!("{base}/v1/sessions/{id}/recording")).call().unwrap();
     assert_eq!(rec.status().as_u16(), 200);

@@ -29,7 +29,7 @@
 
 use anyhow::{Context, Result};
 use obm_models::estimator::{Hypothesis, Step};
-use obm_models::fetch::{self, FetchPlan};
+use obm_models::fetch::FetchPlan;
 use obm_models::metrics::score;
 use obm_world::episode::TruthEntry;
 use obm_world::{House, ObjectClass, Observation};
@@ -434,13 +434,7 @@ impl MemoryRecorder {
         let knee = |p: &[f64; 2]| [p[0] as f32, p[1] as f32, 0.3];
         let way: Vec<[f32; 3]> = plan.path.iter().map(knee).collect();
         // The search after the visits, thinner and grey: from the last visit through every table it looks at.
-        let mut here = *plan.path.last().unwrap_or(&plan.start);
-        let mut search_way = vec![knee(&here)];
-        for look in &plan.search {
-            let to = [look.position[0], look.position[1]];
-            search_way.extend(fetch::walk(&self.house, here, to).0.iter().skip(1).map(knee));
-            here = to;
-        }
+        let search_way: Vec<[f32; 3]> = plan.search_path.iter().map(knee).collect();
         let cyan = rerun::Color::from_rgb(0, 172, 193);
         let strips = if plan.search.is_empty() {
             rerun::LineStrips3D::new([way]).with_colors([cyan]).with_radii([0.01])
