@@ -58,9 +58,10 @@ impl EncodedBlueprint {
         Ok(EncodedBlueprint { messages, activation })
     }
 
-    /// Messages that carry the blueprint (its store's announcement and one per view and container).
-    pub fn message_count(&self) -> usize {
-        self.messages.len()
+    /// The messages that carry the blueprint: its store's announcements and the rows of its views and
+    /// containers (what [`open`] sends before the activation command).
+    pub fn messages(&self) -> &[LogMsg] {
+        &self.messages
     }
 }
 

@@ -320,8 +320,14 @@ fn every_recording_of_a_shared_layout_carries_and_activates_the_blueprint() {
         assert_eq!(activations.len(), 1, "{name}: one activation");
         assert!(blueprint_ids.contains(&activations[0].blueprint_id), "{name}: it activates that store");
         assert!(activations[0].make_active, "{name}: opened with the layout at once");
-        let views =
-            messages.iter().filter(|m| matches!(m, LogMsg::ArrowMsg(id, _) if id.kind() == StoreKind::Blueprint));
-        assert_eq!(views.count() + 2, layout.message_count(), "{name}: every view and container");
+        // Every row of the layout's views and containers, whatever rerun announces the store with.
+        let rows = |messages: &[LogMsg]| {
+            messages
+                .iter()
+                .filter(|m| matches!(m, LogMsg::ArrowMsg(id, _) if id.kind() == StoreKind::Blueprint))
+                .count()
+        };
+        assert!(rows(layout.messages()) > 0, "the layout has views");
+        assert_eq!(rows(&messages), rows(layout.messages()), "{name}: every view and container");
     }
 }
