@@ -34,6 +34,24 @@ fn most_confident(hypotheses: &[Hypothesis], n: usize) -> Vec<&Hypothesis> {
     by_confidence
 }
 
+/// The paper's matching cost of slot `h` for an object on `table` at `offset`: the offset distance
+/// plus the cross-entropy of the table.
+fn match_cost(h: &Hypothesis, table: u32, offset: [f64; 2]) -> f64 {
+    let p = h.table_probs.get(table as usize).copied().unwrap_or(0.0).max(1e-12);
+    (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) - p.ln()
+}
+
+/// The true objects of a scene: (table, offset).
+fn true_places(truth: &[TruthEntry]) -> Vec<(u32, [f64; 2])> {
+    truth
+        .iter()
+        .filter_map(|t| match t {
+            TruthEntry::Object { table, offset, .. } => Some((*table, *offset)),
+            _ => None,
+        })
+        .collect()
+}
+
 /// Matches every true object to a slot and scores it.
 pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore> {
     let used = most_confident(hypotheses, truth.len());
@@ -43,11 +61,8 @@ pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore
             let TruthEntry::Object { object, table, offset, .. } = entry else {
                 return None;
             };
-            let cost = |h: &Hypothesis| {
-                let p = h.table_probs.get(*table as usize).copied().unwrap_or(0.0).max(1e-12);
-                (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) - p.ln()
-            };
-            let best = used.iter().min_by(|a, b| cost(a).total_cmp(&cost(b)))?;
+            let best =
+                used.iter().min_by(|a, b| match_cost(a, *table, *offset).total_cmp(&match_cost(b, *table, *offset)))?;
             let correct_table = best.table() == *table;
             let position_error = if correct_table {
                 (best.offset[0] - offset[0]).hypot(best.offset[1] - offset[1])
@@ -57,6 +72,44 @@ pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore
             Some(ObjectScore { object: *object, slot: best.slot, correct_table, position_error })
         })
         .collect()
+}
+
+/// The objects on the right table under the paper's matching made one-to-one: the same cost and the
+/// same slots (the J most confident), but each slot matched to at most one object, the assignment
+/// of least total cost (Hungarian). An object left without a slot counts as wrong. Beside the paper's
+/// many-to-one matching it shows how much of a score comes from one slot standing for several objects
+/// (docs/RESULTS.md, point 2).
+pub fn correct_one_to_one(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> usize {
+    let objects = true_places(truth);
+    let used = most_confident(hypotheses, objects.len());
+    let (_, assigned) = assign_min(objects.len(), used.len(), |i, j| match_cost(used[j], objects[i].0, objects[i].1));
+    assigned.iter().enumerate().filter(|(i, j)| j.is_some_and(|j| used[j].table() == objects[*i].0)).count()
+}
+
+/// The one-to-one assignment of least total cost between `rows` and `cols` items (Hungarian, on
+/// integer costs: kuhn_munkres needs an Ord weight): the total and each row's column, `None` for the
+/// rows left over when they outnumber the columns.
+fn assign_min(rows: usize, cols: usize, cost: impl Fn(usize, usize) -> f64) -> (f64, Vec<Option<usize>>) {
+    use pathfinding::kuhn_munkres::kuhn_munkres_min;
+    use pathfinding::matrix::Matrix;
+
+    const SCALE: f64 = 1e9;
+    if rows == 0 || cols == 0 {
+        return (0.0, vec![None; rows]);
+    }
+    let scaled = |i, j| (cost(i, j) * SCALE).round() as i64;
+    // kuhn_munkres assigns every row: rows must not outnumber columns.
+    if rows <= cols {
+        let (total, columns) = kuhn_munkres_min(&Matrix::from_fn(rows, cols, |(i, j)| scaled(i, j)));
+        (total as f64 / SCALE, columns.into_iter().map(Some).collect())
+    } else {
+        let (total, by_column) = kuhn_munkres_min(&Matrix::from_fn(cols, rows, |(j, i)| scaled(i, j)));
+        let mut assigned = vec![None; rows];
+        for (j, i) in by_column.into_iter().enumerate() {
+            assigned[i] = Some(j);
+        }
+        (total as f64 / SCALE, assigned)
+    }
 }
 
 /// GOSPA's cut-off: an object further than this from every slot (or on another table) counts as
@@ -72,35 +125,17 @@ pub const GOSPA_ALPHA: f64 = 2.0;
 /// the base distance "offset distance on the same table, the cut-off on another table". Unlike the
 /// paper's matching, GOSPA assigns one-to-one: a slot that stands for two objects pays for one.
 pub fn gospa(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> f64 {
-    use pathfinding::kuhn_munkres::kuhn_munkres_min;
-    use pathfinding::matrix::Matrix;
-
-    let objects: Vec<(u32, [f64; 2])> = truth
-        .iter()
-        .filter_map(|t| match t {
-            TruthEntry::Object { table, offset, .. } => Some((*table, *offset)),
-            _ => None,
-        })
-        .collect();
+    let objects = true_places(truth);
     let used = most_confident(hypotheses, objects.len());
     let (c, p) = (GOSPA_CUTOFF, GOSPA_ORDER);
     let unassigned = objects.len().abs_diff(used.len()) as f64 * c.powf(p) / GOSPA_ALPHA;
-    if objects.is_empty() || used.is_empty() {
-        return unassigned.powf(1.0 / p);
-    }
-    // Rows must not outnumber columns; the cost is symmetric in the two sets.
-    let cost = |(table, offset): &(u32, [f64; 2]), h: &Hypothesis| {
-        let d = if h.table() == *table { (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) } else { c };
+    let cost = |i: usize, j: usize| {
+        let ((table, offset), h) = (objects[i], used[j]);
+        let d = if h.table() == table { (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) } else { c };
         d.min(c).powf(p)
     };
-    const SCALE: f64 = 1e9;
-    let weights = if objects.len() <= used.len() {
-        Matrix::from_fn(objects.len(), used.len(), |(i, j)| (cost(&objects[i], used[j]) * SCALE).round() as i64)
-    } else {
-        Matrix::from_fn(used.len(), objects.len(), |(j, i)| (cost(&objects[i], used[j]) * SCALE).round() as i64)
-    };
-    let (total, _) = kuhn_munkres_min(&weights);
-    (total as f64 / SCALE + unassigned).powf(1.0 / p)
+    let (total, _) = assign_min(objects.len(), used.len(), cost);
+    (total + unassigned).powf(1.0 / p)
 }
 
 /// Running sums of table accuracy, position error and GOSPA at one report step.
@@ -114,6 +149,10 @@ pub struct Tally {
     pub scenes: usize,
     #[serde(default)]
     pub gospa_sum: f64,
+    /// Objects on the right table under the one-to-one matching ([`correct_one_to_one`]), summed
+    /// over the same scenes.
+    #[serde(default)]
+    pub one_to_one_correct: usize,
 }
 
 impl Tally {
@@ -131,6 +170,7 @@ impl Tally {
         self.position_error_sum += other.position_error_sum;
         self.scenes += other.scenes;
         self.gospa_sum += other.gospa_sum;
+        self.one_to_one_correct += other.one_to_one_correct;
     }
 
     /// Mean GOSPA per scene.
@@ -140,6 +180,11 @@ impl Tally {
 
     pub fn table_accuracy(&self) -> f64 {
         self.correct as f64 / self.objects.max(1) as f64
+    }
+
+    /// Table accuracy under the one-to-one matching (report steps only).
+    pub fn table_accuracy_one_to_one(&self) -> f64 {
+        self.one_to_one_correct as f64 / self.objects.max(1) as f64
     }
 
     pub fn position_error(&self) -> f64 {
@@ -260,6 +305,7 @@ impl HouseholdReport {
             tally.add(&scores);
             tally.scenes += 1;
             tally.gospa_sum += gospa(hypotheses, truth);
+            tally.one_to_one_correct += correct_one_to_one(hypotheses, truth);
         }
         for s in &scores {
             let since = since_seen(s.object);
@@ -294,6 +340,7 @@ impl HouseholdReport {
         serde_json::json!({
             "episodes": self.episodes,
             "table_accuracy": by_step(&|t| t.table_accuracy()),
+            "table_accuracy_one_to_one": by_step(&|t| t.table_accuracy_one_to_one()),
             "position_error": by_step(&|t| t.position_error()),
             "gospa": by_step(&|t| t.gospa()),
             "objects": by_step(&|t| t.objects as f64),
@@ -477,12 +524,8 @@ pub fn vector_score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> VectorSc
     for p in &points {
         score.nearest_sum += used.iter().map(|h| dist(p, h)).fold(f64::INFINITY, f64::min);
     }
-    // Hungarian assignment on integer costs (micrometres): kuhn_munkres needs an Ord weight.
-    let costs: Vec<i64> =
-        points.iter().flat_map(|p| used.iter().map(move |h| (dist(p, h) * 1e6).round() as i64)).collect();
-    let matrix = pathfinding::matrix::Matrix::from_vec(points.len(), used.len(), costs).expect("a full matrix");
-    let (_, assignment) = pathfinding::kuhn_munkres::kuhn_munkres_min(&matrix);
-    for (i, &k) in assignment.iter().enumerate() {
+    let (_, assignment) = assign_min(points.len(), used.len(), |i, j| dist(&points[i], used[j]));
+    for (i, k) in assignment.iter().enumerate().filter_map(|(i, k)| Some((i, (*k)?))) {
         let d = dist(&points[i], used[k]);
         score.matched_sum += d;
         score.matched_sq_sum += d * d;
@@ -673,6 +716,27 @@ mod tests {
         assert!(score(&hs, &t).iter().all(|s| s.correct_table));
         // Nothing believed: every object is missed, at c / alpha each.
         assert!((gospa(&[], &t) - GOSPA_CUTOFF).abs() < 1e-12);
+    }
+
+    #[test]
+    fn one_to_one_matching_gives_each_slot_one_object_at_most() {
+        // Two objects on table 2; one slot between them, the other on table 4.
+        let t = vec![truth(3, 2, [0.0, 0.0]), truth(9, 2, [0.1, 0.0])];
+        let hs = vec![hyp(0, 0.6, 2, [0.05, 0.0]), hyp(1, 0.4, 4, [0.0, 0.0])];
+        // Many-to-one, both objects take slot 0 and are right; one-to-one, one of them gets slot 1.
+        assert!(score(&hs, &t).iter().all(|s| s.correct_table && s.slot == 0));
+        assert_eq!(correct_one_to_one(&hs, &t), 1);
+        // With a slot at each object both matchings agree.
+        let hs = vec![hyp(0, 0.6, 2, [0.0, 0.0]), hyp(1, 0.4, 2, [0.1, 0.0])];
+        assert_eq!(correct_one_to_one(&hs, &t), 2);
+        // More objects than slots: the one left over counts as wrong.
+        assert_eq!(correct_one_to_one(&hs[..1], &t), 1);
+        assert_eq!(correct_one_to_one(&[], &t), 0);
+        // The report counts it at the report steps, over the same objects as the paper's figure.
+        let mut report = HouseholdReport::new();
+        report.add(10, &[hyp(0, 0.6, 2, [0.05, 0.0]), hyp(1, 0.4, 4, [0.0, 0.0])], &t, |_| 0);
+        let at10 = report.tally(10).unwrap();
+        assert_eq!((at10.table_accuracy(), at10.table_accuracy_one_to_one()), (1.0, 0.5));
     }
 
     #[test]

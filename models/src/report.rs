@@ -22,6 +22,10 @@ pub struct MethodResult {
     pub table_accuracy: BTreeMap<String, f64>,
     pub position_error: BTreeMap<String, f64>,
     pub gospa: BTreeMap<String, f64>,
+    /// Table accuracy with the paper's cost matched one-to-one ([`crate::metrics::correct_one_to_one`]);
+    /// absent in reports written before it.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub table_accuracy_one_to_one: BTreeMap<String, f64>,
     /// Objects scored at each report step (the denominators).
     pub objects: BTreeMap<String, usize>,
     pub recovery: Vec<RecoveryPoint>,
@@ -39,6 +43,7 @@ impl MethodResult {
             table_accuracy: by_step(&|t| t.table_accuracy()),
             position_error: by_step(&|t| t.position_error()),
             gospa: by_step(&|t| t.gospa()),
+            table_accuracy_one_to_one: by_step(&|t| t.table_accuracy_one_to_one()),
             objects: report.at.iter().map(|(s, t)| (s.to_string(), t.objects)).collect(),
             recovery: report
                 .recovery
@@ -170,10 +175,10 @@ impl HouseholdComparison {
             "| method | table accuracy {head} | position error {head} | GOSPA {head} | paper: table accuracy | paper: position error | CPU time |\n"
         ));
         out.push_str("|---|---|---|---|---|---|---|\n");
+        let three = |map: &BTreeMap<String, f64>| {
+            steps.iter().map(|s| map.get(s).map_or("-".into(), |v| format!("{v:.3}"))).collect::<Vec<_>>().join(" ")
+        };
         for m in &self.methods {
-            let three = |map: &BTreeMap<String, f64>| {
-                steps.iter().map(|s| map.get(s).map_or("-".into(), |v| format!("{v:.3}"))).collect::<Vec<_>>().join(" ")
-            };
             let (paper_acc, paper_err) = match paper_row(&m.method, &self.config) {
                 Some((a, e)) => (
                     a.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" "),
@@ -190,6 +195,19 @@ impl HouseholdComparison {
                 paper_acc,
                 paper_err,
                 m.seconds
+            ));
+        }
+        out.push_str(&format!(
+            "\nTable accuracy with the same cost matched one-to-one (each of the J most confident slots \
+             stands for one object at most; Hungarian assignment), beside the paper's many-to-one:\n\n\
+             | method | many-to-one {head} | one-to-one {head} |\n|---|---|---|\n"
+        ));
+        for m in &self.methods {
+            out.push_str(&format!(
+                "| {} | {} | {} |\n",
+                m.method,
+                three(&m.table_accuracy),
+                three(&m.table_accuracy_one_to_one)
             ));
         }
         out.push_str(&format!(
@@ -251,6 +269,8 @@ mod tests {
         let md = comparison().markdown();
         assert!(md.contains("| daf | 0.500 0.500 0.500 | 0.080 0.080 0.080 |"), "{md}");
         assert!(md.contains("0.959 0.807 0.670"), "the paper's DAF row of configuration A: {md}");
+        // Objects on tables 1 and 2, slots on 1 and 3: one right either way.
+        assert!(md.contains("| daf | 0.500 0.500 0.500 | 0.500 0.500 0.500 |\n"), "the one-to-one table: {md}");
         assert!(md.contains("c = 0.15"), "{md}");
     }
 }
