@@ -86,6 +86,33 @@ pub fn correct_one_to_one(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> us
     assigned.iter().enumerate().filter(|(i, j)| j.is_some_and(|j| used[j].table() == objects[*i].0)).count()
 }
 
+/// The slots the paper's matching scores that stand for no object, counted at one scene.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct IdleSlots {
+    /// The J most confident slots.
+    pub used: usize,
+    /// Of those, the ones no object is matched to.
+    pub idle: usize,
+    /// Of the idle ones, those on the table of a matched slot within half a table of it: a second slot
+    /// on one object (the rest stand where no object is matched: left behind, or never one).
+    pub beside_matched: usize,
+}
+
+/// Counts the J most confident slots that `scores` (the paper's matching of `hypotheses`) leave
+/// without an object: why the one-to-one matching scores lower.
+pub fn idle_slots(hypotheses: &[Hypothesis], scores: &[ObjectScore]) -> IdleSlots {
+    let used = most_confident(hypotheses, scores.len());
+    let matched: Vec<&Hypothesis> = used.iter().copied().filter(|h| scores.iter().any(|s| s.slot == h.slot)).collect();
+    let idle: Vec<&Hypothesis> = used.iter().copied().filter(|h| scores.iter().all(|s| s.slot != h.slot)).collect();
+    let beside = |h: &Hypothesis| {
+        matched.iter().any(|m| {
+            m.table() == h.table()
+                && (m.offset[0] - h.offset[0]).hypot(m.offset[1] - h.offset[1]) <= WRONG_TABLE_PENALTY
+        })
+    };
+    IdleSlots { used: used.len(), idle: idle.len(), beside_matched: idle.iter().filter(|h| beside(h)).count() }
+}
+
 /// The one-to-one assignment of least total cost between `rows` and `cols` items (Hungarian, on
 /// integer costs: kuhn_munkres needs an Ord weight): the total and each row's column, `None` for the
 /// rows left over when they outnumber the columns.
@@ -153,6 +180,13 @@ pub struct Tally {
     /// over the same scenes.
     #[serde(default)]
     pub one_to_one_correct: usize,
+    /// [`IdleSlots`] summed over the same scenes.
+    #[serde(default)]
+    pub used_slots: usize,
+    #[serde(default)]
+    pub idle_slots: usize,
+    #[serde(default)]
+    pub idle_beside_matched: usize,
 }
 
 impl Tally {
@@ -171,6 +205,9 @@ impl Tally {
         self.scenes += other.scenes;
         self.gospa_sum += other.gospa_sum;
         self.one_to_one_correct += other.one_to_one_correct;
+        self.used_slots += other.used_slots;
+        self.idle_slots += other.idle_slots;
+        self.idle_beside_matched += other.idle_beside_matched;
     }
 
     /// Mean GOSPA per scene.
@@ -180,6 +217,16 @@ impl Tally {
 
     pub fn table_accuracy(&self) -> f64 {
         self.correct as f64 / self.objects.max(1) as f64
+    }
+
+    /// The share of the scored slots that no object is matched to (report steps only).
+    pub fn idle_slot_share(&self) -> f64 {
+        self.idle_slots as f64 / self.used_slots.max(1) as f64
+    }
+
+    /// The share of the idle slots that sit beside a matched one (a second slot on one object).
+    pub fn idle_beside_matched_share(&self) -> f64 {
+        self.idle_beside_matched as f64 / self.idle_slots.max(1) as f64
     }
 
     /// Table accuracy under the one-to-one matching (report steps only).
@@ -306,6 +353,10 @@ impl HouseholdReport {
             tally.scenes += 1;
             tally.gospa_sum += gospa(hypotheses, truth);
             tally.one_to_one_correct += correct_one_to_one(hypotheses, truth);
+            let idle = idle_slots(hypotheses, &scores);
+            tally.used_slots += idle.used;
+            tally.idle_slots += idle.idle;
+            tally.idle_beside_matched += idle.beside_matched;
         }
         for s in &scores {
             let since = since_seen(s.object);
@@ -341,6 +392,8 @@ impl HouseholdReport {
             "episodes": self.episodes,
             "table_accuracy": by_step(&|t| t.table_accuracy()),
             "table_accuracy_one_to_one": by_step(&|t| t.table_accuracy_one_to_one()),
+            "idle_slot_share": by_step(&|t| t.idle_slot_share()),
+            "idle_beside_matched_share": by_step(&|t| t.idle_beside_matched_share()),
             "position_error": by_step(&|t| t.position_error()),
             "gospa": by_step(&|t| t.gospa()),
             "objects": by_step(&|t| t.objects as f64),
@@ -737,6 +790,14 @@ mod tests {
         report.add(10, &[hyp(0, 0.6, 2, [0.05, 0.0]), hyp(1, 0.4, 4, [0.0, 0.0])], &t, |_| 0);
         let at10 = report.tally(10).unwrap();
         assert_eq!((at10.table_accuracy(), at10.table_accuracy_one_to_one()), (1.0, 0.5));
+        // Slot 1 (table 4) stands for no object, and not beside slot 0.
+        assert_eq!((at10.used_slots, at10.idle_slots, at10.idle_beside_matched), (2, 1, 0));
+        assert_eq!((at10.idle_slot_share(), at10.idle_beside_matched_share()), (0.5, 0.0));
+        // Two slots on one object: the less confident one is idle, beside the matched one.
+        let apart = vec![truth(3, 2, [0.0, 0.0]), truth(9, 5, [0.0, 0.0])];
+        let twins = vec![hyp(0, 0.6, 2, [0.0, 0.0]), hyp(1, 0.4, 2, [0.03, 0.0])];
+        let idle = idle_slots(&twins, &score(&twins, &apart));
+        assert_eq!(idle, IdleSlots { used: 2, idle: 1, beside_matched: 1 });
     }
 
     #[test]

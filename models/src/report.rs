@@ -26,6 +26,12 @@ pub struct MethodResult {
     /// absent in reports written before it.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub table_accuracy_one_to_one: BTreeMap<String, f64>,
+    /// The share of the scored slots no object is matched to, and of those the share beside a matched
+    /// slot ([`crate::metrics::IdleSlots`]); absent in reports written before them.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub idle_slot_share: BTreeMap<String, f64>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub idle_beside_matched_share: BTreeMap<String, f64>,
     /// Objects scored at each report step (the denominators).
     pub objects: BTreeMap<String, usize>,
     pub recovery: Vec<RecoveryPoint>,
@@ -44,6 +50,8 @@ impl MethodResult {
             position_error: by_step(&|t| t.position_error()),
             gospa: by_step(&|t| t.gospa()),
             table_accuracy_one_to_one: by_step(&|t| t.table_accuracy_one_to_one()),
+            idle_slot_share: by_step(&|t| t.idle_slot_share()),
+            idle_beside_matched_share: by_step(&|t| t.idle_beside_matched_share()),
             objects: report.at.iter().map(|(s, t)| (s.to_string(), t.objects)).collect(),
             recovery: report
                 .recovery
@@ -199,15 +207,20 @@ impl HouseholdComparison {
         }
         out.push_str(&format!(
             "\nTable accuracy with the same cost matched one-to-one (each of the J most confident slots \
-             stands for one object at most; Hungarian assignment), beside the paper's many-to-one:\n\n\
-             | method | many-to-one {head} | one-to-one {head} |\n|---|---|---|\n"
+             stands for one object at most; Hungarian assignment), beside the paper's many-to-one; and the \
+             share of the J slots the paper's matching gives no object (idle), with the share of those \
+             within half a table of a matched slot on its table (a second slot on one object):\n\n\
+             | method | many-to-one {head} | one-to-one {head} | idle slots {head} | of them beside a matched one {head} |\n\
+             |---|---|---|---|---|\n"
         ));
         for m in &self.methods {
             out.push_str(&format!(
-                "| {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} |\n",
                 m.method,
                 three(&m.table_accuracy),
-                three(&m.table_accuracy_one_to_one)
+                three(&m.table_accuracy_one_to_one),
+                three(&m.idle_slot_share),
+                three(&m.idle_beside_matched_share)
             ));
         }
         out.push_str(&format!(
@@ -270,7 +283,11 @@ mod tests {
         assert!(md.contains("| daf | 0.500 0.500 0.500 | 0.080 0.080 0.080 |"), "{md}");
         assert!(md.contains("0.959 0.807 0.670"), "the paper's DAF row of configuration A: {md}");
         // Objects on tables 1 and 2, slots on 1 and 3: one right either way.
-        assert!(md.contains("| daf | 0.500 0.500 0.500 | 0.500 0.500 0.500 |\n"), "the one-to-one table: {md}");
+        // Both objects take slot 0 (table 1; the object on table 2 ties): slot 1, on table 3, is idle.
+        assert!(
+            md.contains("| daf | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.000 0.000 0.000 |\n"),
+            "the one-to-one table: {md}"
+        );
         assert!(md.contains("c = 0.15"), "{md}");
     }
 }
