@@ -5,6 +5,7 @@
 //! checkpoint format or the simulator that the weights were trained on fails it.
 
 use candle_core::Device;
+use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter};
 use obm_models::metrics::VectorReport;
 use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::obm::{ObmNet, checkpoint};
@@ -15,23 +16,24 @@ const EPISODES: u64 = 48;
 const SEED: u64 = 1;
 
 /// Table accuracy at 10 / 25 / 50 observations, and how often the slot a detection is written to shows
-/// the detection's table right after the update.
-fn household_quality(config: Configuration) -> ([f64; 3], f64) {
-    let weights = TrainTask::Household(config).shipped_weights();
+/// the detection's table right after the update (None for models without attention), of the shipped
+/// `kind` weights of `config`.
+fn household_quality<M: SlotFilter>(config: Configuration, kind: LearnedKind) -> ([f64; 3], Option<f64>) {
+    let task = TrainTask::Household(config);
+    let weights = task.shipped_weights_of(kind);
     assert!(weights.exists(), "{} is shipped", weights.display());
-    let (net, _, _) = checkpoint::load::<ObmNet>(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
+    let (net, _, _) = checkpoint::load::<M>(&weights, &Device::Cpu).expect("the shipped checkpoint loads");
     let episodes = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, SEED, 0..EPISODES);
-    let Validation::Household(report) =
-        validate(&net, &TrainTask::Household(config), &episodes, &Device::Cpu).expect("validation runs")
-    else {
+    let Validation::Household(report) = validate(&net, &task, &episodes, &Device::Cpu).expect("validation runs") else {
         panic!("a household model validates as household")
     };
     let acc = |s| report.tally(s).unwrap().table_accuracy();
-    ([acc(10), acc(25), acc(50)], report.updated_slot_table_accuracy().expect("OBM-Net attends"))
+    ([acc(10), acc(25), acc(50)], report.updated_slot_table_accuracy())
 }
 
 fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
-    let (acc, written) = household_quality(config);
+    let (acc, written) = household_quality::<ObmNet>(config, LearnedKind::Obm);
+    let written = written.expect("OBM-Net attends");
     println!("household {config}, {EPISODES} test episodes: table accuracy {acc:?}, updated slot's table {written:.3}");
     for (a, f) in acc.iter().zip(floor) {
         assert!(*a >= f, "table accuracy {acc:?} fell below the floor {floor:?}");
@@ -81,6 +83,34 @@ fn shipped_household_c_weights_keep_their_quality() {
 /// on this set (the unbounded 15,000 iterations on C before them: .791 / .844 / .855, which fail it;
 /// the 7,500-iteration ones: .602 / .753 / .757); the same margin as A's.
 const FLOOR_C: [f64; 3] = [0.84, 0.84, 0.85];
+
+/// The learned baselines' shipped household weights, on the same episodes: floors at 10 / 25 / 50
+/// observations for the LSTM and the Set Transformer of A, B and C, about .07 below what the committed
+/// weights measured on this set: the LSTM (15,000 iterations each) .927 / .921 / .936 on A, .954 /
+/// .932 / .891 on B, .903 / .839 / .818 on C; the Set Transformer .911 / .950 / .955 on A (8,000
+/// iterations), .821 / .854 / .868 on B (4,000), .852 / .939 / .960 on C (4,000). Chance is .125.
+#[test]
+fn shipped_learned_baselines_keep_their_quality() {
+    let floors: [(LearnedKind, Configuration, [f64; 3]); 6] = [
+        (LearnedKind::Lstm, Configuration::A, [0.85, 0.85, 0.86]),
+        (LearnedKind::Lstm, Configuration::B, [0.88, 0.86, 0.82]),
+        (LearnedKind::Lstm, Configuration::C, [0.83, 0.77, 0.74]),
+        (LearnedKind::SetTransformer, Configuration::A, [0.84, 0.88, 0.88]),
+        (LearnedKind::SetTransformer, Configuration::B, [0.75, 0.78, 0.79]),
+        (LearnedKind::SetTransformer, Configuration::C, [0.78, 0.86, 0.89]),
+    ];
+    for (kind, config, floor) in floors {
+        let (acc, _) = match kind {
+            LearnedKind::Lstm => household_quality::<LstmNet>(config, kind),
+            LearnedKind::SetTransformer => household_quality::<SetTransformerNet>(config, kind),
+            LearnedKind::Obm => unreachable!("OBM-Net has its own tests"),
+        };
+        println!("{kind:?} household {config}, {EPISODES} test episodes: table accuracy {acc:?}");
+        for (a, f) in acc.iter().zip(floor) {
+            assert!(*a >= f, "{kind:?} {config}: table accuracy {acc:?} fell below the floor {floor:?}");
+        }
+    }
+}
 
 /// The shipped weights of a vector task (clustering, tracking) validated on the first 200 test
 /// episodes of `spec`.
