@@ -102,8 +102,8 @@ pub struct IdleSlots {
 /// without an object: why the one-to-one matching scores lower.
 pub fn idle_slots(hypotheses: &[Hypothesis], scores: &[ObjectScore]) -> IdleSlots {
     let used = most_confident(hypotheses, scores.len());
-    let matched: Vec<&Hypothesis> = used.iter().copied().filter(|h| scores.iter().any(|s| s.slot == h.slot)).collect();
-    let idle: Vec<&Hypothesis> = used.iter().copied().filter(|h| scores.iter().all(|s| s.slot != h.slot)).collect();
+    let (matched, idle): (Vec<&Hypothesis>, Vec<&Hypothesis>) =
+        used.iter().copied().partition(|h| scores.iter().any(|s| s.slot == h.slot));
     let beside = |h: &Hypothesis| {
         matched.iter().any(|m| {
             m.table() == h.table()

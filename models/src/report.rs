@@ -282,8 +282,8 @@ mod tests {
         let md = comparison().markdown();
         assert!(md.contains("| daf | 0.500 0.500 0.500 | 0.080 0.080 0.080 |"), "{md}");
         assert!(md.contains("0.959 0.807 0.670"), "the paper's DAF row of configuration A: {md}");
-        // Objects on tables 1 and 2, slots on 1 and 3: one right either way.
-        // Both objects take slot 0 (table 1; the object on table 2 ties): slot 1, on table 3, is idle.
+        // Objects on tables 1 and 2, slots on 1 and 3: one right either way. Many-to-one both objects
+        // take slot 0 (table 1; the object on table 2 ties), so slot 1, on table 3, is idle.
         assert!(
             md.contains("| daf | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.000 0.000 0.000 |\n"),
             "the one-to-one table: {md}"
