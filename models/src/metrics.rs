@@ -116,7 +116,7 @@ pub fn idle_slots(hypotheses: &[Hypothesis], scores: &[ObjectScore]) -> IdleSlot
 /// The one-to-one assignment of least total cost between `rows` and `cols` items (Hungarian, on
 /// integer costs: kuhn_munkres needs an Ord weight): the total and each row's column, `None` for the
 /// rows left over when they outnumber the columns.
-fn assign_min(rows: usize, cols: usize, cost: impl Fn(usize, usize) -> f64) -> (f64, Vec<Option<usize>>) {
+pub(crate) fn assign_min(rows: usize, cols: usize, cost: impl Fn(usize, usize) -> f64) -> (f64, Vec<Option<usize>>) {
     use pathfinding::kuhn_munkres::kuhn_munkres_min;
     use pathfinding::matrix::Matrix;
 

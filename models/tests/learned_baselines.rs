@@ -8,7 +8,7 @@ use obm_models::learned::{
     BatchTensors, EncodedStep, LstmConfig, LstmNet, SetTransformerConfig, SetTransformerNet, SlotFilter, build,
     parameter_count,
 };
-use obm_models::obm::loss::{LossWeights, StepTruth, step_loss};
+use obm_models::obm::loss::{LossWeights, ObjectMatching, StepTruth, step_loss};
 use obm_models::obm::{LearnedEstimator, ObmNet, checkpoint};
 use obm_models::optim::AdamW;
 use obm_world::Episode;
@@ -38,7 +38,14 @@ fn batch(eps: &[Episode], dims: &FeatureDims) -> BatchTensors {
 }
 
 fn mean_loss<M: SlotFilter>(net: &M, b: &BatchTensors) -> Tensor {
-    let w = LossWeights { eps: 0.1, sparsity: 0.1, table_weight: 0.1, class_weight: 0.05, share_cap: true };
+    let w = LossWeights {
+        eps: 0.1,
+        sparsity: 0.1,
+        table_weight: 0.1,
+        class_weight: 0.05,
+        share_cap: true,
+        matching: ObjectMatching::Nearest,
+    };
     let outputs = net.unroll(b, |_| None).unwrap();
     let mut total = Tensor::zeros((), DType::F32, &Device::Cpu).unwrap();
     for (t, out) in outputs.iter().enumerate() {

@@ -4,7 +4,7 @@
 use candle_core::{D, DType, Device, Tensor};
 use obm_models::Estimator;
 use obm_models::features::EpisodeBatch;
-use obm_models::obm::loss::{LossWeights, StepTruth, step_loss};
+use obm_models::obm::loss::{LossWeights, ObjectMatching, StepTruth, step_loss};
 use obm_models::obm::{
     BatchTensors, EncodedStep, ObmConfig, ObmEstimator, ObmNet, SlotFilter, build, checkpoint, parameter_count,
     suppress,
@@ -27,7 +27,14 @@ fn small_config() -> ObmConfig {
 }
 
 fn weights() -> LossWeights {
-    LossWeights { eps: 0.1, sparsity: 0.1, table_weight: 0.1, class_weight: 0.05, share_cap: true }
+    LossWeights {
+        eps: 0.1,
+        sparsity: 0.1,
+        table_weight: 0.1,
+        class_weight: 0.05,
+        share_cap: true,
+        matching: ObjectMatching::Nearest,
+    }
 }
 
 fn truth_at(b: &BatchTensors, t: usize) -> StepTruth {

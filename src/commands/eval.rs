@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::batch_clustering::{BatchClustering, BatchKind};
 use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter};
-use obm_models::metrics::{HouseholdReport, VectorReport, evaluate_household, evaluate_vector};
+use obm_models::metrics::{HouseholdReport, REPORT_STEPS, Tally, VectorReport, evaluate_household, evaluate_vector};
 use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::obm::{ObmNet, checkpoint};
 use obm_models::tracker::Association;
@@ -367,21 +367,23 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         args.seed,
         elapsed.as_secs_f64()
     );
-    println!("| method | table accuracy 10 / 25 / 50 | position error 10 / 25 / 50 | GOSPA 10 / 25 / 50 | time |");
-    println!("|---|---|---|---|---|");
+    println!(
+        "| method | table accuracy 10 / 25 / 50 | position error 10 / 25 / 50 | GOSPA 10 / 25 / 50 | \
+         one-to-one 10 / 25 / 50 | idle slots 10 / 25 / 50 | time |"
+    );
+    println!("|---|---|---|---|---|---|---|");
     for (method, (report, time)) in methods.iter().zip(&results) {
-        let t = |s| report.tally(s).copied().unwrap_or_default();
+        let three = |f: fn(&Tally) -> f64| {
+            let t = |s| report.tally(s).copied().unwrap_or_default();
+            REPORT_STEPS.iter().map(|&s| format!("{:.3}", f(&t(s)))).collect::<Vec<_>>().join(" ")
+        };
         println!(
-            "| {method} | {:.3} {:.3} {:.3} | {:.3} {:.3} {:.3} | {:.3} {:.3} {:.3} | {:.1} s |",
-            t(10).table_accuracy(),
-            t(25).table_accuracy(),
-            t(50).table_accuracy(),
-            t(10).position_error(),
-            t(25).position_error(),
-            t(50).position_error(),
-            t(10).gospa(),
-            t(25).gospa(),
-            t(50).gospa(),
+            "| {method} | {} | {} | {} | {} | {} | {:.1} s |",
+            three(|t| t.table_accuracy()),
+            three(|t| t.position_error()),
+            three(|t| t.gospa()),
+            three(|t| t.table_accuracy_one_to_one()),
+            three(|t| t.idle_slot_share()),
             time.as_secs_f64(),
         );
     }

@@ -74,6 +74,11 @@ pub struct TrainArgs {
     /// (`global`, the shipped recipes): see `optim::Clipping`.
     #[arg(long, default_value = "global")]
     pub clipping: obm_models::optim::Clipping,
+    /// How L_obj picks each object's slot: `nearest` (the paper's minimum over slots) or `one-to-one`
+    /// (a Hungarian assignment, so a second slot on one object earns nothing; an experiment): see
+    /// `obm_models::obm::loss::ObjectMatching`.
+    #[arg(long, default_value = "nearest")]
+    pub object_matching: obm_models::obm::loss::ObjectMatching,
     /// Bound OBM-Net's slot updates with tanh (`ObmConfig::bounded_update`), so slot states stay in
     /// [-1, 1]: the household default. A fresh run only, like --slot-dim.
     #[arg(long)]
@@ -146,6 +151,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
         config.share_cap = false;
     }
     config.clipping = args.clipping;
+    config.matching = args.object_matching;
     Ok(config)
 }
 

@@ -4,6 +4,10 @@
 //! - `L_slot = sum_k min_j c_k d(y_k, m_j)`: every confident slot is a true object;
 //! - `L_sparse = -log ||c||_2`: one slot per object.
 //!
+//! [`ObjectMatching::OneToOne`] (an experiment, not the paper's) replaces L_obj's minimum over slots by
+//! a one-to-one assignment of objects to slots (Hungarian, on the same weighted distances), so that two
+//! slots on one object earn credit for one object only.
+//!
 //! The distance combines the offset and the categorical parts:
 //! `d = sqrt(|o_k - o_j|^2 + 1e-9) + table_weight * CE(table) + class_weight * CE(class)`, with the
 //! cross-entropies of the slot's predicted distributions at the object's true table and class.
@@ -26,6 +30,35 @@ pub struct LossWeights {
     /// slot per object, and training collapses into one slot (measured: docs/training.md).
     #[serde(default)]
     pub share_cap: bool,
+    /// How L_obj picks each object's slot.
+    #[serde(default)]
+    pub matching: ObjectMatching,
+}
+
+/// How L_obj picks the slot that finds each object.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObjectMatching {
+    /// The paper's: each object's best slot, `min_k`; several objects may share a slot, and a second
+    /// slot on an object costs nothing (the learned memories leave 17-45% of their most confident
+    /// slots to no object, docs/RESULTS.md point 2).
+    #[default]
+    Nearest,
+    /// Objects and slots assigned one to one by the least total weighted distance (Hungarian, the
+    /// assignment held fixed in the gradient); objects beyond the slot count fall back to `min_k`.
+    OneToOne,
+}
+
+impl std::str::FromStr for ObjectMatching {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "nearest" => Ok(ObjectMatching::Nearest),
+            "one-to-one" => Ok(ObjectMatching::OneToOne),
+            _ => Err(format!("unknown object matching {s:?} (known: nearest, one-to-one)")),
+        }
+    }
 }
 
 /// The truth of one step: [B, J, tables], [B, J, 2], [B, J, classes], [B, J].
@@ -69,6 +102,32 @@ pub fn distances(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result
     Ok(d)
 }
 
+/// The one-to-one assignment of the real objects to slots with the least total `weighted` cost:
+/// a one-hot [B, K, J] of the chosen slot per object, and [B, J] with 1 where an object got one.
+fn one_to_one(weighted: &Tensor, mask: &Tensor) -> Result<(Tensor, Tensor)> {
+    let (b, k, j) = weighted.dims3()?;
+    let costs = weighted.to_dtype(candle_core::DType::F64)?.to_vec3::<f64>()?;
+    let real = mask.to_dtype(candle_core::DType::F64)?.to_vec2::<f64>()?;
+    let mut chosen = vec![0f32; b * k * j];
+    let mut assigned = vec![0f32; b * j];
+    for (e, (cost, real)) in costs.iter().zip(&real).enumerate() {
+        let objects: Vec<usize> = (0..j).filter(|&o| real[o] > 0.5).collect();
+        let (_, slots) = crate::metrics::assign_min(objects.len(), k, |row, slot| cost[slot][objects[row]]);
+        for (&o, slot) in objects.iter().zip(slots) {
+            if let Some(slot) = slot {
+                chosen[(e * k + slot) * j + o] = 1.0;
+                assigned[e * j + o] = 1.0;
+            }
+        }
+    }
+    let device = weighted.device();
+    let dtype = weighted.dtype();
+    Ok((
+        Tensor::from_vec(chosen, (b, k, j), device)?.to_dtype(dtype)?,
+        Tensor::from_vec(assigned, (b, j), device)?.to_dtype(dtype)?,
+    ))
+}
+
 pub fn step_loss(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result<StepLoss> {
     let d = distances(out, truth, w)?; // [B, K, J]
     let c = &out.confidence; // [B, K]
@@ -83,7 +142,15 @@ pub fn step_loss(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result
     };
     let weighted = d.broadcast_div(&(credit + w.eps)?.unsqueeze(2)?)?; // [B, K, J]
     let best_slot = weighted.transpose(1, 2)?.contiguous()?.min(D::Minus1)?; // [B, J]
-    let obj = (best_slot * mask)?.sum(D::Minus1)?; // [B]
+    let per_object = match w.matching {
+        ObjectMatching::Nearest => best_slot,
+        ObjectMatching::OneToOne => {
+            let (chosen, assigned) = one_to_one(&weighted, mask)?;
+            let assigned_cost = (&weighted * &chosen)?.sum(1)?; // [B, J]
+            ((assigned_cost * &assigned)? + (best_slot * assigned.affine(-1.0, 1.0)?)?)?
+        }
+    };
+    let obj = (per_object * mask)?.sum(D::Minus1)?; // [B]
 
     // L_slot: for each slot the nearest real object, weighted by its confidence.
     let far = (mask.affine(-FAR, FAR)?).unsqueeze(1)?; // [B, 1, J]: FAR where there is no object
@@ -94,4 +161,75 @@ pub fn step_loss(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result
     let sparse = c.sqr()?.sum(D::Minus1)?.sqrt()?.log()?.neg()?; // [B]
     let total = ((&obj + &slot)? + (&sparse * w.sparsity)?)?.mean_all()?;
     Ok(StepLoss { total, obj: obj.mean_all()?, slot: slot.mean_all()?, sparse: sparse.mean_all()? })
+}
+
+#[cfg(test)]
+mod tests {
+    use candle_core::{DType, Device, Tensor, Var};
+
+    use super::*;
+
+    /// Two slots (one on object 0, one 3 m away) and two objects 0.2 m apart, plus a padded third
+    /// object the mask leaves out: the paper's L_obj lets both objects use the first slot, the
+    /// one-to-one one must send object 1 to the far slot.
+    fn scene(device: &Device) -> (Var, StepOutput, StepTruth) {
+        let slots = Var::from_vec(vec![0f32, 0.0, 3.0, 0.0], (1, 2, 2), device).unwrap();
+        let empty = |k| Tensor::zeros((1, k, 0), DType::F32, device).unwrap();
+        let out = StepOutput {
+            table_logits: empty(2),
+            offset: slots.as_tensor().clone(),
+            class_logits: empty(2),
+            confidence: Tensor::new(&[[0.5f32, 0.5]], device).unwrap(),
+            attention_raw: None,
+            attention: None,
+            relevance: Tensor::ones((1, 1), DType::F32, device).unwrap(),
+            slot_features: empty(2),
+        };
+        let truth = StepTruth {
+            table: empty(3),
+            offset: Tensor::new(&[[[0f32, 0.0], [0.2, 0.0], [9.0, 9.0]]], device).unwrap(),
+            class: empty(3),
+            mask: Tensor::new(&[[1f32, 1.0, 0.0]], device).unwrap(),
+        };
+        (slots, out, truth)
+    }
+
+    fn weights(matching: ObjectMatching) -> LossWeights {
+        LossWeights { eps: 0.1, sparsity: 0.0, table_weight: 0.1, class_weight: 0.05, share_cap: true, matching }
+    }
+
+    #[test]
+    fn one_to_one_obj_gives_each_object_its_own_slot_where_the_paper_s_lets_them_share() {
+        let device = Device::Cpu;
+        let (slots, out, truth) = scene(&device);
+        // Both slots hold a share of 1/2 = 1/J: full credit, so each cost is d / (1 + eps).
+        let nearest = step_loss(&out, &truth, &weights(ObjectMatching::Nearest)).unwrap();
+        let shared = f64::from(nearest.obj.to_scalar::<f32>().unwrap());
+        assert!((shared - 0.2 / 1.1).abs() < 1e-3, "nearest L_obj {shared}");
+        let one_to_one = step_loss(&out, &truth, &weights(ObjectMatching::OneToOne)).unwrap();
+        let own = f64::from(one_to_one.obj.to_scalar::<f32>().unwrap());
+        assert!((own - 2.8 / 1.1).abs() < 1e-3, "one-to-one L_obj {own}");
+
+        // Only the one-to-one loss pulls the far slot towards object 1 (-x); the padded object pulls
+        // nothing.
+        let far_slot_x = |loss: &StepLoss| {
+            let grads = loss.obj.backward().unwrap();
+            grads.get(slots.as_tensor()).unwrap().to_vec3::<f32>().unwrap()[0][1][0]
+        };
+        assert_eq!(far_slot_x(&nearest), 0.0);
+        assert!((far_slot_x(&one_to_one) - 1.0 / 1.1).abs() < 1e-4);
+    }
+
+    #[test]
+    fn one_to_one_obj_falls_back_to_the_nearest_slot_for_objects_beyond_the_slot_count() {
+        let device = Device::Cpu;
+        let (_, out, mut truth) = scene(&device);
+        truth.mask = Tensor::new(&[[1f32, 1.0, 1.0]], &device).unwrap(); // three objects, two slots
+        let loss = step_loss(&out, &truth, &weights(ObjectMatching::OneToOne)).unwrap();
+        let obj = f64::from(loss.obj.to_scalar::<f32>().unwrap());
+        // J = 3: credit min(3 * 0.5, 1) = 1. The two slots go to the two objects of least total
+        // (0 -> slot 0, 1 -> slot 1: 2.8); object 2, at (9, 9), is left over at its nearest, slot 1.
+        let far = (36f64 + 81.0).sqrt();
+        assert!((obj - (2.8 + far) / 1.1).abs() < 1e-3, "L_obj {obj}");
+    }
 }

@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{self, CheckpointMeta};
 use super::estimator::step_of;
-use super::loss::{LossWeights, StepTruth, step_loss};
+use super::loss::{LossWeights, ObjectMatching, StepTruth, step_loss};
 use super::{BatchTensors, parameter_count};
 use crate::features::{EpisodeBatch, FeatureDims};
 use crate::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet, SlotFilter, StepOutput, build};
@@ -127,6 +127,10 @@ pub struct TrainConfig {
     /// See [`LossWeights::share_cap`].
     #[serde(default)]
     pub share_cap: bool,
+    /// How L_obj picks each object's slot: the paper's nearest slot in every shipped recipe (see
+    /// [`ObjectMatching`]).
+    #[serde(default)]
+    pub matching: ObjectMatching,
     /// Weight of an extra, per-detection class loss: the cross-entropy of the detected object's class
     /// under the class heads of the slots the detection was written to (weighted by the attention,
     /// held fixed). Not in the paper; 0 (off) in every shipped recipe. An experiment on why the set
@@ -176,6 +180,7 @@ impl TrainConfig {
             table_weight: 0.1,
             class_weight: 0.05,
             share_cap: true,
+            matching: ObjectMatching::Nearest,
             detection_class_weight: 0.0,
             detection_place_weight: 0.0,
             detection_place_until: None,
@@ -245,6 +250,7 @@ impl TrainConfig {
             table_weight: self.table_weight,
             class_weight: self.class_weight,
             share_cap: self.share_cap,
+            matching: self.matching,
         };
         (gumbel, weights, lr)
     }
