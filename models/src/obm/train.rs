@@ -426,6 +426,11 @@ impl Validation {
             Validation::Household(r) => {
                 let mut figures: Vec<(String, f64)> =
                     r.at.iter().map(|(s, t)| (format!("table_accuracy_{s}"), t.table_accuracy())).collect();
+                // The same matched one to one (docs/RESULTS.md point 2): what the paper's matching
+                // cannot see, a second slot on one object.
+                figures.extend(
+                    r.at.iter().map(|(s, t)| (format!("table_accuracy_one_to_one_{s}"), t.table_accuracy_one_to_one())),
+                );
                 figures.extend(r.updated_slot_class_accuracy().map(|a| ("updated_slot_class_accuracy".into(), a)));
                 figures.extend(r.updated_slot_table_accuracy().map(|a| ("updated_slot_table_accuracy".into(), a)));
                 figures.extend(r.updated_slot_offset_error().map(|e| ("updated_slot_offset_error".into(), e)));
