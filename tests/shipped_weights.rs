@@ -88,8 +88,8 @@ const FLOOR_C: [f64; 3] = [0.84, 0.84, 0.85];
 /// observations for the LSTM and the Set Transformer of A, B and C, about .07 below what the committed
 /// weights measured on this set: the LSTM (15,000 iterations each) .927 / .921 / .936 on A, .954 /
 /// .932 / .891 on B, .903 / .839 / .818 on C; the Set Transformer .911 / .950 / .955 on A (8,000
-/// iterations), .908 / .873 / .874 on B (8,000; at 4,000 .821 / .854 / .868), .852 / .939 / .960
-/// on C (4,000). Chance is .125.
+/// iterations), .908 / .873 / .874 on B (8,000; at 4,000 .821 / .854 / .868), .898 / .939 / .956
+/// on C (8,000; at 4,000 .852 / .939 / .960). Chance is .125.
 #[test]
 fn shipped_learned_baselines_keep_their_quality() {
     let floors: [(LearnedKind, Configuration, [f64; 3]); 6] = [
@@ -98,7 +98,7 @@ fn shipped_learned_baselines_keep_their_quality() {
         (LearnedKind::Lstm, Configuration::C, [0.83, 0.77, 0.74]),
         (LearnedKind::SetTransformer, Configuration::A, [0.84, 0.88, 0.88]),
         (LearnedKind::SetTransformer, Configuration::B, [0.83, 0.80, 0.80]),
-        (LearnedKind::SetTransformer, Configuration::C, [0.78, 0.86, 0.89]),
+        (LearnedKind::SetTransformer, Configuration::C, [0.82, 0.86, 0.88]),
     ];
     for (kind, config, floor) in floors {
         let (acc, _) = match kind {
