@@ -45,6 +45,7 @@ fn mean_loss<M: SlotFilter>(net: &M, b: &BatchTensors) -> Tensor {
         class_weight: 0.05,
         share_cap: true,
         matching: ObjectMatching::Nearest,
+        one_to_one_share: 1.0,
     };
     let outputs = net.unroll(b, |_| None).unwrap();
     let mut total = Tensor::zeros((), DType::F32, &Device::Cpu).unwrap();

@@ -34,6 +34,7 @@ fn weights() -> LossWeights {
         class_weight: 0.05,
         share_cap: true,
         matching: ObjectMatching::Nearest,
+        one_to_one_share: 1.0,
     }
 }
 

@@ -79,6 +79,10 @@ pub struct TrainArgs {
     /// `obm_models::obm::loss::ObjectMatching`.
     #[arg(long, default_value = "nearest")]
     pub object_matching: obm_models::obm::loss::ObjectMatching,
+    /// With `--object-matching one-to-one`, the share of L_obj taken one to one (the rest the paper's
+    /// nearest slot; default 1, one to one alone).
+    #[arg(long, value_name = "SHARE")]
+    pub one_to_one_share: Option<f64>,
     /// Bound OBM-Net's slot updates with tanh (`ObmConfig::bounded_update`), so slot states stay in
     /// [-1, 1]: the household default. A fresh run only, like --slot-dim.
     #[arg(long)]
@@ -152,6 +156,15 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     }
     config.clipping = args.clipping;
     config.matching = args.object_matching;
+    if let Some(share) = args.one_to_one_share {
+        if config.matching != obm_models::obm::loss::ObjectMatching::OneToOne {
+            bail!("--one-to-one-share blends the one-to-one L_obj: pass --object-matching one-to-one with it");
+        }
+        if !(0.0..=1.0).contains(&share) {
+            bail!("--one-to-one-share must be in [0, 1], got {share}");
+        }
+        config.one_to_one_share = share;
+    }
     Ok(config)
 }
 

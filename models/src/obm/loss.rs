@@ -33,6 +33,14 @@ pub struct LossWeights {
     /// How L_obj picks each object's slot.
     #[serde(default)]
     pub matching: ObjectMatching,
+    /// With [`ObjectMatching::OneToOne`], the share of each object's L_obj term taken one to one; the
+    /// rest is the paper's nearest slot (1: one to one alone).
+    #[serde(default = "whole")]
+    pub one_to_one_share: f64,
+}
+
+fn whole() -> f64 {
+    1.0
 }
 
 /// How L_obj picks the slot that finds each object.
@@ -147,7 +155,8 @@ pub fn step_loss(out: &StepOutput, truth: &StepTruth, w: &LossWeights) -> Result
         ObjectMatching::OneToOne => {
             let (chosen, assigned) = one_to_one(&weighted, mask)?;
             let assigned_cost = (&weighted * &chosen)?.sum(1)?; // [B, J]
-            ((assigned_cost * &assigned)? + (best_slot * assigned.affine(-1.0, 1.0)?)?)?
+            let one_to_one = ((assigned_cost * &assigned)? + (&best_slot * assigned.affine(-1.0, 1.0)?)?)?;
+            ((one_to_one * w.one_to_one_share)? + (best_slot * (1.0 - w.one_to_one_share))?)?
         }
     };
     let obj = (per_object * mask)?.sum(D::Minus1)?; // [B]
@@ -195,7 +204,15 @@ mod tests {
     }
 
     fn weights(matching: ObjectMatching) -> LossWeights {
-        LossWeights { eps: 0.1, sparsity: 0.0, table_weight: 0.1, class_weight: 0.05, share_cap: true, matching }
+        LossWeights {
+            eps: 0.1,
+            sparsity: 0.0,
+            table_weight: 0.1,
+            class_weight: 0.05,
+            share_cap: true,
+            matching,
+            one_to_one_share: 1.0,
+        }
     }
 
     #[test]
@@ -218,6 +235,11 @@ mod tests {
         };
         assert_eq!(far_slot_x(&nearest), 0.0);
         assert!((far_slot_x(&one_to_one) - 1.0 / 1.1).abs() < 1e-4);
+
+        // A blend takes its share of each.
+        let blend = LossWeights { one_to_one_share: 0.25, ..weights(ObjectMatching::OneToOne) };
+        let mixed = f64::from(step_loss(&out, &truth, &blend).unwrap().obj.to_scalar::<f32>().unwrap());
+        assert!((mixed - (0.25 * own + 0.75 * shared)).abs() < 1e-4, "blended L_obj {mixed}");
     }
 
     #[test]

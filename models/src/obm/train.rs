@@ -131,6 +131,9 @@ pub struct TrainConfig {
     /// [`ObjectMatching`]).
     #[serde(default)]
     pub matching: ObjectMatching,
+    /// See [`LossWeights::one_to_one_share`].
+    #[serde(default = "whole")]
+    pub one_to_one_share: f64,
     /// Weight of an extra, per-detection class loss: the cross-entropy of the detected object's class
     /// under the class heads of the slots the detection was written to (weighted by the attention,
     /// held fixed). Not in the paper; 0 (off) in every shipped recipe. An experiment on why the set
@@ -157,6 +160,10 @@ pub struct TrainConfig {
     pub model: LearnedConfig,
 }
 
+fn whole() -> f64 {
+    1.0
+}
+
 impl TrainConfig {
     /// The household recipe (see docs/training.md).
     pub fn household(configuration: Configuration) -> Self {
@@ -181,6 +188,7 @@ impl TrainConfig {
             class_weight: 0.05,
             share_cap: true,
             matching: ObjectMatching::Nearest,
+            one_to_one_share: 1.0,
             detection_class_weight: 0.0,
             detection_place_weight: 0.0,
             detection_place_until: None,
@@ -251,6 +259,7 @@ impl TrainConfig {
             class_weight: self.class_weight,
             share_cap: self.share_cap,
             matching: self.matching,
+            one_to_one_share: self.one_to_one_share,
         };
         (gumbel, weights, lr)
     }
