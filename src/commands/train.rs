@@ -9,6 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use obm_models::learned::{LearnedConfig, LearnedKind};
 use obm_models::obm::ObmNet;
 use obm_models::obm::checkpoint;
+use obm_models::obm::loss::ObjectMatching;
 use obm_models::obm::train::{TrainConfig, TrainTask, Validation, train};
 use obm_world::episode::Task;
 
@@ -78,7 +79,7 @@ pub struct TrainArgs {
     /// (a Hungarian assignment, so a second slot on one object earns nothing; an experiment): see
     /// `obm_models::obm::loss::ObjectMatching`.
     #[arg(long, default_value = "nearest")]
-    pub object_matching: obm_models::obm::loss::ObjectMatching,
+    pub object_matching: ObjectMatching,
     /// With `--object-matching one-to-one`, the share of L_obj taken one to one (the rest the paper's
     /// nearest slot; default 1, one to one alone).
     #[arg(long, value_name = "SHARE")]
@@ -157,7 +158,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.clipping = args.clipping;
     config.matching = args.object_matching;
     if let Some(share) = args.one_to_one_share {
-        if config.matching != obm_models::obm::loss::ObjectMatching::OneToOne {
+        if config.matching != ObjectMatching::OneToOne {
             bail!("--one-to-one-share blends the one-to-one L_obj: pass --object-matching one-to-one with it");
         }
         if !(0.0..=1.0).contains(&share) {

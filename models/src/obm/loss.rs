@@ -39,7 +39,8 @@ pub struct LossWeights {
     pub one_to_one_share: f64,
 }
 
-fn whole() -> f64 {
+/// Serde's default for the shares (a checkpoint written before the field): all of it.
+pub(crate) fn whole() -> f64 {
     1.0
 }
 

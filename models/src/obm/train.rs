@@ -132,7 +132,7 @@ pub struct TrainConfig {
     #[serde(default)]
     pub matching: ObjectMatching,
     /// See [`LossWeights::one_to_one_share`].
-    #[serde(default = "whole")]
+    #[serde(default = "super::loss::whole")]
     pub one_to_one_share: f64,
     /// Weight of an extra, per-detection class loss: the cross-entropy of the detected object's class
     /// under the class heads of the slots the detection was written to (weighted by the attention,
@@ -158,10 +158,6 @@ pub struct TrainConfig {
     pub validation_episodes: u64,
     pub checkpoint_every: u64,
     pub model: LearnedConfig,
-}
-
-fn whole() -> f64 {
-    1.0
 }
 
 impl TrainConfig {
