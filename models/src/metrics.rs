@@ -41,37 +41,93 @@ fn match_cost(h: &Hypothesis, table: u32, offset: [f64; 2]) -> f64 {
     (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) - p.ln()
 }
 
-/// The true objects of a scene: (table, offset).
-fn true_places(truth: &[TruthEntry]) -> Vec<(u32, [f64; 2])> {
-    truth
-        .iter()
-        .filter_map(|t| match t {
-            TruthEntry::Object { table, offset, .. } => Some((*table, *offset)),
-            _ => None,
-        })
-        .collect()
+/// One true object of a scene: its id, table and offset.
+#[derive(Debug, Clone, Copy)]
+struct Place {
+    object: u32,
+    table: u32,
+    offset: [f64; 2],
+}
+
+/// One scene as every measure here sees it: the true objects and the J most confident slots (J = the
+/// number of objects), sorted once for all the measures of a step.
+struct Scene<'a> {
+    objects: Vec<Place>,
+    used: Vec<&'a Hypothesis>,
+}
+
+impl<'a> Scene<'a> {
+    fn new(hypotheses: &'a [Hypothesis], truth: &[TruthEntry]) -> Self {
+        let objects: Vec<Place> = truth
+            .iter()
+            .filter_map(|t| match t {
+                TruthEntry::Object { object, table, offset, .. } => {
+                    Some(Place { object: *object, table: *table, offset: *offset })
+                }
+                _ => None,
+            })
+            .collect();
+        let used = most_confident(hypotheses, objects.len());
+        Scene { objects, used }
+    }
+
+    /// The paper's matching: each object to the used slot of least cost, many to one.
+    fn score(&self) -> Vec<ObjectScore> {
+        self.objects
+            .iter()
+            .filter_map(|o| {
+                let cost = |h: &&Hypothesis| match_cost(h, o.table, o.offset);
+                let best = self.used.iter().min_by(|a, b| cost(a).total_cmp(&cost(b)))?;
+                let correct_table = best.table() == o.table;
+                let position_error = if correct_table {
+                    (best.offset[0] - o.offset[0]).hypot(best.offset[1] - o.offset[1])
+                } else {
+                    WRONG_TABLE_PENALTY
+                };
+                Some(ObjectScore { object: o.object, slot: best.slot, correct_table, position_error })
+            })
+            .collect()
+    }
+
+    /// See [`correct_one_to_one`].
+    fn correct_one_to_one(&self) -> usize {
+        let (objects, used) = (&self.objects, &self.used);
+        let (_, assigned) =
+            assign_min(objects.len(), used.len(), |i, j| match_cost(used[j], objects[i].table, objects[i].offset));
+        assigned.iter().enumerate().filter(|(i, j)| j.is_some_and(|j| used[j].table() == objects[*i].table)).count()
+    }
+
+    /// See [`idle_slots`]; `scores` is [`Scene::score`]'s.
+    fn idle_slots(&self, scores: &[ObjectScore]) -> IdleSlots {
+        let (matched, idle): (Vec<&Hypothesis>, Vec<&Hypothesis>) =
+            self.used.iter().copied().partition(|h| scores.iter().any(|s| s.slot == h.slot));
+        let beside = |h: &Hypothesis| {
+            matched.iter().any(|m| {
+                m.table() == h.table()
+                    && (m.offset[0] - h.offset[0]).hypot(m.offset[1] - h.offset[1]) <= WRONG_TABLE_PENALTY
+            })
+        };
+        IdleSlots { used: self.used.len(), idle: idle.len(), beside_matched: idle.iter().filter(|h| beside(h)).count() }
+    }
+
+    /// See [`gospa`].
+    fn gospa(&self) -> f64 {
+        let (objects, used) = (&self.objects, &self.used);
+        let (c, p) = (GOSPA_CUTOFF, GOSPA_ORDER);
+        let unassigned = objects.len().abs_diff(used.len()) as f64 * c.powf(p) / GOSPA_ALPHA;
+        let cost = |i: usize, j: usize| {
+            let (o, h) = (objects[i], used[j]);
+            let d = if h.table() == o.table { (h.offset[0] - o.offset[0]).hypot(h.offset[1] - o.offset[1]) } else { c };
+            d.min(c).powf(p)
+        };
+        let (total, _) = assign_min(objects.len(), used.len(), cost);
+        (total + unassigned).powf(1.0 / p)
+    }
 }
 
 /// Matches every true object to a slot and scores it.
 pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore> {
-    let used = most_confident(hypotheses, truth.len());
-    truth
-        .iter()
-        .filter_map(|entry| {
-            let TruthEntry::Object { object, table, offset, .. } = entry else {
-                return None;
-            };
-            let best =
-                used.iter().min_by(|a, b| match_cost(a, *table, *offset).total_cmp(&match_cost(b, *table, *offset)))?;
-            let correct_table = best.table() == *table;
-            let position_error = if correct_table {
-                (best.offset[0] - offset[0]).hypot(best.offset[1] - offset[1])
-            } else {
-                WRONG_TABLE_PENALTY
-            };
-            Some(ObjectScore { object: *object, slot: best.slot, correct_table, position_error })
-        })
-        .collect()
+    Scene::new(hypotheses, truth).score()
 }
 
 /// The objects on the right table under the paper's matching made one-to-one: the same cost and the
@@ -80,10 +136,7 @@ pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore
 /// many-to-one matching it shows how much of a score comes from one slot standing for several objects
 /// (docs/RESULTS.md, point 2).
 pub fn correct_one_to_one(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> usize {
-    let objects = true_places(truth);
-    let used = most_confident(hypotheses, objects.len());
-    let (_, assigned) = assign_min(objects.len(), used.len(), |i, j| match_cost(used[j], objects[i].0, objects[i].1));
-    assigned.iter().enumerate().filter(|(i, j)| j.is_some_and(|j| used[j].table() == objects[*i].0)).count()
+    Scene::new(hypotheses, truth).correct_one_to_one()
 }
 
 /// The slots the paper's matching scores that stand for no object, counted at one scene.
@@ -101,16 +154,8 @@ pub struct IdleSlots {
 /// Counts the J most confident slots that `scores` (the paper's matching of `hypotheses`) leave
 /// without an object: why the one-to-one matching scores lower.
 pub fn idle_slots(hypotheses: &[Hypothesis], scores: &[ObjectScore]) -> IdleSlots {
-    let used = most_confident(hypotheses, scores.len());
-    let (matched, idle): (Vec<&Hypothesis>, Vec<&Hypothesis>) =
-        used.iter().copied().partition(|h| scores.iter().any(|s| s.slot == h.slot));
-    let beside = |h: &Hypothesis| {
-        matched.iter().any(|m| {
-            m.table() == h.table()
-                && (m.offset[0] - h.offset[0]).hypot(m.offset[1] - h.offset[1]) <= WRONG_TABLE_PENALTY
-        })
-    };
-    IdleSlots { used: used.len(), idle: idle.len(), beside_matched: idle.iter().filter(|h| beside(h)).count() }
+    let scene = Scene { objects: vec![], used: most_confident(hypotheses, scores.len()) };
+    scene.idle_slots(scores)
 }
 
 /// The one-to-one assignment of least total cost between `rows` and `cols` items (Hungarian, on
@@ -152,17 +197,7 @@ pub const GOSPA_ALPHA: f64 = 2.0;
 /// the base distance "offset distance on the same table, the cut-off on another table". Unlike the
 /// paper's matching, GOSPA assigns one-to-one: a slot that stands for two objects pays for one.
 pub fn gospa(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> f64 {
-    let objects = true_places(truth);
-    let used = most_confident(hypotheses, objects.len());
-    let (c, p) = (GOSPA_CUTOFF, GOSPA_ORDER);
-    let unassigned = objects.len().abs_diff(used.len()) as f64 * c.powf(p) / GOSPA_ALPHA;
-    let cost = |i: usize, j: usize| {
-        let ((table, offset), h) = (objects[i], used[j]);
-        let d = if h.table() == table { (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) } else { c };
-        d.min(c).powf(p)
-    };
-    let (total, _) = assign_min(objects.len(), used.len(), cost);
-    (total + unassigned).powf(1.0 / p)
+    Scene::new(hypotheses, truth).gospa()
 }
 
 /// Running sums of table accuracy, position error and GOSPA at one report step.
@@ -347,13 +382,14 @@ impl HouseholdReport {
         truth: &[TruthEntry],
         since_seen: impl Fn(u32) -> usize,
     ) {
-        let scores = score(hypotheses, truth);
+        let scene = Scene::new(hypotheses, truth);
+        let scores = scene.score();
         if let Some((_, tally)) = self.at.iter_mut().find(|(s, _)| *s == count) {
             tally.add(&scores);
             tally.scenes += 1;
-            tally.gospa_sum += gospa(hypotheses, truth);
-            tally.one_to_one_correct += correct_one_to_one(hypotheses, truth);
-            let idle = idle_slots(hypotheses, &scores);
+            tally.gospa_sum += scene.gospa();
+            tally.one_to_one_correct += scene.correct_one_to_one();
+            let idle = scene.idle_slots(&scores);
             tally.used_slots += idle.used;
             tally.idle_slots += idle.idle;
             tally.idle_beside_matched += idle.beside_matched;
