@@ -71,6 +71,11 @@ pub struct TrainArgs {
     /// the share-capped one (the household default).
     #[arg(long)]
     pub paper_obj_weighting: bool,
+    /// Use the share-capped L_obj weighting 1/(min(J c, 1) + eps) (the household default) on the
+    /// clustering and tracking tasks too: it keeps the confidence from piling into one slot (see
+    /// docs/training.md, "Why L_obj caps the credit").
+    #[arg(long, conflicts_with = "paper_obj_weighting")]
+    pub capped_obj_weighting: bool,
     /// Clip each tensor's gradient to the norm on its own (`per-tensor`) instead of the global norm
     /// (`global`, the shipped recipes): see `optim::Clipping`.
     #[arg(long, default_value = "global")]
@@ -154,6 +159,9 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     }
     if args.paper_obj_weighting {
         config.share_cap = false;
+    }
+    if args.capped_obj_weighting {
+        config.share_cap = true;
     }
     config.clipping = args.clipping;
     config.matching = args.object_matching;
