@@ -125,20 +125,41 @@ fn vector_report(task: TrainTask, spec: TaskSpec) -> VectorReport {
     report
 }
 
-#[test]
-fn shipped_clustering_normal_weights_keep_their_quality() {
-    let task = TrainTask::Clustering(ClusteringVariant::Normal);
+/// The error and the matched error after 30 observations of the shipped weights of a clustering
+/// `variant` on 200 fixed test problems.
+fn clustering_quality(variant: ClusteringVariant) -> (f64, f64) {
+    let task = TrainTask::Clustering(variant);
     let mut spec = task.spec();
     if let TaskSpec::Clustering(c) = &mut spec {
         c.steps = 30;
     }
     let report = vector_report(task, spec);
     let (error, matched, _) = report.errors(30).unwrap();
-    println!("clustering-normal, 200 test problems: error {error:.3}, matched {matched:.3} after 30 observations");
-    // Measured .131 / .195 on this set when committed (the 48-wide weights before them: .149 / .232);
-    // an untrained model scores about .76.
-    assert!(error <= 0.15, "error after 30 observations {error} rose above 0.15");
-    assert!(matched <= 0.22, "matched error after 30 observations {matched} rose above 0.22");
+    println!("clustering-{variant}, 200 test problems: error {error:.3}, matched {matched:.3} after 30 observations");
+    (error, matched)
+}
+
+/// Ceilings of the error and the matched error after 30 observations, per variant with shipped
+/// weights, about .02 (angular: .1) above what the committed weights measured on this set: normal
+/// .131 / .195 (the 48-wide weights before them: .149 / .232; an untrained model scores about .76),
+/// elongated .187 / .271, noise .277 / .295, angular 1.747 / 2.727 (behind k-means: docs/RESULTS.md).
+const CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 4] = [
+    (ClusteringVariant::Normal, 0.15, 0.22),
+    (ClusteringVariant::Elongated, 0.21, 0.29),
+    (ClusteringVariant::Noise, 0.30, 0.32),
+    (ClusteringVariant::Angular, 1.85, 2.85),
+];
+
+#[test]
+fn shipped_clustering_weights_keep_their_quality() {
+    for (variant, error_ceiling, matched_ceiling) in CLUSTERING_CEILINGS {
+        let (error, matched) = clustering_quality(variant);
+        assert!(error <= error_ceiling, "{variant}: error after 30 observations {error} rose above {error_ceiling}");
+        assert!(
+            matched <= matched_ceiling,
+            "{variant}: matched error after 30 observations {matched} rose above {matched_ceiling}"
+        );
+    }
 }
 
 /// The shipped shape head of `config`'s OBM-Net on 8 fixed test episodes after 50 observations:
