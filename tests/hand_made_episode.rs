@@ -19,7 +19,6 @@ use obm_world::sim::{Configuration, HouseholdConfig, household};
 use obm_world::{ObjectClass, Observation, Point3};
 
 /// A detection's cloud and where it was seen, moved to `offset` on `table`.
-#[derive(Clone)]
 struct Seen {
     offset: [f64; 2],
     points: Vec<Point3>,
@@ -33,8 +32,7 @@ impl Seen {
     }
 }
 
-/// The hand-made episode and its answer: (observations, A's table, B's first table, B's last table
-/// and offset).
+/// The hand-made episode and its answer: A's table, B's first table, and B's last table and offset.
 struct HandMade {
     observations: Vec<Observation>,
     table_a: u32,

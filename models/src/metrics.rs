@@ -38,7 +38,12 @@ fn most_confident(hypotheses: &[Hypothesis], n: usize) -> Vec<&Hypothesis> {
 /// plus the cross-entropy of the table.
 fn match_cost(h: &Hypothesis, table: u32, offset: [f64; 2]) -> f64 {
     let p = h.table_probs.get(table as usize).copied().unwrap_or(0.0).max(1e-12);
-    (h.offset[0] - offset[0]).hypot(h.offset[1] - offset[1]) - p.ln()
+    offset_distance(h.offset, offset) - p.ln()
+}
+
+/// The distance between two offsets on a table.
+fn offset_distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
 /// One true object of a scene: its id, table and offset.
@@ -79,11 +84,8 @@ impl<'a> Scene<'a> {
                 let cost = |h: &&Hypothesis| match_cost(h, o.table, o.offset);
                 let best = self.used.iter().min_by(|a, b| cost(a).total_cmp(&cost(b)))?;
                 let correct_table = best.table() == o.table;
-                let position_error = if correct_table {
-                    (best.offset[0] - o.offset[0]).hypot(best.offset[1] - o.offset[1])
-                } else {
-                    WRONG_TABLE_PENALTY
-                };
+                let position_error =
+                    if correct_table { offset_distance(best.offset, o.offset) } else { WRONG_TABLE_PENALTY };
                 Some(ObjectScore { object: o.object, slot: best.slot, correct_table, position_error })
             })
             .collect()
@@ -102,10 +104,7 @@ impl<'a> Scene<'a> {
         let (matched, idle): (Vec<&Hypothesis>, Vec<&Hypothesis>) =
             self.used.iter().copied().partition(|h| scores.iter().any(|s| s.slot == h.slot));
         let beside = |h: &Hypothesis| {
-            matched.iter().any(|m| {
-                m.table() == h.table()
-                    && (m.offset[0] - h.offset[0]).hypot(m.offset[1] - h.offset[1]) <= WRONG_TABLE_PENALTY
-            })
+            matched.iter().any(|m| m.table() == h.table() && offset_distance(m.offset, h.offset) <= WRONG_TABLE_PENALTY)
         };
         IdleSlots { used: self.used.len(), idle: idle.len(), beside_matched: idle.iter().filter(|h| beside(h)).count() }
     }
@@ -117,7 +116,7 @@ impl<'a> Scene<'a> {
         let unassigned = objects.len().abs_diff(used.len()) as f64 * c.powf(p) / GOSPA_ALPHA;
         let cost = |i: usize, j: usize| {
             let (o, h) = (objects[i], used[j]);
-            let d = if h.table() == o.table { (h.offset[0] - o.offset[0]).hypot(h.offset[1] - o.offset[1]) } else { c };
+            let d = if h.table() == o.table { offset_distance(h.offset, o.offset) } else { c };
             d.min(c).powf(p)
         };
         let (total, _) = assign_min(objects.len(), used.len(), cost);
@@ -151,11 +150,11 @@ pub struct IdleSlots {
     pub beside_matched: usize,
 }
 
-/// Counts the J most confident slots that `scores` (the paper's matching of `hypotheses`) leave
+/// Counts the J most confident slots that the paper's matching of `hypotheses` to `truth` leaves
 /// without an object: why the one-to-one matching scores lower.
-pub fn idle_slots(hypotheses: &[Hypothesis], scores: &[ObjectScore]) -> IdleSlots {
-    let scene = Scene { objects: vec![], used: most_confident(hypotheses, scores.len()) };
-    scene.idle_slots(scores)
+pub fn idle_slots(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> IdleSlots {
+    let scene = Scene::new(hypotheses, truth);
+    scene.idle_slots(&scene.score())
 }
 
 /// The one-to-one assignment of least total cost between `rows` and `cols` items (Hungarian, on
@@ -345,7 +344,7 @@ impl HouseholdReport {
             u.class_right += usize::from(predicted == class);
         }
         u.table_right += usize::from(h.table() == detection.table);
-        u.offset_error += (h.offset[0] - detection.offset[0]).hypot(h.offset[1] - detection.offset[1]);
+        u.offset_error += offset_distance(h.offset, detection.offset);
     }
 
     /// Counts `step`'s observation, when it is a detection, with what `out` (the step's output) wrote.
@@ -516,18 +515,15 @@ impl KitchenReport {
             if self.by_look.len() <= look {
                 self.by_look.resize(look + 1, Tally::default());
             }
-            let scores = score(hypotheses, &step.truth);
+            let scene = Scene::new(hypotheses, &step.truth);
+            let scores = scene.score();
             let tally = &mut self.by_look[look];
             tally.add(&scores);
             tally.scenes += 1;
-            tally.gospa_sum += gospa(hypotheses, &step.truth);
+            tally.gospa_sum += scene.gospa();
             if i + 1 == episode.steps.len() {
-                for (s, entry) in
-                    scores.iter().zip(step.truth.iter().filter(|e| matches!(e, TruthEntry::Object { .. })))
-                {
-                    if let TruthEntry::Object { table, .. } = entry {
-                        self.by_table.entry(*table).or_default().add(std::slice::from_ref(s));
-                    }
+                for (s, object) in scores.iter().zip(&scene.objects) {
+                    self.by_table.entry(object.table).or_default().add(std::slice::from_ref(s));
                 }
             }
         }
@@ -605,7 +601,7 @@ pub fn vector_score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> VectorSc
         })
         .collect();
     let used = most_confident(hypotheses, points.len());
-    let dist = |p: &[f64; 2], h: &Hypothesis| (p[0] - h.offset[0]).hypot(p[1] - h.offset[1]);
+    let dist = |p: &[f64; 2], h: &Hypothesis| offset_distance(*p, h.offset);
     let mut score = VectorScore { points: points.len(), nearest_sum: 0.0, matched_sum: 0.0, matched_sq_sum: 0.0 };
     if points.is_empty() || used.is_empty() {
         return score;
@@ -832,7 +828,7 @@ mod tests {
         // Two slots on one object: the less confident one is idle, beside the matched one.
         let apart = vec![truth(3, 2, [0.0, 0.0]), truth(9, 5, [0.0, 0.0])];
         let twins = vec![hyp(0, 0.6, 2, [0.0, 0.0]), hyp(1, 0.4, 2, [0.03, 0.0])];
-        let idle = idle_slots(&twins, &score(&twins, &apart));
+        let idle = idle_slots(&twins, &apart);
         assert_eq!(idle, IdleSlots { used: 2, idle: 1, beside_matched: 1 });
     }
 
