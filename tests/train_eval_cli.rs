@@ -349,6 +349,43 @@ fn slot_dim_widens_obm_net_and_is_refused_for_the_baselines() {
 }
 
 #[test]
+fn width_widens_the_baselines_and_a_resume_keeps_it() {
+    let tmp = scratch_dir();
+    let meta_of = |weights: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap()
+    };
+    let run = |model: &str, out: &std::path::Path, iterations: &str, extra: &[&str]| {
+        let mut args = vec!["train", "--task", "clustering", "--model", model, "--batch", "2", "--validate-every", "1"];
+        args.extend(["--iterations", iterations, "--out", out.to_str().unwrap()]);
+        args.extend(extra);
+        Command::new(env!("CARGO_BIN_EXE_obm")).args(&args).output().unwrap()
+    };
+    let lstm = tmp.path().join("lstm.safetensors");
+    assert!(run("lstm", &lstm, "1", &["--width", "20"]).status.success());
+    assert_eq!(meta_of(&lstm)["config"]["hidden"], 20);
+    // Without --width a resume keeps the checkpoint's 20, not the default 56; another width is refused.
+    let resumed = run("lstm", &lstm, "2", &["--resume"]);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    assert_eq!(
+        (meta_of(&lstm)["config"]["hidden"].clone(), meta_of(&lstm)["training"]["iteration"].clone()),
+        (20.into(), 2.into())
+    );
+    let refused = run("lstm", &lstm, "3", &["--resume", "--width", "24"]);
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("is 20 wide"));
+    assert_eq!(meta_of(&lstm)["training"]["iteration"], 2, "a refused resume writes nothing");
+
+    let st = tmp.path().join("st.safetensors");
+    assert!(run("set-transformer", &st, "1", &["--width", "24"]).status.success());
+    assert_eq!(meta_of(&st)["config"]["width"], 24);
+    let odd = tmp.path().join("odd.safetensors");
+    let refused = run("set-transformer", &odd, "1", &["--width", "22"]);
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("multiple of"));
+    assert!(!odd.exists());
+    let refused = run("obm", &odd, "1", &["--width", "24"]);
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("--slot-dim"));
+}
+
+#[test]
 fn household_runs_default_to_the_bounded_update_and_a_resume_keeps_its_checkpoints() {
     let tmp = scratch_dir();
     let meta_of = |weights: &std::path::Path| -> serde_json::Value {

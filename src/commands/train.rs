@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use obm_models::learned::{LearnedConfig, LearnedKind};
+use obm_models::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet};
 use obm_models::obm::ObmNet;
 use obm_models::obm::checkpoint;
 use obm_models::obm::loss::ObjectMatching;
@@ -67,6 +67,11 @@ pub struct TrainArgs {
     /// its checkpoint's architecture.
     #[arg(long)]
     pub slot_dim: Option<usize>,
+    /// Width h of the LSTM's layers or of the Set Transformer's tokens (defaults 56 and 48: about
+    /// 50,000 parameters on the household task, fewer on the vector tasks, whose inputs are 2 wide).
+    /// The Set Transformer's must be a multiple of its 4 heads. A fresh run only, like --slot-dim.
+    #[arg(long)]
+    pub width: Option<usize>,
     /// Use the paper's L_obj weighting 1/(c + eps) (the default for clustering and tracking) rather than
     /// the share-capped one (the household default).
     #[arg(long)]
@@ -148,6 +153,17 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
             _ => bail!("--slot-dim sets OBM-Net's slot width; the {} has none", args.model.title()),
         }
     }
+    if let Some(width) = args.width {
+        match &mut config.model {
+            _ if width == 0 => bail!("--width must be positive"),
+            LearnedConfig::Lstm(c) => c.hidden = width,
+            LearnedConfig::SetTransformer(c) if width % c.heads != 0 => {
+                bail!("--width {width} is not a multiple of the Set Transformer's {} heads", c.heads)
+            }
+            LearnedConfig::SetTransformer(c) => c.width = width,
+            LearnedConfig::Obm(_) => bail!("--width sets a baseline's width; OBM-Net's slot width is --slot-dim"),
+        }
+    }
     if let Some(bounded) = args.slot_update() {
         match &mut config.model {
             LearnedConfig::Obm(c) => c.bounded_update = bounded,
@@ -181,17 +197,39 @@ fn show(figures: &[(String, f64)]) -> String {
     figures.iter().map(|(k, v)| format!("{k} {v:.3}")).collect::<Vec<_>>().join(", ")
 }
 
-/// A resumed OBM-Net run keeps the architecture of its checkpoint (defaults change between versions;
-/// the run must not): options that would change it are refused with what the checkpoint holds.
+/// A resumed run keeps the architecture of its checkpoint (defaults change between versions; the run
+/// must not): options that would change it are refused with what the checkpoint holds.
 fn keep_checkpoint_architecture(args: &TrainArgs, mut config: TrainConfig, out: &Path) -> Result<TrainConfig> {
-    let LearnedConfig::Obm(asked) = &config.model else {
-        return Ok(config);
-    };
     let meta = checkpoint::load_meta(out)?;
-    if meta.model != LearnedKind::Obm.name() {
+    if meta.model != config.model.kind().name() {
         return Ok(config); // the resume itself reports the mismatch of kinds
     }
-    let held = meta.config_of::<ObmNet>().with_context(|| format!("cannot resume {}", out.display()))?;
+    let cannot_resume = || format!("cannot resume {}", out.display());
+    let refuse_width = |held: usize| -> Result<()> {
+        match args.width {
+            Some(asked) if asked != held => bail!(
+                "{} is {held} wide and a resumed run keeps it: drop --width (or pass --force to start over)",
+                out.display()
+            ),
+            _ => Ok(()),
+        }
+    };
+    let asked = match &config.model {
+        LearnedConfig::Obm(asked) => *asked,
+        LearnedConfig::Lstm(_) => {
+            let held = meta.config_of::<LstmNet>().with_context(cannot_resume)?;
+            refuse_width(held.hidden)?;
+            config.model = LearnedConfig::Lstm(held);
+            return Ok(config);
+        }
+        LearnedConfig::SetTransformer(_) => {
+            let held = meta.config_of::<SetTransformerNet>().with_context(cannot_resume)?;
+            refuse_width(held.width)?;
+            config.model = LearnedConfig::SetTransformer(held);
+            return Ok(config);
+        }
+    };
+    let held = meta.config_of::<ObmNet>().with_context(cannot_resume)?;
     if args.slot_dim.is_some() && asked.slot_dim != held.slot_dim {
         bail!(
             "{} has {}-wide slots and a resumed run keeps them: drop --slot-dim (or pass --force to start over)",
