@@ -5,7 +5,7 @@
 //! checkpoint format or the simulator that the weights were trained on fails it.
 
 use candle_core::Device;
-use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter};
+use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter, parameter_count};
 use obm_models::metrics::VectorReport;
 use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::obm::{ObmNet, checkpoint};
@@ -116,8 +116,18 @@ fn shipped_learned_baselines_keep_their_quality() {
 /// The shipped weights of a vector task (clustering, tracking) validated on the first 200 test
 /// episodes of `spec`.
 fn vector_report(task: TrainTask, spec: TaskSpec) -> VectorReport {
-    let (net, _, _) =
-        checkpoint::load::<ObmNet>(&task.shipped_weights(), &Device::Cpu).expect("the shipped checkpoint loads");
+    vector_report_of::<ObmNet>(task, spec, LearnedKind::Obm)
+}
+
+/// [`vector_report`] for the shipped weights of any learned model.
+fn vector_report_of<M: SlotFilter>(task: TrainTask, spec: TaskSpec, kind: LearnedKind) -> VectorReport {
+    let (net, varmap, _) =
+        checkpoint::load::<M>(&task.shipped_weights_of(kind), &Device::Cpu).expect("the shipped checkpoint loads");
+    if kind != LearnedKind::Obm {
+        // Issue 4: the learned baselines have about OBM-Net's 50,000 parameters on every task.
+        let n = parameter_count(&varmap);
+        assert!((40_000..=60_000).contains(&n), "{kind:?} {task:?}: {n} parameters, not within 20% of 50,000");
+    }
     let episodes = spec.generate_range(Split::Test, SEED, 0..200);
     let Validation::Vector(report) = validate(&net, &task, &episodes, &Device::Cpu).expect("validation runs") else {
         panic!("{task:?} validates as a vector task")
@@ -125,18 +135,40 @@ fn vector_report(task: TrainTask, spec: TaskSpec) -> VectorReport {
     report
 }
 
-/// The error and the matched error after 30 observations of the shipped weights of a clustering
+/// The error and the matched error after 30 observations of `kind`'s shipped weights of a clustering
 /// `variant` on 200 fixed test problems.
-fn clustering_quality(variant: ClusteringVariant) -> (f64, f64) {
+fn clustering_quality(variant: ClusteringVariant, kind: LearnedKind) -> (f64, f64) {
     let task = TrainTask::Clustering(variant);
     let mut spec = task.spec();
     if let TaskSpec::Clustering(c) = &mut spec {
         c.steps = 30;
     }
-    let report = vector_report(task, spec);
+    let report = match kind {
+        LearnedKind::Obm => vector_report_of::<ObmNet>(task, spec, kind),
+        LearnedKind::Lstm => vector_report_of::<LstmNet>(task, spec, kind),
+        LearnedKind::SetTransformer => vector_report_of::<SetTransformerNet>(task, spec, kind),
+    };
     let (error, matched, _) = report.errors(30).unwrap();
-    println!("clustering-{variant}, 200 test problems: error {error:.3}, matched {matched:.3} after 30 observations");
+    println!(
+        "{} clustering-{variant}, 200 test problems: error {error:.3}, matched {matched:.3} after 30 observations",
+        kind.title()
+    );
     (error, matched)
+}
+
+fn assert_clustering_ceilings(kind: LearnedKind, ceilings: &[(ClusteringVariant, f64, f64)]) {
+    for &(variant, error_ceiling, matched_ceiling) in ceilings {
+        let (error, matched) = clustering_quality(variant, kind);
+        let name = kind.title();
+        assert!(
+            error <= error_ceiling,
+            "{name} {variant}: error after 30 observations {error} rose above {error_ceiling}"
+        );
+        assert!(
+            matched <= matched_ceiling,
+            "{name} {variant}: matched error after 30 observations {matched} rose above {matched_ceiling}"
+        );
+    }
 }
 
 /// Ceilings of the error and the matched error after 30 observations, per variant with shipped
@@ -154,15 +186,36 @@ const CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
 
 #[test]
 fn shipped_clustering_weights_keep_their_quality() {
-    for (variant, error_ceiling, matched_ceiling) in CLUSTERING_CEILINGS {
-        let (error, matched) = clustering_quality(variant);
-        assert!(error <= error_ceiling, "{variant}: error after 30 observations {error} rose above {error_ceiling}");
-        assert!(
-            matched <= matched_ceiling,
-            "{variant}: matched error after 30 observations {matched} rose above {matched_ceiling}"
-        );
-    }
+    assert_clustering_ceilings(LearnedKind::Obm, &CLUSTERING_CEILINGS);
 }
+
+#[test]
+fn shipped_clustering_baselines_keep_their_quality() {
+    assert_clustering_ceilings(LearnedKind::Lstm, &LSTM_CLUSTERING_CEILINGS);
+    assert_clustering_ceilings(LearnedKind::SetTransformer, &SET_TRANSFORMER_CLUSTERING_CEILINGS);
+}
+
+/// As [`CLUSTERING_CEILINGS`], for the LSTM's shipped clustering weights (h = 68), which measured
+/// here: normal .276 / .372, elongated .314 / .447, mixed .302 / .404, noise .470 / .668, angular
+/// .885 / 2.218.
+const LSTM_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
+    (ClusteringVariant::Normal, 0.30, 0.39),
+    (ClusteringVariant::Elongated, 0.335, 0.47),
+    (ClusteringVariant::Mixed, 0.32, 0.425),
+    (ClusteringVariant::Noise, 0.49, 0.69),
+    (ClusteringVariant::Angular, 0.985, 2.32),
+];
+
+/// As [`CLUSTERING_CEILINGS`], for the Set Transformer's shipped clustering weights (2,000
+/// iterations), which measured here: normal .157 / .202, elongated .189 / .256, mixed .191 / .291,
+/// noise .503 / .681, angular .774 / 2.145.
+const SET_TRANSFORMER_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
+    (ClusteringVariant::Normal, 0.18, 0.22),
+    (ClusteringVariant::Elongated, 0.21, 0.275),
+    (ClusteringVariant::Mixed, 0.21, 0.31),
+    (ClusteringVariant::Noise, 0.52, 0.70),
+    (ClusteringVariant::Angular, 0.875, 2.25),
+];
 
 /// The shipped shape head of `config`'s OBM-Net on 8 fixed test episodes after 50 observations:
 /// voxel accuracy and IoU, checked against floors. An all-empty grid scores accuracy about .96 and
