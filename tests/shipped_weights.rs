@@ -116,11 +116,12 @@ fn shipped_learned_baselines_keep_their_quality() {
 /// The shipped weights of a vector task (clustering, tracking) validated on the first 200 test
 /// episodes of `spec`.
 fn vector_report(task: TrainTask, spec: TaskSpec) -> VectorReport {
-    vector_report_of::<ObmNet>(task, spec, LearnedKind::Obm)
+    vector_report_of::<ObmNet>(task, spec)
 }
 
 /// [`vector_report`] for the shipped weights of any learned model.
-fn vector_report_of<M: SlotFilter>(task: TrainTask, spec: TaskSpec, kind: LearnedKind) -> VectorReport {
+fn vector_report_of<M: SlotFilter>(task: TrainTask, spec: TaskSpec) -> VectorReport {
+    let kind = M::KIND;
     let (net, varmap, _) =
         checkpoint::load::<M>(&task.shipped_weights_of(kind), &Device::Cpu).expect("the shipped checkpoint loads");
     if kind != LearnedKind::Obm {
@@ -144,9 +145,9 @@ fn clustering_quality(variant: ClusteringVariant, kind: LearnedKind) -> (f64, f6
         c.steps = 30;
     }
     let report = match kind {
-        LearnedKind::Obm => vector_report_of::<ObmNet>(task, spec, kind),
-        LearnedKind::Lstm => vector_report_of::<LstmNet>(task, spec, kind),
-        LearnedKind::SetTransformer => vector_report_of::<SetTransformerNet>(task, spec, kind),
+        LearnedKind::Obm => vector_report_of::<ObmNet>(task, spec),
+        LearnedKind::Lstm => vector_report_of::<LstmNet>(task, spec),
+        LearnedKind::SetTransformer => vector_report_of::<SetTransformerNet>(task, spec),
     };
     let (error, matched, _) = report.errors(30).unwrap();
     println!(
