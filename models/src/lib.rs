@@ -9,7 +9,7 @@
 //! [`methods`]; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object and
 //! [`fetch_trial`] plays them out in the simulated house; [`mesh`] turns occupancy grids into meshes and
 //! [`grasp`] plans parallel-gripper grasps on them; [`shape`] is the occupancy head that predicts each
-//! slot's 3D shape.
+//! slot's 3D shape; [`nn`] holds the dense and GRU layers every network is built from.
 
 pub mod batch_clustering;
 pub mod clustering;
@@ -23,6 +23,7 @@ pub mod learned;
 pub mod mesh;
 pub mod methods;
 pub mod metrics;
+pub mod nn;
 pub mod obm;
 pub mod optim;
 pub mod oracle;

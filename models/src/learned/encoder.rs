@@ -6,10 +6,11 @@
 //! named them, so that its shipped checkpoints load unchanged.
 
 use candle_core::{D, Result, Tensor};
-use candle_nn::{Linear, Module, VarBuilder};
+use candle_nn::VarBuilder;
 
 use super::BatchTensors;
 use crate::features::{FeatureDims, ObsFeatures};
+use crate::nn::Dense;
 
 /// Offsets and point coordinates are a few centimetres; the networks see them scaled by this.
 pub const INPUT_SCALE: f64 = 10.0;
@@ -17,18 +18,14 @@ pub const INPUT_SCALE: f64 = 10.0;
 /// Two dense layers with a ReLU between (and optionally after).
 #[derive(Debug, Clone)]
 pub struct Mlp2 {
-    l1: Linear,
-    l2: Linear,
+    l1: Dense,
+    l2: Dense,
     relu_out: bool,
 }
 
 impl Mlp2 {
     pub fn new(input: usize, hidden: usize, out: usize, relu_out: bool, vb: VarBuilder) -> Result<Self> {
-        Ok(Mlp2 {
-            l1: candle_nn::linear(input, hidden, vb.pp("l1"))?,
-            l2: candle_nn::linear(hidden, out, vb.pp("l2"))?,
-            relu_out,
-        })
+        Ok(Mlp2 { l1: Dense::new(input, hidden, vb.pp("l1"))?, l2: Dense::new(hidden, out, vb.pp("l2"))?, relu_out })
     }
 
     /// `x` must be 2-D and contiguous (see PITFALLS.md: broadcast inputs make Linear slow).

@@ -9,13 +9,14 @@
 //! its belief is whatever the attention makes of it, which is what the paper's comparison is about.
 
 use candle_core::{D, Result, Tensor};
-use candle_nn::{Linear, Module, VarBuilder};
+use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
 use super::{
     EncodedStep, LearnedKind, Mlp2, ObservationEncoder, SlotFilter, StepOutput, slot_output_width, split_slot_outputs,
 };
 use crate::features::FeatureDims;
+use crate::nn::{Dense, tile_rows};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -67,7 +68,10 @@ impl Norm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let centred = x.broadcast_sub(&x.mean_keepdim(D::Minus1)?)?;
         let std = (centred.sqr()?.mean_keepdim(D::Minus1)? + 1e-5)?.sqrt()?;
-        centred.broadcast_div(&std)?.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+        // The scale and shift tiled over the rows ([`tile_rows`]): their gradients are then matrix
+        // products, not folds over the rows.
+        let n = x.dim(0)?;
+        (centred.broadcast_div(&std)? * tile_rows(&self.weight, n)?)? + tile_rows(&self.bias, n)?
     }
 }
 
@@ -75,10 +79,10 @@ impl Norm {
 #[derive(Debug, Clone)]
 struct SelfAttentionBlock {
     heads: usize,
-    query: Linear,
-    key: Linear,
-    value: Linear,
-    output: Linear,
+    query: Dense,
+    key: Dense,
+    value: Dense,
+    output: Dense,
     norm1: Norm,
     feed_forward: Mlp2,
     norm2: Norm,
@@ -89,10 +93,10 @@ impl SelfAttentionBlock {
         let w = c.width;
         Ok(SelfAttentionBlock {
             heads: c.heads,
-            query: candle_nn::linear(w, w, vb.pp("query"))?,
-            key: candle_nn::linear(w, w, vb.pp("key"))?,
-            value: candle_nn::linear(w, w, vb.pp("value"))?,
-            output: candle_nn::linear(w, w, vb.pp("output"))?,
+            query: Dense::new(w, w, vb.pp("query"))?,
+            key: Dense::new(w, w, vb.pp("key"))?,
+            value: Dense::new(w, w, vb.pp("value"))?,
+            output: Dense::new(w, w, vb.pp("output"))?,
             norm1: Norm::new(w, vb.pp("norm1"))?,
             feed_forward: Mlp2::new(w, c.feed_forward, w, false, vb.pp("feed_forward"))?,
             norm2: Norm::new(w, vb.pp("norm2"))?,

@@ -24,7 +24,6 @@ pub mod train;
 
 use candle_core::{D, Device, Result, Tensor};
 use candle_nn::VarBuilder;
-use candle_nn::rnn::{GRU, GRUConfig, GRUState, RNN};
 use serde::{Deserialize, Serialize};
 
 pub use crate::learned::{
@@ -35,6 +34,7 @@ pub use estimator::{LearnedEstimator, ObmEstimator};
 
 use crate::features::FeatureDims;
 use crate::learned::{Mlp2, ObservationEncoder, slot_output_width};
+use crate::nn::{Gru, repeat_middle};
 
 /// The architecture; defaults give about 50,000 parameters, as the paper's models.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -95,7 +95,7 @@ pub struct ObmNet {
     relevance_in: Mlp2,
     relevance_out: Mlp2,
     decoder: Mlp2,
-    transition: GRU,
+    transition: Gru,
     init_slots: Tensor,
 }
 
@@ -114,7 +114,7 @@ impl SlotFilter for ObmNet {
             relevance_in: Mlp2::new(slot_in, c.relevance_hidden, c.relevance_hidden, true, vb.pp("relevance_in"))?,
             relevance_out: Mlp2::new(c.relevance_hidden, c.relevance_hidden, 1, false, vb.pp("relevance_out"))?,
             decoder: Mlp2::new(c.slot_dim, c.slot_dim, slot_output_width(c.dims), false, vb.pp("decoder"))?,
-            transition: candle_nn::rnn::gru(c.slot_dim, c.slot_dim, GRUConfig::default(), vb.pp("transition"))?,
+            transition: Gru::new(c.slot_dim, c.slot_dim, vb.pp("transition"))?,
             init_slots: vb.get_with_hints(
                 (c.slots, c.slot_dim),
                 "slots.init",
@@ -161,8 +161,8 @@ impl SlotFilter for ObmNet {
         let (b, k, d) = state.s.dims3()?;
         let h = obs.e.dim(1)?;
         let inv_n = (state.n.affine(1.0, 1.0)?.recip()?).unsqueeze(2)?; // [B, K, 1]
-        let e = obs.e.unsqueeze(1)?.broadcast_as((b, k, h))?;
-        let x = Tensor::cat(&[state.s.clone(), inv_n, e.contiguous()?], 2)?.reshape((b * k, d + 1 + h))?;
+        let e = repeat_middle(&obs.e, k)?; // [B, K, H]
+        let x = Tensor::cat(&[state.s.clone(), inv_n, e], 2)?.reshape((b * k, d + 1 + h))?;
 
         let mut logits = self.attend.forward(&x)?.reshape((b, k))?;
         if let Some(g) = gumbel {
@@ -187,7 +187,7 @@ impl SlotFilter for ObmNet {
         let y = self.decoder.forward(&flat)?;
         let (table_logits, offset, class_logits) = split_slot_outputs(&y, b, k, c.dims)?;
 
-        let next = self.transition.step(&flat, &GRUState { h: flat.clone() })?.h.reshape((b, k, d))?;
+        let next = self.transition.step(&flat, &flat)?.reshape((b, k, d))?;
         let out = StepOutput {
             table_logits,
             offset,

@@ -21,11 +21,12 @@ use std::path::Path;
 
 use anyhow::Context;
 use candle_core::{D, DType, Device, Result, Tensor};
-use candle_nn::{Linear, Module, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
 use obm_world::sim::occupancy::{GRID_HALF_EXTENT, GRID_RESOLUTION, OccupancyGrid};
 use serde::{Deserialize, Serialize};
 
 use crate::learned::LearnedKind;
+use crate::nn::Dense;
 use crate::obm::checkpoint::{self, CheckpointMeta};
 
 /// The name shape-head checkpoints carry in their `model` field.
@@ -65,9 +66,9 @@ impl ShapeHeadConfig {
 pub struct ShapeHead {
     config: ShapeHeadConfig,
     /// (encoded x, y, z; feature) -> hidden.
-    input: Linear,
-    layers: Vec<Linear>,
-    out: Linear,
+    input: Dense,
+    layers: Vec<Dense>,
+    out: Dense,
 }
 
 /// Octaves of the positional encoding.
@@ -95,11 +96,11 @@ impl ShapeHead {
     pub fn new(config: ShapeHeadConfig, vb: VarBuilder) -> Result<Self> {
         let h = config.hidden;
         Ok(ShapeHead {
-            input: candle_nn::linear(ENCODED_POINT + config.feature_dim, h, vb.pp("input"))?,
+            input: Dense::new(ENCODED_POINT + config.feature_dim, h, vb.pp("input"))?,
             layers: (0..config.layers)
-                .map(|i| candle_nn::linear(h, h, vb.pp(format!("layers.{i}"))))
+                .map(|i| Dense::new(h, h, vb.pp(format!("layers.{i}"))))
                 .collect::<Result<_>>()?,
-            out: candle_nn::linear(h, 1, vb.pp("out"))?,
+            out: Dense::new(h, 1, vb.pp("out"))?,
             config,
         })
     }
