@@ -27,6 +27,12 @@ pub fn repeat_middle(e: &Tensor, k: usize) -> Result<Tensor> {
     ones.matmul(&e.unsqueeze(1)?)
 }
 
+/// `x W^T + b` for `x` [n, in], `weight` [out, in], `bias` [out], the bias tiled by [`tile_rows`]:
+/// the arithmetic of [`Dense`] and of each GRU gate.
+fn affine(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    x.matmul(&weight.t()?)? + tile_rows(bias, x.dim(0)?)?
+}
+
 /// A dense layer `y = x W^T + b` with candle_nn's `linear` names (`weight` [out, in], `bias` [out])
 /// and initialisation hints, so checkpoints written with either load into the other.
 #[derive(Debug, Clone)]
@@ -50,8 +56,7 @@ impl Dense {
     /// `x` [n, in], 2-D and contiguous (a broadcast input would make the product broadcast the
     /// weight: PITFALLS.md). Returns [n, out].
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let n = x.dim(0)?;
-        x.matmul(&self.weight.t()?)? + tile_rows(&self.bias, n)?
+        affine(x, &self.weight, &self.bias)
     }
 }
 
@@ -84,9 +89,9 @@ impl Gru {
     /// column chunk of one product: the gates' element-wise arithmetic then runs on contiguous
     /// tensors, forward and backward.
     pub fn step(&self, input: &Tensor, h: &Tensor) -> Result<Tensor> {
-        let (n, width) = h.dims2()?;
-        let gate = |x: &Tensor, w: &Tensor, b: &Tensor, i: usize| -> Result<Tensor> {
-            x.matmul(&w.narrow(0, i * width, width)?.t()?)? + tile_rows(&b.narrow(0, i * width, width)?, n)?
+        let width = h.dim(1)?;
+        let gate = |x: &Tensor, w: &Tensor, b: &Tensor, i: usize| {
+            affine(x, &w.narrow(0, i * width, width)?, &b.narrow(0, i * width, width)?)
         };
         let from_input = |i| gate(input, &self.w_ih, &self.b_ih, i);
         let from_state = |i| gate(h, &self.w_hh, &self.b_hh, i);
@@ -115,6 +120,17 @@ mod tests {
         (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap()
     }
 
+    /// Backpropagates `sum(a * weights)` and `sum(b * weights)` and checks that every variable of
+    /// `varmap` and `input` gets the same gradient from both.
+    fn assert_same_gradients(a: Tensor, b: Tensor, weights: &Tensor, varmap: &VarMap, input: &Tensor) {
+        let grads_a = (a * weights).unwrap().sum_all().unwrap().backward().unwrap();
+        let grads_b = (b * weights).unwrap().sum_all().unwrap().backward().unwrap();
+        for var in varmap.all_vars().iter().map(|v| v.as_tensor()).chain([input]) {
+            let d = max_difference(grads_a.get(var).unwrap(), grads_b.get(var).unwrap());
+            assert!(d < 1e-5, "gradients differ by {d}");
+        }
+    }
+
     /// Both layers built on one VarMap: the same variables, so outputs and gradients must agree.
     #[test]
     fn dense_matches_candle_linear_in_values_and_gradients() {
@@ -126,13 +142,7 @@ mod tests {
         let x = Var::from_tensor(&random((13, 7), 1)).unwrap();
         let (a, b) = (ours.forward(&x).unwrap(), theirs.forward(&x).unwrap());
         assert_eq!(max_difference(&a, &b), 0.0, "the forward values are the same numbers");
-        let weights = random((13, 5), 2);
-        let grads_a = (a * &weights).unwrap().sum_all().unwrap().backward().unwrap();
-        let grads_b = (b * &weights).unwrap().sum_all().unwrap().backward().unwrap();
-        for var in varmap.all_vars().iter().map(|v| v.as_tensor()).chain([x.as_tensor()]) {
-            let d = max_difference(grads_a.get(var).unwrap(), grads_b.get(var).unwrap());
-            assert!(d < 1e-5, "gradients differ by {d}");
-        }
+        assert_same_gradients(a, b, &random((13, 5), 2), &varmap, x.as_tensor());
     }
 
     #[test]
@@ -152,13 +162,7 @@ mod tests {
         let a = ours.step(&x, &h).unwrap();
         let b = theirs.step(&x, &GRUState { h: h.as_tensor().clone() }).unwrap().h;
         assert!(max_difference(&a, &b) < 1e-6);
-        let weights = random((9, 4), 5);
-        let grads_a = (a * &weights).unwrap().sum_all().unwrap().backward().unwrap();
-        let grads_b = (b * &weights).unwrap().sum_all().unwrap().backward().unwrap();
-        for var in varmap.all_vars().iter().map(|v| v.as_tensor()).chain([h.as_tensor()]) {
-            let d = max_difference(grads_a.get(var).unwrap(), grads_b.get(var).unwrap());
-            assert!(d < 1e-5, "gradients differ by {d}");
-        }
+        assert_same_gradients(a, b, &random((9, 4), 5), &varmap, h.as_tensor());
     }
 
     #[test]

@@ -28,7 +28,7 @@ impl Mlp2 {
         Ok(Mlp2 { l1: Dense::new(input, hidden, vb.pp("l1"))?, l2: Dense::new(hidden, out, vb.pp("l2"))?, relu_out })
     }
 
-    /// `x` must be 2-D and contiguous (see PITFALLS.md: broadcast inputs make Linear slow).
+    /// `x` must be 2-D and contiguous (see [`Dense::forward`]).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.l2.forward(&self.l1.forward(x)?.relu()?)?;
         if self.relu_out { h.relu() } else { Ok(h) }
