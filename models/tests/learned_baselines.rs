@@ -8,12 +8,14 @@ use obm_models::learned::{
     BatchTensors, EncodedStep, LstmConfig, LstmNet, SetTransformerConfig, SetTransformerNet, SlotFilter, build,
     parameter_count,
 };
-use obm_models::obm::loss::{LossWeights, ObjectMatching, StepTruth, step_loss};
 use obm_models::obm::{LearnedEstimator, ObmNet, checkpoint};
 use obm_models::optim::AdamW;
 use obm_world::Episode;
 use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
+
+mod common;
+use common::mean_loss;
 
 fn episodes(n: u64, steps: usize) -> Vec<Episode> {
     let mut c = HouseholdConfig::new(Configuration::A);
@@ -35,31 +37,6 @@ fn set_transformer_config() -> SetTransformerConfig {
 
 fn batch(eps: &[Episode], dims: &FeatureDims) -> BatchTensors {
     BatchTensors::new(&EpisodeBatch::from_episodes(eps, dims).unwrap(), &Device::Cpu).unwrap()
-}
-
-fn mean_loss<M: SlotFilter>(net: &M, b: &BatchTensors) -> Tensor {
-    let w = LossWeights {
-        eps: 0.1,
-        sparsity: 0.1,
-        table_weight: 0.1,
-        class_weight: 0.05,
-        share_cap: true,
-        matching: ObjectMatching::Nearest,
-        one_to_one_share: 1.0,
-    };
-    let outputs = net.unroll(b, |_| None).unwrap();
-    let mut total = Tensor::zeros((), DType::F32, &Device::Cpu).unwrap();
-    for (t, out) in outputs.iter().enumerate() {
-        let at = |x: &Tensor| x.narrow(1, t, 1).unwrap().squeeze(1).unwrap().contiguous().unwrap();
-        let truth = StepTruth {
-            table: at(&b.truth_table),
-            offset: at(&b.truth_offset),
-            class: at(&b.truth_class),
-            mask: at(&b.truth_mask),
-        };
-        total = (total + step_loss(out, &truth, &w).unwrap().total).unwrap();
-    }
-    (total / outputs.len() as f64).unwrap()
 }
 
 fn assert_about_fifty_thousand_parameters<M: SlotFilter>(config: M::Config) {

@@ -4,7 +4,6 @@
 use candle_core::{D, DType, Device, Tensor};
 use obm_models::Estimator;
 use obm_models::features::EpisodeBatch;
-use obm_models::obm::loss::{LossWeights, ObjectMatching, StepTruth, step_loss};
 use obm_models::obm::{
     BatchTensors, EncodedStep, ObmConfig, ObmEstimator, ObmNet, SlotFilter, build, checkpoint, parameter_count,
     suppress,
@@ -13,6 +12,9 @@ use obm_models::optim::AdamW;
 use obm_world::Episode;
 use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
+
+mod common;
+use common::mean_loss;
 
 fn episodes(n: u64, steps: usize) -> Vec<Episode> {
     let mut c = HouseholdConfig::new(Configuration::A);
@@ -24,37 +26,6 @@ fn small_config() -> ObmConfig {
     let mut c = ObmConfig::default();
     c.dims.points = 16;
     c
-}
-
-fn weights() -> LossWeights {
-    LossWeights {
-        eps: 0.1,
-        sparsity: 0.1,
-        table_weight: 0.1,
-        class_weight: 0.05,
-        share_cap: true,
-        matching: ObjectMatching::Nearest,
-        one_to_one_share: 1.0,
-    }
-}
-
-fn truth_at(b: &BatchTensors, t: usize) -> StepTruth {
-    let at = |x: &Tensor| x.narrow(1, t, 1).unwrap().squeeze(1).unwrap().contiguous().unwrap();
-    StepTruth {
-        table: at(&b.truth_table),
-        offset: at(&b.truth_offset),
-        class: at(&b.truth_class),
-        mask: at(&b.truth_mask),
-    }
-}
-
-fn mean_loss(net: &obm_models::obm::ObmNet, b: &BatchTensors) -> Tensor {
-    let outputs = net.unroll(b, |_| None).unwrap();
-    let mut total = Tensor::zeros((), DType::F32, &Device::Cpu).unwrap();
-    for (t, out) in outputs.iter().enumerate() {
-        total = (total + step_loss(out, &truth_at(b, t), &weights()).unwrap().total).unwrap();
-    }
-    (total / outputs.len() as f64).unwrap()
 }
 
 /// 40 AdamW steps on one fixed batch must cut the loss by at least 20%.

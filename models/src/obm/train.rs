@@ -333,6 +333,38 @@ impl GradientTally {
     }
 }
 
+/// The paper's loss summed over the steps of an unrolled batch, with its terms' sums for the progress
+/// line (the per-detection losses are added apart, by their own weights).
+pub struct SequenceLoss {
+    /// sum_t (L_obj + L_slot + L_sparse), differentiable.
+    pub total: Tensor,
+    pub obj: f64,
+    pub slot: f64,
+    pub sparse: f64,
+}
+
+/// [`step_loss`] of each step of `outputs` against the truth of that step of `b`, summed.
+pub fn sequence_loss(
+    outputs: &[super::StepOutput],
+    b: &BatchTensors,
+    weights: &LossWeights,
+) -> candle_core::Result<SequenceLoss> {
+    let mut sum = SequenceLoss {
+        total: Tensor::zeros((), candle_core::DType::F32, b.truth_mask.device())?,
+        obj: 0.0,
+        slot: 0.0,
+        sparse: 0.0,
+    };
+    for (t, out) in outputs.iter().enumerate() {
+        let l = step_loss(out, &step_truth(b, t)?, weights)?;
+        sum.total = (sum.total + &l.total)?;
+        sum.obj += f64::from(l.obj.to_scalar::<f32>()?);
+        sum.slot += f64::from(l.slot.to_scalar::<f32>()?);
+        sum.sparse += f64::from(l.sparse.to_scalar::<f32>()?);
+    }
+    Ok(sum)
+}
+
 /// The truth of step `t` of a batch.
 fn step_truth(b: &BatchTensors, t: usize) -> candle_core::Result<StepTruth> {
     let at = |x: &Tensor| x.narrow(1, t, 1).and_then(|x| x.squeeze(1)).and_then(|x| x.contiguous());
@@ -590,15 +622,7 @@ fn train_model<M: SlotFilter>(
         let outputs = net.unroll(&tensors, |_| {
             (scale > 0.0).then(|| gumbel(&mut noise_rng, batch.batch, k, scale, &device)).transpose().ok().flatten()
         })?;
-        let mut total = Tensor::zeros((), candle_core::DType::F32, &device)?;
-        let (mut obj, mut slot, mut sparse) = (0.0, 0.0, 0.0);
-        for (t, out) in outputs.iter().enumerate() {
-            let l = step_loss(out, &step_truth(&tensors, t)?, &weights_now)?;
-            total = (total + &l.total)?;
-            obj += f64::from(l.obj.to_scalar::<f32>()?);
-            slot += f64::from(l.slot.to_scalar::<f32>()?);
-            sparse += f64::from(l.sparse.to_scalar::<f32>()?);
-        }
+        let SequenceLoss { mut total, obj, slot, sparse } = sequence_loss(&outputs, &tensors, &weights_now)?;
         if config.detection_class_weight > 0.0 {
             total = (total + (detection_class_loss(&outputs, &tensors)? * config.detection_class_weight)?)?;
         }
