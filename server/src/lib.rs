@@ -171,7 +171,12 @@ impl AppState {
         if !path.exists() {
             return Err(ApiError::invalid(
                 "no_weights",
-                format!("no {} weights for configuration {config} ({} is missing)", kind.title(), path.display()),
+                format!(
+                    "no {} weights for configuration {config} ({} is missing; the server reads them from \
+                     `obm serve --weights-dir`, else $OBM_WEIGHTS_DIR, else the checkout's models/weights)",
+                    kind.title(),
+                    path.display()
+                ),
             ));
         }
         fn load<M: SlotFilter>(path: &Path) -> Result<M, ApiError> {
