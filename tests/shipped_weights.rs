@@ -208,13 +208,13 @@ const LSTM_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
 ];
 
 /// As [`CLUSTERING_CEILINGS`], for the Set Transformer's shipped clustering weights (4,500
-/// iterations on normal and elongated, 2,000 on the others), which measured here: normal .136 / .179
-/// (at 2,000: .157 / .202), elongated .181 / .251 (at 2,000: .189 / .256), mixed .191 / .291, noise
-/// .503 / .681, angular .774 / 2.145.
+/// iterations on normal, elongated and mixed, 2,000 on the others), which measured here: normal .136 /
+/// .179 (at 2,000: .157 / .202), elongated .181 / .251 (at 2,000: .189 / .256), mixed .177 / .256 (at
+/// 2,000: .191 / .291), noise .503 / .681, angular .774 / 2.145.
 const SET_TRANSFORMER_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
     (ClusteringVariant::Normal, 0.155, 0.20),
     (ClusteringVariant::Elongated, 0.20, 0.27),
-    (ClusteringVariant::Mixed, 0.21, 0.31),
+    (ClusteringVariant::Mixed, 0.195, 0.275),
     (ClusteringVariant::Noise, 0.52, 0.70),
     (ClusteringVariant::Angular, 0.875, 2.25),
 ];
