@@ -5,7 +5,8 @@ use obm_models::learned::{BatchTensors, SlotFilter};
 use obm_models::obm::loss::{LossWeights, ObjectMatching};
 use obm_models::obm::train::sequence_loss;
 
-/// Fixed mid-schedule weights (the training schedule's move with the iteration; a test wants one set).
+/// One fixed set of loss weights (training's schedule changes them with the iteration; a test wants
+/// the same set every time).
 pub fn weights() -> LossWeights {
     LossWeights {
         eps: 0.1,
