@@ -618,45 +618,121 @@ pub fn vector_score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> VectorSc
     score
 }
 
+/// A mean per point over episodes, with its standard error across episodes.
+///
+/// Each episode adds the sum of its points' errors and its point count; the mean is the ratio of the
+/// totals. The points of one episode share its hard moments (two tracks crossing, a component the
+/// memory missed), so they are not independent: the standard error treats episodes as the samples
+/// (the linearised standard error of a ratio estimator). Tracking's matched MSE is heavy-tailed in
+/// this way: on 256 episodes its value at 40 observations ranged over .16-.33 between seeds for the
+/// same weights.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMean {
+    episodes: usize,
+    points: f64,
+    sum: f64,
+    /// Sums of squares and cross products of the per-episode (sum, points) pairs.
+    sum_sq: f64,
+    sum_points: f64,
+    points_sq: f64,
+}
+
+impl EpisodeMean {
+    /// Adds one episode: the sum of its errors over `points` points.
+    pub fn add(&mut self, sum: f64, points: usize) {
+        let n = points as f64;
+        self.episodes += 1;
+        self.points += n;
+        self.sum += sum;
+        self.sum_sq += sum * sum;
+        self.sum_points += sum * n;
+        self.points_sq += n * n;
+    }
+
+    pub fn merge(&mut self, other: &EpisodeMean) {
+        self.episodes += other.episodes;
+        self.points += other.points;
+        self.sum += other.sum;
+        self.sum_sq += other.sum_sq;
+        self.sum_points += other.sum_points;
+        self.points_sq += other.points_sq;
+    }
+
+    /// The mean per point (0 without points).
+    pub fn mean(&self) -> f64 {
+        if self.points > 0.0 { self.sum / self.points } else { 0.0 }
+    }
+
+    /// The standard error of [`Self::mean`] across episodes (0 with fewer than two episodes).
+    pub fn standard_error(&self) -> f64 {
+        if self.episodes < 2 || self.points <= 0.0 {
+            return 0.0;
+        }
+        let r = self.mean();
+        // The sum over episodes of (sum_i - r points_i)^2, expanded.
+        let residual = (self.sum_sq - 2.0 * r * self.sum_points + r * r * self.points_sq).max(0.0);
+        let m = self.episodes as f64;
+        (residual * m / (m - 1.0)).sqrt() / self.points
+    }
+}
+
+/// The three error measures of a vector task at one observation count.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct VectorRow {
+    pub observations: usize,
+    /// The paper's clustering error: distance to the nearest of the most confident slots.
+    pub nearest: EpisodeMean,
+    /// Distance under the one-to-one (Hungarian) assignment.
+    pub matched: EpisodeMean,
+    /// Squared distance under the same assignment (tracking's MSE).
+    pub matched_sq: EpisodeMean,
+}
+
 /// Vector-task errors at chosen observation counts.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct VectorReport {
     pub episodes: usize,
-    /// (observations, points, nearest sum, matched sum, matched squared sum)
-    pub at: Vec<(usize, usize, f64, f64, f64)>,
+    pub at: Vec<VectorRow>,
 }
 
 impl VectorReport {
     pub fn new(steps: &[usize]) -> Self {
-        VectorReport { episodes: 0, at: steps.iter().map(|&s| (s, 0, 0.0, 0.0, 0.0)).collect() }
+        VectorReport {
+            episodes: 0,
+            at: steps.iter().map(|&observations| VectorRow { observations, ..VectorRow::default() }).collect(),
+        }
     }
 
+    /// Scores one episode after `count` observations (call once per episode and count).
     pub fn add(&mut self, count: usize, hypotheses: &[Hypothesis], truth: &[TruthEntry]) {
-        if let Some(row) = self.at.iter_mut().find(|r| r.0 == count) {
+        if let Some(row) = self.at.iter_mut().find(|r| r.observations == count) {
             let s = vector_score(hypotheses, truth);
-            row.1 += s.points;
-            row.2 += s.nearest_sum;
-            row.3 += s.matched_sum;
-            row.4 += s.matched_sq_sum;
+            row.nearest.add(s.nearest_sum, s.points);
+            row.matched.add(s.matched_sum, s.points);
+            row.matched_sq.add(s.matched_sq_sum, s.points);
         }
     }
 
     pub fn merge(mut self, other: &VectorReport) -> VectorReport {
         self.episodes += other.episodes;
         for (a, b) in self.at.iter_mut().zip(&other.at) {
-            a.1 += b.1;
-            a.2 += b.2;
-            a.3 += b.3;
-            a.4 += b.4;
+            a.nearest.merge(&b.nearest);
+            a.matched.merge(&b.matched);
+            a.matched_sq.merge(&b.matched_sq);
         }
         self
     }
 
     /// (nearest-slot error, Hungarian-matched error, matched MSE) at `steps` observations.
     pub fn errors(&self, steps: usize) -> Option<(f64, f64, f64)> {
-        let r = self.at.iter().find(|r| r.0 == steps)?;
-        let n = r.1.max(1) as f64;
-        Some((r.2 / n, r.3 / n, r.4 / n))
+        let r = self.at.iter().find(|r| r.observations == steps)?;
+        Some((r.nearest.mean(), r.matched.mean(), r.matched_sq.mean()))
+    }
+
+    /// The standard errors across episodes of [`Self::errors`].
+    pub fn standard_errors(&self, steps: usize) -> Option<(f64, f64, f64)> {
+        let r = self.at.iter().find(|r| r.observations == steps)?;
+        Some((r.nearest.standard_error(), r.matched.standard_error(), r.matched_sq.standard_error()))
     }
 }
 
@@ -746,6 +822,30 @@ mod tests {
         let merged = report.clone().merge(&report);
         assert_eq!(merged.last().objects, 4);
         assert_eq!(merged.episodes, 2);
+    }
+
+    #[test]
+    fn an_episode_mean_is_the_ratio_of_totals_with_episodes_as_the_samples() {
+        // Three episodes of two points with per-point means 1, 2, 3: the mean is 2 and, with equal
+        // point counts, the standard error is the sample deviation of the episode means (1) / sqrt 3.
+        let mut all = EpisodeMean::default();
+        for sum in [2.0, 4.0, 6.0] {
+            all.add(sum, 2);
+        }
+        assert!((all.mean() - 2.0).abs() < 1e-12);
+        assert!((all.standard_error() - 1.0 / 3f64.sqrt()).abs() < 1e-12);
+        // Merging parts gives what adding everything to one gives.
+        let (mut a, mut b) = (EpisodeMean::default(), EpisodeMean::default());
+        a.add(2.0, 2);
+        b.add(4.0, 2);
+        b.add(6.0, 2);
+        a.merge(&b);
+        assert_eq!(a, all);
+        // Unequal counts weigh episodes by their points; one episode has no spread to measure.
+        let mut one = EpisodeMean::default();
+        one.add(3.0, 3);
+        assert_eq!((one.mean(), one.standard_error()), (1.0, 0.0));
+        assert_eq!(EpisodeMean::default().mean(), 0.0);
     }
 
     #[test]

@@ -268,40 +268,47 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
         args.seed,
         started.elapsed().as_secs_f64()
     );
-    let header: Vec<String> = steps.iter().map(|s| s.to_string()).collect();
+    // The standard errors treat episodes as the samples (metrics::EpisodeMean): the matched MSE is
+    // heavy-tailed, and differences below two of them are not differences.
+    let header = steps.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(" / ");
     println!(
-        "| method | error {} | matched error {} | matched MSE {} |",
-        header.join(" / "),
-        header.join(" / "),
-        header.join(" / ")
+        "| method | error {header} | matched error {header} | matched MSE {header} | s.e. of error {header} | s.e. of matched MSE {header} |"
     );
-    println!("|---|---|---|---|");
+    println!("|---|---|---|---|---|---|");
     for (method, report) in methods.iter().zip(&reports) {
-        let col = |f: &dyn Fn((f64, f64, f64)) -> f64| {
-            steps
-                .iter()
-                .map(|&s| format!("{:.3}", f(report.errors(s).unwrap_or_default())))
-                .collect::<Vec<_>>()
-                .join(" ")
+        let col = |measure: &dyn Fn(usize) -> Option<(f64, f64, f64)>, pick: fn((f64, f64, f64)) -> f64| {
+            steps.iter().map(|&s| format!("{:.3}", pick(measure(s).unwrap_or_default()))).collect::<Vec<_>>().join(" ")
         };
-        println!("| {method} | {} | {} | {} |", col(&|e| e.0), col(&|e| e.1), col(&|e| e.2));
+        let (mean, se) = (|s| report.errors(s), |s| report.standard_errors(s));
+        println!(
+            "| {method} | {} | {} | {} | {} | {} |",
+            col(&mean, |e| e.0),
+            col(&mean, |e| e.1),
+            col(&mean, |e| e.2),
+            col(&se, |e| e.0),
+            col(&se, |e| e.2)
+        );
     }
     if let Some(path) = &args.json {
         let runs: Vec<serde_json::Value> = methods
             .iter()
             .zip(&reports)
             .map(|(method, report)| {
-                let by = |f: &dyn Fn((f64, f64, f64)) -> f64| {
+                let by = |measure: &dyn Fn(usize) -> Option<(f64, f64, f64)>, pick: fn((f64, f64, f64)) -> f64| {
                     serde_json::Value::Object(
                         steps
                             .iter()
-                            .map(|&s| (s.to_string(), serde_json::json!(f(report.errors(s).unwrap_or_default()))))
+                            .map(|&s| (s.to_string(), serde_json::json!(pick(measure(s).unwrap_or_default()))))
                             .collect(),
                     )
                 };
+                let (mean, se) = (|s| report.errors(s), |s| report.standard_errors(s));
                 let mut json = serde_json::json!({
                     "model": method, "task": task.weights_name(), "episodes": report.episodes, "seed": args.seed,
-                    "error": by(&|e| e.0), "matched_error": by(&|e| e.1), "matched_mse": by(&|e| e.2),
+                    "error": by(&mean, |e| e.0), "matched_error": by(&mean, |e| e.1), "matched_mse": by(&mean, |e| e.2),
+                    "standard_error": {
+                        "error": by(&se, |e| e.0), "matched_error": by(&se, |e| e.1), "matched_mse": by(&se, |e| e.2),
+                    },
                 });
                 if let Some(path) = weights_of(method) {
                     json["weights"] = serde_json::json!(path.display().to_string());

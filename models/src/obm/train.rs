@@ -483,11 +483,12 @@ impl Validation {
             Validation::Vector(r) => {
                 r.at.iter()
                     .flat_map(|row| {
-                        let (nearest, matched, mse) = r.errors(row.0).unwrap_or_default();
+                        let n = row.observations;
+                        let (nearest, matched, mse) = r.errors(n).unwrap_or_default();
                         [
-                            (format!("error_{}", row.0), nearest),
-                            (format!("matched_error_{}", row.0), matched),
-                            (format!("matched_mse_{}", row.0), mse),
+                            (format!("error_{n}"), nearest),
+                            (format!("matched_error_{n}"), matched),
+                            (format!("matched_mse_{n}"), mse),
                         ]
                     })
                     .collect()
