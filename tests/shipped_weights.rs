@@ -175,14 +175,14 @@ fn assert_clustering_ceilings(kind: LearnedKind, ceilings: &[(ClusteringVariant,
 /// Ceilings of the error and the matched error after 30 observations, per variant with shipped
 /// weights, about .02 (angular: .1) above what the committed weights measured on this set: normal
 /// .131 / .195 (the 48-wide weights before them: .149 / .232; an untrained model scores about .76),
-/// elongated .187 / .271, mixed .135 / .152, noise .277 / .295, angular 1.747 / 2.727 (behind
-/// k-means: docs/RESULTS.md).
+/// elongated .187 / .271, mixed .135 / .152, noise .277 / .295, angular 1.170 / 2.399 (seed 1 of
+/// the recipe, level with k-means; seed 0's weights before them: 1.747 / 2.727; docs/RESULTS.md).
 const CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
     (ClusteringVariant::Normal, 0.15, 0.22),
     (ClusteringVariant::Elongated, 0.21, 0.29),
     (ClusteringVariant::Mixed, 0.155, 0.17),
     (ClusteringVariant::Noise, 0.30, 0.32),
-    (ClusteringVariant::Angular, 1.85, 2.85),
+    (ClusteringVariant::Angular, 1.27, 2.50),
 ];
 
 #[test]
@@ -208,14 +208,15 @@ const LSTM_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
 ];
 
 /// As [`CLUSTERING_CEILINGS`], for the Set Transformer's shipped clustering weights (4,500
-/// iterations on normal, elongated and mixed, 2,000 on the others), which measured here: normal .136 /
-/// .179 (at 2,000: .157 / .202), elongated .181 / .251 (at 2,000: .189 / .256), mixed .177 / .256 (at
-/// 2,000: .191 / .291), noise .503 / .681, angular .774 / 2.145.
+/// iterations on normal, elongated, mixed and noise, 2,000 on angular), which measured here: normal
+/// .136 / .179 (at 2,000: .157 / .202), elongated .181 / .251 (at 2,000: .189 / .256), mixed .177 /
+/// .256 (at 2,000: .191 / .291), noise .477 / .703 (at 2,000: .503 / .681: the warm restart lowered
+/// the paper's error and raised the matched one), angular .774 / 2.145.
 const SET_TRANSFORMER_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
     (ClusteringVariant::Normal, 0.155, 0.20),
     (ClusteringVariant::Elongated, 0.20, 0.27),
     (ClusteringVariant::Mixed, 0.195, 0.275),
-    (ClusteringVariant::Noise, 0.52, 0.70),
+    (ClusteringVariant::Noise, 0.50, 0.725),
     (ClusteringVariant::Angular, 0.875, 2.25),
 ];
 
