@@ -208,16 +208,16 @@ const LSTM_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
 ];
 
 /// As [`CLUSTERING_CEILINGS`], for the Set Transformer's shipped clustering weights (4,500
-/// iterations on normal, elongated, mixed and noise, 2,000 on angular), which measured here: normal
+/// iterations, warm restarts of 2,000-iteration runs), which measured here: normal
 /// .136 / .179 (at 2,000: .157 / .202), elongated .181 / .251 (at 2,000: .189 / .256), mixed .177 /
 /// .256 (at 2,000: .191 / .291), noise .477 / .703 (at 2,000: .503 / .681: the warm restart lowered
-/// the paper's error and raised the matched one), angular .774 / 2.145.
+/// the paper's error and raised the matched one), angular .754 / 2.089 (at 2,000: .774 / 2.145).
 const SET_TRANSFORMER_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
     (ClusteringVariant::Normal, 0.155, 0.20),
     (ClusteringVariant::Elongated, 0.20, 0.27),
     (ClusteringVariant::Mixed, 0.195, 0.275),
     (ClusteringVariant::Noise, 0.50, 0.725),
-    (ClusteringVariant::Angular, 0.875, 2.25),
+    (ClusteringVariant::Angular, 0.855, 2.19),
 ];
 
 /// The shipped shape head of `config`'s OBM-Net on 8 fixed test episodes after 50 observations:
