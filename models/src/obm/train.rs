@@ -232,7 +232,9 @@ impl TrainConfig {
         c.batch = 64;
         c.iterations = 1500;
         c.share_cap = false;
-        c.validation_episodes = 256;
+        // Tracking's matched MSE is heavy-tailed: on 256 episodes the same weights measured .16-.33
+        // at 40 observations across seeds (standard error ~.05), on 1,000 ~.027 (docs/RESULTS.md).
+        c.validation_episodes = if task == TrainTask::Tracking { 1000 } else { 256 };
         c.model = LearnedKind::Obm.default_config(task.dims());
         c
     }
