@@ -221,6 +221,12 @@ pub struct Tally {
     pub idle_slots: usize,
     #[serde(default)]
     pub idle_beside_matched: usize,
+    /// Right tables and position errors per scene again, for the standard errors over episodes
+    /// (report steps only: one scene per episode).
+    #[serde(default)]
+    pub correct_by_scene: EpisodeMean,
+    #[serde(default)]
+    pub position_error_by_scene: EpisodeMean,
 }
 
 impl Tally {
@@ -242,6 +248,18 @@ impl Tally {
         self.used_slots += other.used_slots;
         self.idle_slots += other.idle_slots;
         self.idle_beside_matched += other.idle_beside_matched;
+        self.correct_by_scene.merge(&other.correct_by_scene);
+        self.position_error_by_scene.merge(&other.position_error_by_scene);
+    }
+
+    /// The standard error over episodes of [`Self::table_accuracy`] (report steps only).
+    pub fn table_accuracy_standard_error(&self) -> f64 {
+        self.correct_by_scene.standard_error()
+    }
+
+    /// The standard error over episodes of [`Self::position_error`] (report steps only).
+    pub fn position_error_standard_error(&self) -> f64 {
+        self.position_error_by_scene.standard_error()
     }
 
     /// Mean GOSPA per scene.
@@ -392,6 +410,9 @@ impl HouseholdReport {
             tally.used_slots += idle.used;
             tally.idle_slots += idle.idle;
             tally.idle_beside_matched += idle.beside_matched;
+            let correct = scores.iter().filter(|s| s.correct_table).count() as f64;
+            tally.correct_by_scene.add(correct, scores.len());
+            tally.position_error_by_scene.add(scores.iter().map(|s| s.position_error).sum(), scores.len());
         }
         for s in &scores {
             let since = since_seen(s.object);
@@ -430,6 +451,10 @@ impl HouseholdReport {
             "idle_slot_share": by_step(&|t| t.idle_slot_share()),
             "idle_beside_matched_share": by_step(&|t| t.idle_beside_matched_share()),
             "position_error": by_step(&|t| t.position_error()),
+            "standard_error": {
+                "table_accuracy": by_step(&|t| t.table_accuracy_standard_error()),
+                "position_error": by_step(&|t| t.position_error_standard_error()),
+            },
             "gospa": by_step(&|t| t.gospa()),
             "objects": by_step(&|t| t.objects as f64),
             "updated_slot_class_accuracy": self.updated_slot_class_accuracy(),
@@ -884,6 +909,24 @@ mod tests {
         assert_eq!(report.recovery[0].correct, 1);
         assert_eq!(report.recovery[4].correct, 0);
         assert_eq!(report.recovery[4].objects, 1);
+    }
+
+    #[test]
+    fn household_standard_errors_take_the_episodes_as_samples() {
+        let hs = vec![hyp(0, 1.0, 2, [0.0, 0.0])];
+        let mut report = HouseholdReport::new();
+        // Two episodes of one object at 10 observations: on the slot's table, then on another.
+        report.add(10, &hs, &[truth(0, 2, [0.0, 0.0])], |_| 0);
+        report.add(10, &hs, &[truth(0, 7, [0.0, 0.0])], |_| 0);
+        let at10 = report.tally(10).unwrap();
+        // Episode accuracies 1 and 0: mean 1/2, sample deviation 1/sqrt 2, standard error 1/2.
+        assert_eq!(at10.table_accuracy(), 0.5);
+        assert!((at10.table_accuracy_standard_error() - 0.5).abs() < 1e-12);
+        // Position errors 0 and the wrong-table penalty: the standard error is half the penalty.
+        assert!((at10.position_error_standard_error() - WRONG_TABLE_PENALTY / 2.0).abs() < 1e-12);
+        // Steps that are not report steps leave them alone.
+        report.add(11, &hs, &[truth(0, 2, [0.0, 0.0])], |_| 0);
+        assert!(report.tally(11).is_none());
     }
 
     #[test]

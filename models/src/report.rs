@@ -32,6 +32,12 @@ pub struct MethodResult {
     pub idle_slot_share: BTreeMap<String, f64>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub idle_beside_matched_share: BTreeMap<String, f64>,
+    /// Standard errors over episodes of table accuracy and position error
+    /// ([`crate::metrics::EpisodeMean`]); absent in reports written before them.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub table_accuracy_standard_error: BTreeMap<String, f64>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub position_error_standard_error: BTreeMap<String, f64>,
     /// Objects scored at each report step (the denominators).
     pub objects: BTreeMap<String, usize>,
     pub recovery: Vec<RecoveryPoint>,
@@ -52,6 +58,8 @@ impl MethodResult {
             table_accuracy_one_to_one: by_step(&|t| t.table_accuracy_one_to_one()),
             idle_slot_share: by_step(&|t| t.idle_slot_share()),
             idle_beside_matched_share: by_step(&|t| t.idle_beside_matched_share()),
+            table_accuracy_standard_error: by_step(&|t| t.table_accuracy_standard_error()),
+            position_error_standard_error: by_step(&|t| t.position_error_standard_error()),
             objects: report.at.iter().map(|(s, t)| (s.to_string(), t.objects)).collect(),
             recovery: report
                 .recovery
@@ -203,6 +211,21 @@ impl HouseholdComparison {
                 paper_acc,
                 paper_err,
                 m.seconds
+            ));
+        }
+        out.push_str(&format!(
+            "\nStandard errors over the episodes (each episode one sample: its objects share its hard \
+             moments); figures of two methods that differ by less than about two of them are not told \
+             apart by these episodes:\n\n\
+             | method | table accuracy {head} | position error {head} |\n\
+             |---|---|---|\n"
+        ));
+        for m in &self.methods {
+            out.push_str(&format!(
+                "| {} | {} | {} |\n",
+                m.method,
+                three(&m.table_accuracy_standard_error),
+                three(&m.position_error_standard_error)
             ));
         }
         out.push_str(&format!(
