@@ -2,9 +2,11 @@
 //! (default 40) of OBM-Net's weights and of the maximum-likelihood filter with the true models, on
 //! the 1,000 test episodes of docs/RESULTS.md (seed 1), as quantiles and as the share of the total
 //! carried by the worst 5% of episodes. A model that is less precise everywhere moves the median; one
-//! that loses or swaps tracks in some episodes moves the tail.
+//! that loses or swaps tracks in some episodes moves the tail. With a second checkpoint, also the
+//! paired difference of the two on the same episodes and its standard error (for these checkpoints
+//! no smaller than either mean's: each loses tracks in episodes of its own).
 //!
-//! `cargo run --release -p obm-models --example tracking_tails -- [WEIGHTS] [STEPS]`
+//! `cargo run --release -p obm-models --example tracking_tails -- [WEIGHTS] [STEPS] [OTHER_WEIGHTS]`
 
 use std::path::PathBuf;
 
@@ -57,7 +59,20 @@ fn main() -> anyhow::Result<()> {
         (0..1000).map(|i| obm_world::sim::tracking::generate(&config, Split::Test, 1, i)).collect();
     println!("matched MSE per episode after {steps} observations, 1,000 test episodes (seed 1)");
     let obm = per_episode(&episodes, steps, || ObmEstimator::from_checkpoint(&weights).expect("weights load"));
-    summary("OBM-Net", obm);
+    summary("OBM-Net", obm.clone());
+    if let Some(other) = args.get(2).map(PathBuf::from) {
+        let theirs = per_episode(&episodes, steps, || ObmEstimator::from_checkpoint(&other).expect("weights load"));
+        summary(&format!("{}", other.display()), theirs.clone());
+        let diff: Vec<f64> = theirs.iter().zip(&obm).map(|(b, a)| b - a).collect();
+        let n = diff.len() as f64;
+        let mean = diff.iter().sum::<f64>() / n;
+        let sd = (diff.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        println!(
+            "{:>24}: mean {mean:+.3}, standard error {:.3} (the second minus the first, episode by episode)",
+            "paired difference",
+            sd / n.sqrt()
+        );
+    }
     let filter = per_episode(&episodes, steps, || {
         ConstantVelocityTracker::new(Association::MaximumLikelihood, config, obm_world::MAX_OBJECTS_SEEN)
     });
