@@ -11,7 +11,7 @@
 use std::path::PathBuf;
 
 use obm_models::Estimator;
-use obm_models::metrics::VectorReport;
+use obm_models::metrics::{EpisodeMean, VectorReport};
 use obm_models::obm::ObmEstimator;
 use obm_models::tracker::Association;
 use obm_models::tracker::constant_velocity::ConstantVelocityTracker;
@@ -58,19 +58,25 @@ fn main() -> anyhow::Result<()> {
     let episodes: Vec<Episode> =
         (0..1000).map(|i| obm_world::sim::tracking::generate(&config, Split::Test, 1, i)).collect();
     println!("matched MSE per episode after {steps} observations, 1,000 test episodes (seed 1)");
-    let obm = per_episode(&episodes, steps, || ObmEstimator::from_checkpoint(&weights).expect("weights load"));
+    // A clone of a freshly loaded estimator is a fresh memory over the same (shared) weights.
+    let fresh = ObmEstimator::from_checkpoint(&weights)?;
+    let obm = per_episode(&episodes, steps, || fresh.clone());
     summary("OBM-Net", obm.clone());
     if let Some(other) = args.get(2).map(PathBuf::from) {
-        let theirs = per_episode(&episodes, steps, || ObmEstimator::from_checkpoint(&other).expect("weights load"));
+        let fresh = ObmEstimator::from_checkpoint(&other)?;
+        let theirs = per_episode(&episodes, steps, || fresh.clone());
         summary(&format!("{}", other.display()), theirs.clone());
-        let diff: Vec<f64> = theirs.iter().zip(&obm).map(|(b, a)| b - a).collect();
-        let n = diff.len() as f64;
-        let mean = diff.iter().sum::<f64>() / n;
-        let sd = (diff.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        // Each episode one sample of weight one: EpisodeMean's mean and standard error are then the
+        // plain ones.
+        let mut diff = EpisodeMean::default();
+        for (b, a) in theirs.iter().zip(&obm) {
+            diff.add(b - a, 1);
+        }
         println!(
-            "{:>24}: mean {mean:+.3}, standard error {:.3} (the second minus the first, episode by episode)",
+            "{:>24}: mean {:+.3}, standard error {:.3} (the second minus the first, episode by episode)",
             "paired difference",
-            sd / n.sqrt()
+            diff.mean(),
+            diff.standard_error()
         );
     }
     let filter = per_episode(&episodes, steps, || {
