@@ -175,14 +175,15 @@ fn assert_clustering_ceilings(kind: LearnedKind, ceilings: &[(ClusteringVariant,
 /// Ceilings of the error and the matched error after 30 observations, per variant with shipped
 /// weights, about .02 (angular: .1) above what the committed weights measured on this set: normal
 /// .131 / .195 (the 48-wide weights before them: .149 / .232; an untrained model scores about .76),
-/// elongated .187 / .271, mixed .135 / .152, noise .277 / .295, angular 1.170 / 2.399 (seed 1 of
-/// the recipe, level with k-means; seed 0's weights before them: 1.747 / 2.727; docs/RESULTS.md).
+/// elongated .187 / .271, mixed .135 / .152, noise .277 / .295, angular .864 / 2.141 (seed 2 of
+/// the recipe, level with the LSTM; seed 1's weights before them: 1.170 / 2.399, seed 0's: 1.747 /
+/// 2.727; docs/RESULTS.md).
 const CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
     (ClusteringVariant::Normal, 0.15, 0.22),
     (ClusteringVariant::Elongated, 0.21, 0.29),
     (ClusteringVariant::Mixed, 0.155, 0.17),
     (ClusteringVariant::Noise, 0.30, 0.32),
-    (ClusteringVariant::Angular, 1.27, 2.50),
+    (ClusteringVariant::Angular, 0.965, 2.24),
 ];
 
 #[test]
