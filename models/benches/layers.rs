@@ -1,7 +1,10 @@
 //! Forward and backward of one dense layer and one GRU step at OBM-Net's training shapes (batch 64 x
 //! K = 10 slots = 640 rows, 64 wide), candle_nn's layers against [`obm_models::nn`]'s, which add the
-//! biases by a matrix product so that their gradients are not folds over the rows (PITFALLS.md):
-//! `cargo bench -p obm-models --bench layers`. Run it with `RAYON_NUM_THREADS=1`, as training does.
+//! biases by a matrix product so that their gradients are not folds over the rows (PITFALLS.md); and
+//! the shape head's whole-grid decode of 16 slots (what a recording's meshes and the shape evaluation
+//! cost), by its training path (the feature copied to every voxel) against `ShapeHead::grids` (the
+//! input layer split into point and feature columns): `cargo bench -p obm-models --bench layers`. Run
+//! it with `RAYON_NUM_THREADS=1`, as training does.
 
 use std::hint::black_box;
 
@@ -55,5 +58,42 @@ fn gru(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, dense, gru);
+fn shape_grids(c: &mut Criterion) {
+    use obm_models::learned::LearnedKind;
+    use obm_models::shape::{self, ShapeHeadConfig};
+    use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
+    let (head, _) = shape::build(ShapeHeadConfig::for_filter(LearnedKind::Obm, WIDTH), 0, &Device::Cpu).unwrap();
+    let slots = 16;
+    let features = input(slots, WIDTH);
+    let r = GRID_RESOLUTION;
+    let centres: Vec<f32> = (0..r * r * r)
+        .flat_map(|cell| {
+            let c = OccupancyGrid::center_of(r, cell % r, (cell / r) % r, cell / (r * r));
+            [c.x, c.y, c.z]
+        })
+        .collect();
+    let centres = Tensor::from_vec(centres, (r * r * r, 3), &Device::Cpu).unwrap();
+    let mut group = c.benchmark_group("shape_head_16_grids_of_32768");
+    group.sample_size(10);
+    group.bench_function("per_voxel_logits", |b| {
+        // The decode before `grids` was split: slabs of 8 z-layers through `logits`.
+        b.iter(|| {
+            let slab = r * r * 8;
+            for start in (0..r * r * r).step_by(slab) {
+                let points = centres
+                    .narrow(0, start, slab)
+                    .unwrap()
+                    .unsqueeze(0)
+                    .unwrap()
+                    .broadcast_as((slots, slab, 3))
+                    .unwrap();
+                black_box(head.logits(&features, &points.contiguous().unwrap()).unwrap());
+            }
+        })
+    });
+    group.bench_function("grids", |b| b.iter(|| black_box(head.grids(&features).unwrap())));
+    group.finish();
+}
+
+criterion_group!(benches, dense, gru, shape_grids);
 criterion_main!(benches);

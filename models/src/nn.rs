@@ -53,6 +53,10 @@ impl Dense {
         &self.weight
     }
 
+    pub fn bias(&self) -> &Tensor {
+        &self.bias
+    }
+
     /// `x` [n, in], 2-D and contiguous (a broadcast input would make the product broadcast the
     /// weight: PITFALLS.md). Returns [n, out].
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {

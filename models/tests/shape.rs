@@ -38,6 +38,43 @@ fn the_head_gives_one_logit_per_voxel_and_whole_grids_of_probabilities() {
 }
 
 #[test]
+fn whole_grids_are_the_heads_logits_at_the_voxel_centres() {
+    use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
+    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48);
+    let (head, _) = shape::build(config, 5, &Device::Cpu).unwrap();
+    let features = Tensor::randn(0f32, 1.0, (3, 48), &Device::Cpu).unwrap();
+    let grids = head.grids(&features).unwrap();
+    let r = GRID_RESOLUTION;
+    // Cells in every slab of z, x fastest: (i, j, k) is cell (k r + j) r + i.
+    let cells = [(0, 0, 0), (31, 0, 0), (5, 17, 3), (16, 16, 12), (2, 30, 20), (31, 31, 31)];
+    let centres: Vec<f32> = cells
+        .iter()
+        .flat_map(|&(i, j, k)| {
+            let c = OccupancyGrid::center_of(r, i, j, k);
+            [c.x, c.y, c.z]
+        })
+        .collect();
+    let points = Tensor::from_vec(centres, (1, cells.len(), 3), &Device::Cpu)
+        .unwrap()
+        .broadcast_as((3, cells.len(), 3))
+        .unwrap()
+        .contiguous()
+        .unwrap();
+    let probs = candle_nn::ops::sigmoid(&head.logits(&features, &points).unwrap()).unwrap().to_vec2::<f32>().unwrap();
+    for (g, grid) in grids.iter().enumerate() {
+        for (c, &(i, j, k)) in cells.iter().enumerate() {
+            let cell = (k * r + j) * r + i;
+            assert!(
+                (grid[cell] - probs[g][c]).abs() < 1e-5,
+                "grid {g} cell {cell}: {} against {}",
+                grid[cell],
+                probs[g][c]
+            );
+        }
+    }
+}
+
+#[test]
 fn grid_scores_count_voxels_and_overlap() {
     let truth = [true, true, false, false];
     let (accuracy, iou) = grid_scores(&[0.9, 0.2, 0.7, 0.1], &truth, 0.5);

@@ -126,18 +126,30 @@ impl ShapeHead {
         let per_point = features.detach().unsqueeze(1)?.broadcast_as((n, p, f))?;
         let x =
             Tensor::cat(&[encode_points(points)?, per_point.contiguous()?], 2)?.reshape((n * p, ENCODED_POINT + f))?;
-        let mut h = self.input.forward(&x)?.relu()?;
+        self.after_input(&self.input.forward(&x)?)?.reshape((n, p))
+    }
+
+    /// The rest of the network from the input layer's pre-activations [rows, h]: one logit per row.
+    fn after_input(&self, pre_activation: &Tensor) -> Result<Tensor> {
+        let mut h = pre_activation.relu()?;
         for layer in &self.layers {
             h = layer.forward(&h)?.relu()?;
         }
-        self.out.forward(&h)?.reshape((n, p))
+        self.out.forward(&h)
     }
 
     /// Occupancy probabilities on the whole grid for each of `features` [N, F]: N grids of 32^3 cells,
     /// x fastest (the world's order). Decoded a slab of z at a time to bound memory.
+    ///
+    /// The same function as [`Self::logits`] (a test holds them together), with its input layer split
+    /// into the point's columns and the feature's: every grid shares the same points, so each point's
+    /// share is computed once for all grids and each feature's once for all its points, instead of
+    /// copying the feature to every one of the 32^3 points (`cargo bench -p obm-models --bench layers`,
+    /// `shape_grids`).
     pub fn grids(&self, features: &Tensor) -> Result<Vec<Vec<f32>>> {
         let n = features.dim(0)?;
         let r = GRID_RESOLUTION;
+        let h = self.config.hidden;
         let centres: Vec<f32> = (0..r)
             .flat_map(|k| (0..r).flat_map(move |j| (0..r).map(move |i| (i, j, k))))
             .flat_map(|(i, j, k)| {
@@ -146,11 +158,20 @@ impl ShapeHead {
             })
             .collect();
         let centres = Tensor::from_vec(centres, (r * r * r, 3), features.device())?;
+        let weight = self.input.weight();
+        let point_columns = weight.narrow(1, 0, ENCODED_POINT)?.t()?.contiguous()?;
+        let feature_columns = weight.narrow(1, ENCODED_POINT, self.config.feature_dim)?.t()?.contiguous()?;
+        // [N, h]: each grid's feature through the input layer, with the bias.
+        let per_feature = features.detach().matmul(&feature_columns)?.broadcast_add(self.input.bias())?;
         let mut grids = vec![Vec::with_capacity(r * r * r); n];
         let slab = r * r * 8;
         for start in (0..r * r * r).step_by(slab) {
-            let points = centres.narrow(0, start, slab)?.unsqueeze(0)?.broadcast_as((n, slab, 3))?.contiguous()?;
-            let probs = candle_nn::ops::sigmoid(&self.logits(features, &points)?)?.to_vec2::<f32>()?;
+            // [P, h]: each point's share, the same for every grid.
+            let per_point = encode_points(&centres.narrow(0, start, slab)?)?.matmul(&point_columns)?;
+            let pre_activation =
+                per_point.unsqueeze(0)?.broadcast_add(&per_feature.unsqueeze(1)?)?.reshape((n * slab, h))?;
+            let logits = self.after_input(&pre_activation)?.reshape((n, slab))?;
+            let probs = candle_nn::ops::sigmoid(&logits)?.to_vec2::<f32>()?;
             for (grid, row) in grids.iter_mut().zip(probs) {
                 grid.extend(row);
             }
