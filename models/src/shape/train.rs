@@ -98,7 +98,7 @@ fn centre(cell: usize) -> [f32; 3] {
 }
 
 /// Each (mesh, yaw bits) target of a round: the table-aligned grid and its occupied cells.
-type Targets = HashMap<(MeshId, u64), (Vec<bool>, Vec<usize>)>;
+pub type Targets = HashMap<(MeshId, u64), (Vec<bool>, Vec<usize>)>;
 
 /// Points [N, P, 3], labels [N, P] and importance weights [N, P] for a minibatch of pairs.
 ///
@@ -106,7 +106,7 @@ type Targets = HashMap<(MeshId, u64), (Vec<bool>, Vec<usize>)>;
 /// is weighted by uniform / mixture probability, so the weighted loss is the loss under uniform
 /// sampling (what voxel accuracy measures, and a head calibrated to it thresholds at 1/2) with less
 /// variance on the few occupied voxels.
-fn sample_voxels(
+pub fn sample_voxels(
     pairs: &[&SlotMatch],
     points: usize,
     truths: &mut Targets,
@@ -144,7 +144,7 @@ fn sample_voxels(
 
 /// Weighted mean binary cross-entropy of `logits` against 0/1 `labels`:
 /// max(x, 0) - x y + log(1 + e^-|x|), weighted by `weights`.
-fn bce_with_logits(logits: &Tensor, labels: &Tensor, weights: &Tensor) -> candle_core::Result<Tensor> {
+pub fn bce_with_logits(logits: &Tensor, labels: &Tensor, weights: &Tensor) -> candle_core::Result<Tensor> {
     let softplus = logits.abs()?.neg()?.exp()?.affine(1.0, 1.0)?.log()?;
     let loss = (logits.relu()? - (logits * labels)? + softplus)?;
     (loss * weights)?.sum_all()? / f64::from(weights.sum_all()?.to_scalar::<f32>()?)

@@ -1,0 +1,227 @@
+//! What the robot's point clouds hold about an object's shape: the shape head's architecture trained
+//! on the clouds themselves instead of a slot's state, a ceiling for any filter whose slots summarise
+//! those clouds (issue 5's IoU bar is .6; the shipped OBM-Net head reaches .456, the true class's
+//! template .534).
+//!
+//! Each true object after `t` observations gets a feature made from every cloud of it seen so far (the
+//! simulator keeps an object's yaw when it moves, so all of them show the same table-aligned shape):
+//! the clouds, centred on each detection's reported offset (what the robot knows), voxelised onto an
+//! 8^3 grid over the head's 16 cm cube (occupied or not). The head
+//! (positional encoding, 3 hidden layers of 64, `obm_models::shape::ShapeHead`) is trained on training
+//! meshes at 10, 25 and 50 observations with the second stage's sampler and loss, its threshold chosen
+//! on 64 validation episodes, and scored after 50 observations on the 200 test episodes of the shape
+//! table in docs/RESULTS.md (unseen meshes, seed 1), also by how many clouds of the object there were.
+//!
+//! `cargo run --release -p obm-models --example shape_ceiling -- [ITERATIONS] [CONFIG]`
+
+use std::collections::{BTreeMap, HashMap};
+
+use candle_core::Device;
+use obm_models::optim::AdamW;
+use obm_models::shape::eval::{SlotMatch, THRESHOLD_CANDIDATES, feature_tensor, grid_scores};
+use obm_models::shape::target::{aligned_occupancy, class_template, turn};
+use obm_models::shape::train::{bce_with_logits, sample_voxels};
+use obm_models::shape::{ShapeHead, ShapeHeadConfig, build};
+use obm_world::episode::{Episode, Split, TruthEntry};
+use obm_world::object::ObjectClass;
+use obm_world::sim::Configuration;
+use obm_world::sim::household::{HouseholdConfig, generate};
+use obm_world::sim::occupancy::GRID_HALF_EXTENT;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Cells per axis of the cloud feature.
+const FEATURE_CELLS: usize = 8;
+const FEATURE_DIM: usize = FEATURE_CELLS * FEATURE_CELLS * FEATURE_CELLS;
+
+/// One object after some observations: its truth, its feature and how many clouds made the feature.
+struct Sample {
+    matched: SlotMatch,
+    views: usize,
+}
+
+/// Every true object of `episode` after each of `steps` observations, with its cloud feature.
+fn samples(episode: &Episode, index: usize, steps: &[usize]) -> Vec<Sample> {
+    let mut out = Vec::new();
+    for &t in steps.iter().filter(|&&t| t <= episode.steps.len()) {
+        let last = t - 1;
+        for entry in &episode.steps[last].truth {
+            let TruthEntry::Object { object, class, mesh, yaw, .. } = *entry else { continue };
+            let mut feature = vec![0f32; FEATURE_DIM];
+            let mut views = 0;
+            for s in 0..=last {
+                let step = &episode.steps[s];
+                let Some(detection) = step.obs.detection() else { continue };
+                if step.observed != Some(object) {
+                    continue;
+                }
+                views += 1;
+                for p in detection.points.iter().flatten() {
+                    let local = [p[0] - detection.offset[0] as f32, p[1] - detection.offset[1] as f32, p[2]];
+                    if let Some(cell) = feature_cell(local) {
+                        feature[cell] = 1.0;
+                    }
+                }
+            }
+            out.push(Sample {
+                matched: SlotMatch {
+                    episode: index,
+                    observations: t,
+                    object,
+                    class,
+                    mesh,
+                    yaw,
+                    slot: 0,
+                    slot_class: None,
+                    feature,
+                },
+                views,
+            });
+        }
+    }
+    out
+}
+
+/// The feature cell of an object-frame point (x, y in the head's [-8, 8] cm, z in [0, 16] cm).
+fn feature_cell(p: [f32; 3]) -> Option<usize> {
+    let size = 2.0 * GRID_HALF_EXTENT / FEATURE_CELLS as f32;
+    let index = |v: f32| {
+        let i = (v / size).floor();
+        (i >= 0.0 && i < FEATURE_CELLS as f32).then_some(i as usize)
+    };
+    let (i, j, k) = (index(p[0] + GRID_HALF_EXTENT)?, index(p[1] + GRID_HALF_EXTENT)?, index(p[2])?);
+    Some((k * FEATURE_CELLS + j) * FEATURE_CELLS + i)
+}
+
+/// The head's occupancy probabilities for each sample (a 32^3 grid each), in chunks.
+fn grids(head: &ShapeHead, set: &[Sample], device: &Device) -> anyhow::Result<Vec<Vec<f32>>> {
+    let mut out = Vec::with_capacity(set.len());
+    for part in set.chunks(16) {
+        let refs: Vec<&SlotMatch> = part.iter().map(|s| &s.matched).collect();
+        out.extend(head.grids(&feature_tensor(&refs, device)?)?);
+    }
+    Ok(out)
+}
+
+fn episodes(config: &HouseholdConfig, split: Split, seed: u64, range: std::ops::Range<u64>) -> Vec<Episode> {
+    range.into_par_iter().map(|i| generate(config, split, seed, i).episode).collect()
+}
+
+/// IoU sums by a key.
+#[derive(Default)]
+struct Tally {
+    objects: usize,
+    head: f64,
+    template: f64,
+}
+
+impl Tally {
+    fn add(&mut self, head: f64, template: f64) {
+        self.objects += 1;
+        self.head += head;
+        self.template += template;
+    }
+
+    fn line(&self, name: &str) -> String {
+        let n = self.objects.max(1) as f64;
+        format!("| {name} | {} | {:.3} | {:.3} |", self.objects, self.head / n, self.template / n)
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let iterations: u64 = args.first().map_or(Ok(3000), |s| s.parse())?;
+    let configuration = match args.get(1).map_or("A", String::as_str) {
+        "A" => Configuration::A,
+        "B" => Configuration::B,
+        "C" => Configuration::C,
+        other => anyhow::bail!("unknown configuration {other:?} (A, B or C)"),
+    };
+    let config = HouseholdConfig::new(configuration);
+    let device = Device::Cpu;
+
+    let train: Vec<Sample> = episodes(&config, Split::Train, 0, 0..1500)
+        .iter()
+        .enumerate()
+        .flat_map(|(i, e)| samples(e, i, &[10, 25, 50]))
+        .collect();
+    let validation: Vec<Sample> = episodes(&config, Split::Test, 0x5EED_0BAD ^ 0x5A4E, 0..64)
+        .iter()
+        .enumerate()
+        .flat_map(|(i, e)| samples(e, i, &[50]))
+        .collect();
+    let test: Vec<Sample> =
+        episodes(&config, Split::Test, 1, 0..200).iter().enumerate().flat_map(|(i, e)| samples(e, i, &[50])).collect();
+    println!(
+        "configuration {configuration:?}: {} training objects, {} validation, {} test",
+        train.len(),
+        validation.len(),
+        test.len()
+    );
+
+    let (mut head, varmap) =
+        build(ShapeHeadConfig::for_filter(obm_models::learned::LearnedKind::Obm, FEATURE_DIM), 0, &device)?;
+    let mut opt = AdamW::new(&varmap, 1e-3, 1e-4)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5A4E_0001);
+    let mut truths = HashMap::new();
+    for it in 1..=iterations {
+        let pairs: Vec<&SlotMatch> = (0..32).map(|_| &train[rng.random_range(0..train.len())].matched).collect();
+        let (points, labels, importance) = sample_voxels(&pairs, 512, &mut truths, &mut rng, &device)?;
+        let loss = bce_with_logits(&head.logits(&feature_tensor(&pairs, &device)?, &points)?, &labels, &importance)?;
+        opt.apply(&loss.backward()?)?;
+        if it % 500 == 0 {
+            println!("iteration {it}: loss {:.4}", loss.to_scalar::<f32>()?);
+        }
+    }
+
+    let predicted = grids(&head, &validation, &device)?;
+    let truth_of = |m: &SlotMatch| aligned_occupancy(m.mesh, m.yaw);
+    let validation_truths: Vec<Vec<bool>> = validation.iter().map(|s| truth_of(&s.matched)).collect();
+    let threshold = THRESHOLD_CANDIDATES
+        .iter()
+        .copied()
+        .max_by(|&a, &b| {
+            let iou = |t: f32| -> f64 {
+                predicted.iter().zip(&validation_truths).map(|(p, truth)| grid_scores(p, truth, t).1).sum()
+            };
+            iou(a).total_cmp(&iou(b))
+        })
+        .unwrap_or(0.5);
+    head.set_threshold(threshold);
+
+    let templates: HashMap<ObjectClass, Vec<f32>> =
+        config.configuration.classes().iter().map(|d| (d.class, class_template(d.class))).collect();
+    let predicted = grids(&head, &test, &device)?;
+    let (mut all, mut by_class, mut by_views) = (Tally::default(), BTreeMap::new(), BTreeMap::new());
+    let mut accuracy = 0.0;
+    for (s, grid) in test.iter().zip(&predicted) {
+        let m = &s.matched;
+        let truth = truth_of(m);
+        let (voxel_accuracy, iou) = grid_scores(grid, &truth, threshold);
+        let template = grid_scores(&turn(&templates[&m.class], m.yaw, 0.0), &truth, 0.5).1;
+        accuracy += voxel_accuracy;
+        all.add(iou, template);
+        by_class.entry(m.class.name()).or_insert_with(Tally::default).add(iou, template);
+        let views = match s.views {
+            0..=1 => "1",
+            2..=3 => "2-3",
+            4..=7 => "4-7",
+            _ => "8 or more",
+        };
+        by_views.entry(views).or_insert_with(Tally::default).add(iou, template);
+    }
+    println!(
+        "\nafter 50 observations, 200 test episodes (seed 1), occupied from p = {threshold}: voxel accuracy {:.4}",
+        accuracy / all.objects.max(1) as f64
+    );
+    println!("| objects | n | IoU from the clouds | class template, true pose |\n|---|---|---|---|");
+    println!("{}", all.line("all"));
+    for (name, tally) in &by_class {
+        println!("{}", tally.line(name));
+    }
+    for (name, tally) in &by_views {
+        println!("{}", tally.line(&format!("clouds of it so far: {name}")));
+    }
+    Ok(())
+}
