@@ -1,7 +1,8 @@
 //! What the robot's point clouds hold about an object's shape: the shape head's architecture trained
-//! on the clouds themselves instead of a slot's state, a ceiling for any filter whose slots summarise
-//! those clouds (issue 5's IoU bar is .6; the shipped OBM-Net head reaches .456, the true class's
-//! template .534).
+//! on the object's own clouds (the true association) instead of a slot's state. What it reaches is
+//! what a filter's slots would have to keep of the clouds for a head on them to do as well, and a
+//! floor on what the clouds hold (its reading of them is coarse). Issue 5's IoU bar is .6; the
+//! shipped OBM-Net head on A reaches .456, the true class's template .534 (docs/RESULTS.md, Shapes).
 //!
 //! Each true object after `t` observations gets a feature made from every cloud of it seen so far (the
 //! simulator keeps an object's yaw when it moves, so all of them show the same table-aligned shape):
