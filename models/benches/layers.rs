@@ -61,18 +61,12 @@ fn gru(c: &mut Criterion) {
 fn shape_grids(c: &mut Criterion) {
     use obm_models::learned::LearnedKind;
     use obm_models::shape::{self, ShapeHeadConfig};
-    use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
+    use obm_world::sim::occupancy::GRID_RESOLUTION;
     let (head, _) = shape::build(ShapeHeadConfig::for_filter(LearnedKind::Obm, WIDTH), 0, &Device::Cpu).unwrap();
     let slots = 16;
     let features = input(slots, WIDTH);
     let r = GRID_RESOLUTION;
-    let centres: Vec<f32> = (0..r * r * r)
-        .flat_map(|cell| {
-            let c = OccupancyGrid::center_of(r, cell % r, (cell / r) % r, cell / (r * r));
-            [c.x, c.y, c.z]
-        })
-        .collect();
-    let centres = Tensor::from_vec(centres, (r * r * r, 3), &Device::Cpu).unwrap();
+    let centres = shape::voxel_centres(&Device::Cpu).unwrap();
     let mut group = c.benchmark_group("shape_head_16_grids_of_32768");
     group.sample_size(10);
     group.bench_function("per_voxel_logits", |b| {

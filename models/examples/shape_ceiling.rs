@@ -19,7 +19,7 @@ use std::collections::{BTreeMap, HashMap};
 
 use candle_core::Device;
 use obm_models::optim::AdamW;
-use obm_models::shape::eval::{SlotMatch, THRESHOLD_CANDIDATES, feature_tensor, grid_scores};
+use obm_models::shape::eval::{SlotMatch, THRESHOLD_CANDIDATES, ThresholdSearch, feature_tensor, grid_scores};
 use obm_models::shape::target::{aligned_occupancy, class_template, turn};
 use obm_models::shape::train::{bce_with_logits, sample_voxels};
 use obm_models::shape::{ShapeHead, ShapeHeadConfig, build};
@@ -176,19 +176,12 @@ fn main() -> anyhow::Result<()> {
         }
     }
 
-    let predicted = grids(&head, &validation, &device)?;
     let truth_of = |m: &SlotMatch| aligned_occupancy(m.mesh, m.yaw);
-    let validation_truths: Vec<Vec<bool>> = validation.iter().map(|s| truth_of(&s.matched)).collect();
-    let threshold = THRESHOLD_CANDIDATES
-        .iter()
-        .copied()
-        .max_by(|&a, &b| {
-            let iou = |t: f32| -> f64 {
-                predicted.iter().zip(&validation_truths).map(|(p, truth)| grid_scores(p, truth, t).1).sum()
-            };
-            iou(a).total_cmp(&iou(b))
-        })
-        .unwrap_or(0.5);
+    let mut search = ThresholdSearch::new(&THRESHOLD_CANDIDATES);
+    for (s, grid) in validation.iter().zip(grids(&head, &validation, &device)?) {
+        search.add(&grid, &truth_of(&s.matched));
+    }
+    let (threshold, _, _) = search.best()?;
     head.set_threshold(threshold);
 
     let templates: HashMap<ObjectClass, Vec<f32>> =

@@ -75,6 +75,20 @@ fn whole_grids_are_the_heads_logits_at_the_voxel_centres() {
 }
 
 #[test]
+fn the_threshold_search_picks_the_candidate_with_the_best_mean_iou() {
+    use obm_models::shape::eval::ThresholdSearch;
+    let candidates = [0.15, 0.5];
+    let mut search = ThresholdSearch::new(&candidates);
+    // At 0.15 both grids score IoU 2/3 (accuracy .75); at 0.5 both 1/3 (accuracy .5).
+    search.add(&[0.9, 0.2, 0.7, 0.1], &[true, true, false, false]);
+    search.add(&[0.4, 0.6, 0.1, 0.1], &[true, true, true, false]);
+    let (threshold, accuracy, iou) = search.best().unwrap();
+    assert_eq!(threshold, 0.15);
+    assert!((accuracy - 0.75).abs() < 1e-12 && (iou - 2.0 / 3.0).abs() < 1e-12, "{accuracy} {iou}");
+    assert!(ThresholdSearch::new(&[]).best().is_err(), "no candidates, no choice");
+}
+
+#[test]
 fn grid_scores_count_voxels_and_overlap() {
     let truth = [true, true, false, false];
     let (accuracy, iou) = grid_scores(&[0.9, 0.2, 0.7, 0.1], &truth, 0.5);

@@ -248,6 +248,44 @@ pub fn any_pose_template(template: &[f32]) -> Vec<f32> {
 /// The thresholds training chooses among.
 pub const THRESHOLD_CANDIDATES: [f32; 9] = [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5];
 
+/// The mean voxel accuracy and IoU of grids at each of a list of candidate thresholds, added one
+/// grid at a time (no grid is kept), to choose the threshold with the best mean IoU.
+#[derive(Debug, Clone)]
+pub struct ThresholdSearch<'a> {
+    candidates: &'a [f32],
+    /// (accuracy, IoU) sums per candidate.
+    sums: Vec<(f64, f64)>,
+    grids: usize,
+}
+
+impl<'a> ThresholdSearch<'a> {
+    pub fn new(candidates: &'a [f32]) -> Self {
+        ThresholdSearch { candidates, sums: vec![(0.0, 0.0); candidates.len()], grids: 0 }
+    }
+
+    /// Scores one predicted grid against its truth at every candidate.
+    pub fn add(&mut self, predicted: &[f32], truth: &[bool]) {
+        for (sum, &t) in self.sums.iter_mut().zip(self.candidates) {
+            let (accuracy, iou) = grid_scores(predicted, truth, t);
+            sum.0 += accuracy;
+            sum.1 += iou;
+        }
+        self.grids += 1;
+    }
+
+    /// The candidate with the best mean IoU, with its mean voxel accuracy and IoU.
+    pub fn best(&self) -> anyhow::Result<(f32, f64, f64)> {
+        let (best, sum) = self
+            .candidates
+            .iter()
+            .zip(&self.sums)
+            .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
+            .ok_or_else(|| anyhow::anyhow!("no candidate thresholds"))?;
+        let n = self.grids.max(1) as f64;
+        Ok((*best, sum.0 / n, sum.1 / n))
+    }
+}
+
 /// The threshold among `candidates` that maximises the mean IoU of `head` on `episodes` after `steps`,
 /// with the voxel accuracy and IoU it gives.
 pub fn best_threshold<M: SlotFilter>(
@@ -258,24 +296,9 @@ pub fn best_threshold<M: SlotFilter>(
     candidates: &[f32],
     device: &Device,
 ) -> anyhow::Result<(f32, f64, f64)> {
-    let mut sums = vec![(0.0, 0.0); candidates.len()];
-    let mut objects = 0usize;
-    predict_matched(net, head, episodes, steps, device, |m, grid| {
-        let truth = aligned_occupancy(m.mesh, m.yaw);
-        for (sum, &t) in sums.iter_mut().zip(candidates) {
-            let (accuracy, iou) = grid_scores(grid, &truth, t);
-            sum.0 += accuracy;
-            sum.1 += iou;
-        }
-        objects += 1;
-    })?;
-    let (best, sum) = candidates
-        .iter()
-        .zip(&sums)
-        .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
-        .ok_or_else(|| anyhow::anyhow!("no candidate thresholds"))?;
-    let n = objects.max(1) as f64;
-    Ok((*best, sum.0 / n, sum.1 / n))
+    let mut search = ThresholdSearch::new(candidates);
+    predict_matched(net, head, episodes, steps, device, |m, grid| search.add(grid, &aligned_occupancy(m.mesh, m.yaw)))?;
+    search.best()
 }
 
 /// Calls `visit` with every true object's match after `steps` and the head's grid for its slot.

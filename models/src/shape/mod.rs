@@ -144,20 +144,13 @@ impl ShapeHead {
     /// The same function as [`Self::logits`] (a test holds them together), with its input layer split
     /// into the point's columns and the feature's: every grid shares the same points, so each point's
     /// share is computed once for all grids and each feature's once for all its points, instead of
-    /// copying the feature to every one of the 32^3 points (`cargo bench -p obm-models --bench layers`,
-    /// `shape_grids`).
+    /// copying the feature to every one of the 32^3 points (`cargo bench -p obm-models --bench layers --
+    /// shape_head`).
     pub fn grids(&self, features: &Tensor) -> Result<Vec<Vec<f32>>> {
         let n = features.dim(0)?;
         let r = GRID_RESOLUTION;
         let h = self.config.hidden;
-        let centres: Vec<f32> = (0..r)
-            .flat_map(|k| (0..r).flat_map(move |j| (0..r).map(move |i| (i, j, k))))
-            .flat_map(|(i, j, k)| {
-                let c = OccupancyGrid::center_of(r, i, j, k);
-                [c.x, c.y, c.z]
-            })
-            .collect();
-        let centres = Tensor::from_vec(centres, (r * r * r, 3), features.device())?;
+        let centres = voxel_centres(features.device())?;
         let weight = self.input.weight();
         let point_columns = weight.narrow(1, 0, ENCODED_POINT)?.t()?.contiguous()?;
         let feature_columns = weight.narrow(1, ENCODED_POINT, self.config.feature_dim)?.t()?.contiguous()?;
@@ -178,6 +171,19 @@ impl ShapeHead {
         }
         Ok(grids)
     }
+}
+
+/// The voxel centre of a grid cell index (grid frame, metres; x fastest, the world's order).
+pub fn voxel_centre(cell: usize) -> [f32; 3] {
+    let r = GRID_RESOLUTION;
+    let c = OccupancyGrid::center_of(r, cell % r, (cell / r) % r, cell / (r * r));
+    [c.x, c.y, c.z]
+}
+
+/// Every cell's [`voxel_centre`], in cell order: [32^3, 3].
+pub fn voxel_centres(device: &Device) -> Result<Tensor> {
+    let cells = GRID_RESOLUTION.pow(3);
+    Tensor::from_vec((0..cells).flat_map(voxel_centre).collect(), (cells, 3), device)
 }
 
 /// Builds a head with its variables initialised from `seed`.

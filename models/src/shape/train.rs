@@ -27,12 +27,11 @@ use super::eval::{
     ShapeReport, SlotMatch, THRESHOLD_CANDIDATES, best_threshold, evaluate_shapes, feature_tensor, slot_matches,
 };
 use super::target::{CELLS, aligned_occupancy};
-use super::{ShapeHead, ShapeHeadConfig, build, meta};
+use super::{ShapeHead, ShapeHeadConfig, build, meta, voxel_centre};
 use crate::learned::{SlotFilter, parameter_count};
 use crate::obm::checkpoint;
 use crate::obm::train::TrainTask;
 use crate::optim::AdamW;
-use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ShapeTrainConfig {
@@ -90,13 +89,6 @@ pub struct ShapeProgress {
     pub validation: Option<(f32, f64, f64)>,
 }
 
-/// The voxel centre of a cell index (x fastest).
-fn centre(cell: usize) -> [f32; 3] {
-    let r = GRID_RESOLUTION;
-    let c = OccupancyGrid::center_of(r, cell % r, (cell / r) % r, cell / (r * r));
-    [c.x, c.y, c.z]
-}
-
 /// Each (mesh, yaw bits) target of a round: the table-aligned grid and its occupied cells.
 pub type Targets = HashMap<(MeshId, u64), (Vec<bool>, Vec<usize>)>;
 
@@ -129,7 +121,7 @@ pub fn sample_voxels(
             } else {
                 rng.random_range(0..CELLS)
             };
-            xyz.extend(centre(cell));
+            xyz.extend(voxel_centre(cell));
             labels.push(f32::from(u8::from(grid[cell])));
             weights.push(if grid[cell] { occupied_weight } else { 1.0 / (1.0 - share) });
         }
