@@ -124,6 +124,12 @@ pub trait Estimator {
     fn slot_feature_dim(&self) -> Option<usize> {
         None
     }
+
+    /// Each slot's cloud memory ([`crate::shape::clouds::CloudMemory`]), which shape heads trained
+    /// with it read beside the slot's feature: only filters with slot attention keep one.
+    fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
+        None
+    }
 }
 
 /// A boxed estimator is an estimator (methods chosen by name at run time).
@@ -142,5 +148,9 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
 
     fn slot_feature_dim(&self) -> Option<usize> {
         (**self).slot_feature_dim()
+    }
+
+    fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
+        (**self).slot_clouds()
     }
 }

@@ -103,13 +103,86 @@ fn grid_scores_count_voxels_and_overlap() {
 fn every_seen_object_gets_a_slot_and_a_feature_of_the_filters_width() {
     let (net, _) = small_filter();
     let episodes = short_episodes(2, 12, Split::Test);
-    let matches = slot_matches(&net, &episodes, |t| t == 12, &Device::Cpu).unwrap();
+    let matches = slot_matches(&net, &episodes, |t| t == 12, false, &Device::Cpu).unwrap();
     let seen: usize = episodes.iter().map(|e| e.steps[11].truth.len()).sum();
     assert_eq!(matches.len(), seen);
     assert!(matches.iter().all(|m| m.feature.len() == net.slot_feature_dim() && m.slot < 10 && m.observations == 12));
     // The truth carries the pose the target grid is turned by.
     let m = &matches[0];
     assert_eq!(aligned_occupancy(m.mesh, m.yaw).len(), CELLS);
+}
+
+/// The cloud memory gathered along a batched unroll (what the head trains and is scored on) is the
+/// one the single-session estimator keeps (what recordings decode), slot for slot.
+#[test]
+fn the_batched_cloud_memory_is_the_one_the_estimator_keeps() {
+    use obm_models::estimator::Estimator;
+    use obm_models::obm::estimator::ObmEstimator;
+    use obm_models::shape::clouds::CLOUD_WIDTH;
+    let (net, _) = small_filter();
+    let episodes = short_episodes(2, 12, Split::Test);
+    let matches = slot_matches(&net, &episodes, |t| t == 12, true, &Device::Cpu).unwrap();
+    let f = net.slot_feature_dim();
+    assert!(matches.iter().all(|m| m.feature.len() == f + CLOUD_WIDTH));
+    let mut gathered = 0.0;
+    for (e, episode) in episodes.iter().enumerate() {
+        let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
+        for step in &episode.steps {
+            est.observe(&step.obs);
+        }
+        let clouds = est.slot_clouds().expect("OBM-Net keeps a cloud memory");
+        for m in matches.iter().filter(|m| m.episode == e) {
+            let batched = &m.feature[f..];
+            let single = &clouds[m.slot];
+            assert!(batched.iter().zip(single).all(|(a, b)| (a - b).abs() < 1e-4), "episode {e} slot {}", m.slot);
+            gathered += batched.iter().sum::<f32>();
+        }
+    }
+    assert!(gathered > 0.0, "the matched slots have seen some cloud");
+}
+
+#[test]
+fn a_memory_snapshot_keeps_the_cloud_memory_and_older_snapshots_restore_with_none() {
+    use obm_models::estimator::Estimator;
+    use obm_models::obm::estimator::ObmEstimator;
+    let (net, _) = small_filter();
+    let episode = &short_episodes(1, 8, Split::Test)[0];
+    let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
+    for step in &episode.steps {
+        est.observe(&step.obs);
+    }
+    let snapshot = est.snapshot().unwrap();
+    let mut restored = ObmEstimator::on_cpu(net.clone()).unwrap();
+    restored.restore(&snapshot).unwrap();
+    assert_eq!(restored.snapshot().unwrap().clouds, snapshot.clouds);
+    assert!(snapshot.clouds.iter().any(|&c| c > 0.0));
+
+    let older = obm_models::obm::estimator::MemorySnapshot { clouds: Vec::new(), ..snapshot.clone() };
+    restored.restore(&older).unwrap();
+    assert!(restored.snapshot().unwrap().clouds.iter().all(|&c| c == 0.0), "no clouds saved, none restored");
+    let broken = obm_models::obm::estimator::MemorySnapshot { clouds: vec![0.5; 7], ..snapshot };
+    assert!(restored.restore(&broken).is_err(), "a cloud memory of the wrong size is refused");
+}
+
+#[test]
+fn a_cloud_head_refuses_filters_without_slot_attention_and_slots_without_clouds() {
+    let lstm = obm_models::learned::LstmConfig {
+        dims: FeatureDims { points: 16, ..FeatureDims::default() },
+        ..obm_models::learned::LstmConfig::default()
+    };
+    let (net, _) = build_filter::<obm_models::learned::LstmNet>(lstm, 3, &Device::Cpu).unwrap();
+    let episodes = short_episodes(1, 6, Split::Test);
+    let error = slot_matches(&net, &episodes, |t| t == 6, true, &Device::Cpu).unwrap_err();
+    assert!(format!("{error:#}").contains("no slot attention"), "{error:#}");
+
+    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 4).with_clouds(true);
+    let (head, _) = shape::build(config, 0, &Device::Cpu).unwrap();
+    let features = vec![vec![0.5f32; 4]; 2];
+    assert!(head.inputs(&features, None).is_err(), "a cloud head needs the clouds");
+    let clouds = vec![vec![1f32; obm_models::shape::clouds::CLOUD_WIDTH]; 2];
+    let inputs = head.inputs(&features, Some(&clouds)).unwrap();
+    assert!(inputs.iter().all(|i| i.len() == config.input_dim() && i[..4] == [0.5; 4] && i[4] == 1.0));
+    assert!(head.inputs(&[vec![0.5; 3]], Some(&clouds[..1])).is_err(), "features of the wrong width");
 }
 
 #[test]

@@ -172,7 +172,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             let out = est.observe(&step.obs);
             recorder.log_memory(root, &out, Some(&step.truth))?;
             if let Some(features) = est.slot_features() {
-                recorder.log_shapes(root, &out, features)?;
+                recorder.log_shapes(root, &out, features, est.slot_clouds())?;
             }
             *last = Some(out);
         }

@@ -34,6 +34,10 @@ pub struct TrainShapeArgs {
     pub validation_episodes: u64,
     #[arg(long, default_value_t = 500)]
     pub validate_every: u64,
+    /// Let the head read each slot's cloud memory beside its state: the clouds the filter's attention
+    /// gave the slot (OBM-Net only; an addition to the paper, see `obm_models::shape::clouds`).
+    #[arg(long)]
+    pub clouds: bool,
     /// The head's checkpoint (default: models/weights/shape-<filter weights>.safetensors).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -75,6 +79,12 @@ impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
 
 pub fn run(args: &TrainShapeArgs) -> Result<()> {
     let task = TrainTask::Household(args.config);
+    if args.clouds && args.model != LearnedKind::Obm {
+        bail!(
+            "--clouds needs slot attention to gather the clouds with, which only OBM-Net has (not the {})",
+            args.model.title()
+        );
+    }
     let filter_weights = args.filter_weights.clone().unwrap_or_else(|| task.shipped_weights_of(args.model));
     if !filter_weights.exists() {
         bail!("no {} weights at {}: train the filter first (obm train)", args.model.title(), filter_weights.display());
@@ -95,6 +105,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
         iterations: args.iterations,
         lr: args.lr,
         seed: args.seed,
+        clouds: args.clouds,
         validation_episodes: args.validation_episodes,
         validate_every: args.validate_every.max(1),
         ..ShapeTrainConfig::default()

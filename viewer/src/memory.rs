@@ -413,11 +413,17 @@ impl MemoryRecorder {
 
     /// The slots' meshes of `root` after the step, from the estimator's slot features (nothing without a
     /// shape head for the root).
-    pub fn log_shapes(&mut self, root: &str, step: &Step, features: &[Vec<f32>]) -> Result<()> {
+    pub fn log_shapes(
+        &mut self,
+        root: &str,
+        step: &Step,
+        features: &[Vec<f32>],
+        clouds: Option<&[Vec<f32>]>,
+    ) -> Result<()> {
         let Some(meshes) = self.meshes.get_mut(root) else { return Ok(()) };
         self.rec.set_time_sequence("step", self.now.0);
         self.rec.set_duration_secs("time", self.now.1);
-        meshes.log(&self.rec, &self.house, |p| under(root, p), step, features)
+        meshes.log(&self.rec, &self.house, |p| under(root, p), step, features, clouds)
     }
 
     /// A fetch plan: the way on the floor (at knee height, so that it clears the tables' legs in the

@@ -66,12 +66,9 @@ impl SlotMeshes {
         root_path: impl Fn(&str) -> String,
         step: &Step,
         features: &[Vec<f32>],
+        clouds: Option<&[Vec<f32>]>,
     ) -> Result<()> {
-        anyhow::ensure!(
-            features.iter().all(|f| f.len() == self.head.config().feature_dim),
-            "the shape head reads features of width {}, and the estimator's are not",
-            self.head.config().feature_dim
-        );
+        let features = self.head.inputs(features, clouds)?;
         let mut decode = Vec::new();
         for h in &step.hypotheses {
             let path = root_path(&format!("world/slots/{}/mesh", h.slot));
@@ -108,7 +105,7 @@ impl SlotMeshes {
         if decode.is_empty() {
             return Ok(());
         }
-        let width = self.head.config().feature_dim;
+        let width = self.head.config().input_dim();
         let rows: Vec<f32> = decode.iter().flat_map(|&k| features[k].iter().copied()).collect();
         let grids = self.head.grids(&Tensor::from_vec(rows, (decode.len(), width), &Device::Cpu)?)?;
         let threshold = self.head.config().threshold;

@@ -243,9 +243,9 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
         recorder.begin_step(i as u64, i as f64 / 60.0);
         let step = est.observe(&s.obs);
         recorder.log_memory("", &step, Some(&s.truth)).unwrap();
-        let f = est.slot_features().expect("a learned model has slot features").to_vec();
-        recorder.log_shapes("", &step, &f).unwrap();
-        features.push(f);
+        let f = est.slot_features().expect("a learned model has slot features");
+        recorder.log_shapes("", &step, f, est.slot_clouds()).unwrap();
+        features.push(head.inputs(f, est.slot_clouds()).unwrap());
     }
     let logged = recorder.meshes_logged();
     recorder.finish();
@@ -262,10 +262,10 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
         let entity = format!("/world/slots/{slot}/mesh");
         let positions = series::<rerun::components::Position3D>(store, &entity, "Mesh3D:vertex_positions");
         let Some((t, vertices)) = positions.iter().find(|(_, v)| !v.is_empty()) else { continue };
-        // The mesh is the head's grid of this slot's feature at that step, meshed at the threshold.
+        // The mesh is the head's grid of this slot's input at that step, meshed at the threshold.
         let feature = candle_core::Tensor::from_vec(
             features[*t as usize][slot].clone(),
-            (1, head.config().feature_dim),
+            (1, head.config().input_dim()),
             &candle_core::Device::Cpu,
         )
         .unwrap();

@@ -11,6 +11,7 @@ use obm_world::Observation;
 use super::{ObmNet, SlotFilter, SlotState, StepOutput, checkpoint};
 use crate::estimator::{Estimator, Hypothesis, Step};
 use crate::features::{FeatureError, observation_features};
+use crate::shape::clouds::CloudMemory;
 
 /// Cloning is cheap (the weights are shared; the memory is a few kilobytes), which lets a caller step
 /// a copy and keep it only if everything went well.
@@ -22,6 +23,9 @@ pub struct LearnedEstimator<M: SlotFilter> {
     last: Option<Step>,
     /// The slots' features after the last step ([`Estimator::slot_features`]).
     features: Vec<Vec<f32>>,
+    /// What each slot has seen of the clouds, by the filter's attention ([`Estimator::slot_clouds`];
+    /// stays empty for filters without attention).
+    clouds: CloudMemory,
 }
 
 /// OBM-Net's estimator.
@@ -30,7 +34,8 @@ pub type ObmEstimator = LearnedEstimator<ObmNet>;
 impl<M: SlotFilter> LearnedEstimator<M> {
     pub fn new(net: M, device: Device) -> Result<Self> {
         let state = net.initial_state(1)?;
-        Ok(LearnedEstimator { net, state, device, last: None, features: Vec::new() })
+        let clouds = CloudMemory::new(net.slots());
+        Ok(LearnedEstimator { net, state, device, last: None, features: Vec::new(), clouds })
     }
 
     /// A fresh memory over `net` on the CPU.
@@ -63,6 +68,7 @@ impl<M: SlotFilter> LearnedEstimator<M> {
         self.state = M::detach(&next);
         let step = step_of(&out, 0)?;
         self.features = out.slot_features.get(0)?.to_vec2::<f32>()?;
+        self.clouds.update(obs, &step);
         self.last = Some(step.clone());
         Ok(step)
     }
@@ -79,6 +85,7 @@ impl LearnedEstimator<ObmNet> {
         Ok(MemorySnapshot {
             s: self.state.s.flatten_all()?.to_vec1::<f32>()?,
             n: self.state.n.flatten_all()?.to_vec1::<f32>()?,
+            clouds: self.clouds.to_flat(),
             last: self.last.clone(),
         })
     }
@@ -90,10 +97,18 @@ impl LearnedEstimator<ObmNet> {
             snapshot.s.len() == k * d && snapshot.n.len() == k,
             "the snapshot does not fit this model's {k} slots of width {d}"
         );
+        // Snapshots from before the cloud memory have none: it starts empty again.
+        let clouds = if snapshot.clouds.is_empty() {
+            CloudMemory::new(k)
+        } else {
+            CloudMemory::from_flat(&snapshot.clouds, k)
+                .ok_or_else(|| anyhow::anyhow!("the snapshot's cloud memory does not fit this model's {k} slots"))?
+        };
         self.state = SlotState {
             s: Tensor::from_slice(&snapshot.s, (1, k, d), &self.device)?,
             n: Tensor::from_slice(&snapshot.n, (1, k), &self.device)?,
         };
+        self.clouds = clouds;
         self.last = snapshot.last.clone();
         self.features.clear();
         Ok(())
@@ -107,6 +122,10 @@ pub struct MemorySnapshot {
     pub s: Vec<f32>,
     /// Soft counts, K.
     pub n: Vec<f32>,
+    /// The slots' cloud memory, K x [`crate::shape::clouds::CLOUD_WIDTH`], row-major (empty in
+    /// snapshots from before it).
+    #[serde(default)]
+    pub clouds: Vec<f32>,
     pub last: Option<Step>,
 }
 
@@ -125,6 +144,10 @@ impl<M: SlotFilter> Estimator for LearnedEstimator<M> {
 
     fn slot_feature_dim(&self) -> Option<usize> {
         Some(self.net.slot_feature_dim())
+    }
+
+    fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
+        self.last.as_ref().filter(|s| !s.attention.is_empty()).map(|_| self.clouds.slots())
     }
 }
 

@@ -16,6 +16,7 @@ use obm_world::object::{MeshId, ObjectClass};
 use serde::{Deserialize, Serialize};
 
 use super::ShapeHead;
+use super::clouds::CloudMemory;
 use super::target::{aligned_occupancy, class_template, turn};
 use crate::features::EpisodeBatch;
 use crate::learned::{BatchTensors, SlotFilter};
@@ -36,16 +37,18 @@ pub struct SlotMatch {
     pub slot: usize,
     /// The slot's most likely class.
     pub slot_class: Option<ObjectClass>,
-    /// The slot's feature, what the head is conditioned on.
+    /// What the head is conditioned on: the slot's feature (and its cloud memory, for heads that read it).
     pub feature: Vec<f32>,
 }
 
 /// Runs `net` over `episodes` (in batches, as validation does) and matches every true object to a slot
-/// after each observation count `at` accepts.
+/// after each observation count `at` accepts. With `clouds`, each match's feature is followed by its
+/// slot's cloud memory ([`CloudMemory`], which needs the filter's slot attention).
 pub fn slot_matches<M: SlotFilter>(
     net: &M,
     episodes: &[Episode],
     at: impl Fn(usize) -> bool,
+    clouds: bool,
     device: &Device,
 ) -> anyhow::Result<Vec<SlotMatch>> {
     let mut matches = Vec::new();
@@ -53,19 +56,37 @@ pub fn slot_matches<M: SlotFilter>(
         let batch = EpisodeBatch::from_episodes(chunk, &net.dims())?;
         let tensors = BatchTensors::new(&batch, device)?;
         let outputs = net.unroll(&tensors, |_| None)?;
+        anyhow::ensure!(
+            !clouds || outputs.first().is_none_or(|o| o.attention.is_some()),
+            "the {} has no slot attention to gather its slots' clouds with",
+            M::KIND.title()
+        );
         for (b, episode) in chunk.iter().enumerate() {
+            let mut memory = CloudMemory::new(net.slots());
             for (t, (out, step)) in outputs.iter().zip(&episode.steps).enumerate() {
                 let observations = t + 1;
-                if !at(observations) || step.truth.is_empty() {
+                let wanted = at(observations) && !step.truth.is_empty();
+                if !wanted && !clouds {
                     continue;
                 }
-                let hypotheses = step_of(out, b)?.hypotheses;
+                let hypotheses = step_of(out, b)?;
+                if clouds {
+                    memory.update(&step.obs, &hypotheses);
+                }
+                if !wanted {
+                    continue;
+                }
+                let hypotheses = hypotheses.hypotheses;
                 let features = out.slot_features.get(b)?.to_vec2::<f32>()?;
                 let objects = step.truth.iter().filter_map(|e| match e {
                     TruthEntry::Object { class, mesh, yaw, .. } => Some((*class, *mesh, *yaw)),
                     TruthEntry::Vector { .. } => None,
                 });
                 for (s, (class, mesh, yaw)) in score(&hypotheses, &step.truth).into_iter().zip(objects) {
+                    let mut feature = features[s.slot].clone();
+                    if clouds {
+                        feature.extend_from_slice(&memory.slots()[s.slot]);
+                    }
                     matches.push(SlotMatch {
                         episode: c * 64 + b,
                         observations,
@@ -75,7 +96,7 @@ pub fn slot_matches<M: SlotFilter>(
                         yaw,
                         slot: s.slot,
                         slot_class: hypotheses[s.slot].class(),
-                        feature: features[s.slot].clone(),
+                        feature,
                     });
                 }
             }
@@ -311,7 +332,7 @@ pub fn predict_matched<M: SlotFilter>(
     mut visit: impl FnMut(&SlotMatch, &[f32]),
 ) -> anyhow::Result<()> {
     for chunk in episodes.chunks(64) {
-        let matches = slot_matches(net, chunk, |t| steps.contains(&t), device)?;
+        let matches = slot_matches(net, chunk, |t| steps.contains(&t), head.config().clouds, device)?;
         // One grid per distinct (episode, step, slot): several objects may share a slot.
         let mut keys: Vec<(usize, usize, usize)> =
             matches.iter().map(|m| (m.episode, m.observations, m.slot)).collect();

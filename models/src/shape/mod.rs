@@ -13,6 +13,7 @@
 //! The grid is the world's (`obm_world::sim::occupancy`): x and y in [-0.08, 0.08], z in [0, 0.16]
 //! metres, in the object's table-aligned frame (origin at its footprint centre), cells x fastest.
 
+pub mod clouds;
 pub mod eval;
 pub mod target;
 pub mod train;
@@ -49,6 +50,11 @@ pub struct ShapeHeadConfig {
     /// choose theirs (a head calibrated to mostly empty grids puts uncertain surfaces below 1/2).
     #[serde(default = "half")]
     pub threshold: f32,
+    /// Whether the head also reads each slot's cloud memory ([`clouds::CloudMemory`], an addition to
+    /// the paper): its input feature is then the slot's feature followed by [`clouds::CLOUD_WIDTH`]
+    /// values. Heads from before it have none.
+    #[serde(default)]
+    pub clouds: bool,
 }
 
 fn half() -> f32 {
@@ -58,7 +64,17 @@ fn half() -> f32 {
 impl ShapeHeadConfig {
     /// The default head for a filter with `feature_dim`-wide slot features.
     pub fn for_filter(filter: LearnedKind, feature_dim: usize) -> Self {
-        ShapeHeadConfig { filter, feature_dim, hidden: 64, layers: 3, threshold: 0.5 }
+        ShapeHeadConfig { filter, feature_dim, hidden: 64, layers: 3, threshold: 0.5, clouds: false }
+    }
+
+    /// The same head reading the slots' cloud memory too.
+    pub fn with_clouds(self, clouds: bool) -> Self {
+        ShapeHeadConfig { clouds, ..self }
+    }
+
+    /// The width of what the head is conditioned on: the slot's feature, then its cloud memory if read.
+    pub fn input_dim(&self) -> usize {
+        self.feature_dim + if self.clouds { clouds::CLOUD_WIDTH } else { 0 }
     }
 }
 
@@ -96,7 +112,7 @@ impl ShapeHead {
     pub fn new(config: ShapeHeadConfig, vb: VarBuilder) -> Result<Self> {
         let h = config.hidden;
         Ok(ShapeHead {
-            input: Dense::new(ENCODED_POINT + config.feature_dim, h, vb.pp("input"))?,
+            input: Dense::new(ENCODED_POINT + config.input_dim(), h, vb.pp("input"))?,
             layers: (0..config.layers)
                 .map(|i| Dense::new(h, h, vb.pp(format!("layers.{i}"))))
                 .collect::<Result<_>>()?,
@@ -114,7 +130,26 @@ impl ShapeHead {
         self.config.threshold = threshold;
     }
 
-    /// Occupancy logits [N, P] at `points` [N, P, 3] (grid frame, metres) for `features` [N, F].
+    /// What the head is conditioned on for each slot: its feature, followed by its cloud memory when the
+    /// head reads it (an error if it does and there is none: a filter without slot attention).
+    pub fn inputs(&self, features: &[Vec<f32>], clouds: Option<&[Vec<f32>]>) -> anyhow::Result<Vec<Vec<f32>>> {
+        anyhow::ensure!(
+            features.iter().all(|f| f.len() == self.config.feature_dim),
+            "the shape head reads slot features of width {}, and these are not",
+            self.config.feature_dim
+        );
+        if !self.config.clouds {
+            return Ok(features.to_vec());
+        }
+        let clouds = clouds.ok_or_else(|| {
+            anyhow::anyhow!("this shape head reads the slots' cloud memory, which only OBM-Net keeps")
+        })?;
+        anyhow::ensure!(clouds.len() == features.len(), "{} cloud memories for {} slots", clouds.len(), features.len());
+        Ok(features.iter().zip(clouds).map(|(f, c)| [f.as_slice(), c.as_slice()].concat()).collect())
+    }
+
+    /// Occupancy logits [N, P] at `points` [N, P, 3] (grid frame, metres) for inputs [N, F]
+    /// ([`Self::inputs`]).
     ///
     /// The feature joins the point at the input (Occupancy Networks' simple decoder). The features are
     /// constants here (the filter is frozen), so copying them to every point costs no reduction in the
@@ -122,7 +157,7 @@ impl ShapeHead {
     /// candle 0.11, 64 pairs x 512 voxels: backward 420 ms per step with that, 305 ms with this).
     pub fn logits(&self, features: &Tensor, points: &Tensor) -> Result<Tensor> {
         let (n, p, _) = points.dims3()?;
-        let f = self.config.feature_dim;
+        let f = self.config.input_dim();
         let per_point = features.detach().unsqueeze(1)?.broadcast_as((n, p, f))?;
         let x =
             Tensor::cat(&[encode_points(points)?, per_point.contiguous()?], 2)?.reshape((n * p, ENCODED_POINT + f))?;
@@ -138,7 +173,7 @@ impl ShapeHead {
         self.out.forward(&h)
     }
 
-    /// Occupancy probabilities on the whole grid for each of `features` [N, F]: N grids of 32^3 cells,
+    /// Occupancy probabilities on the whole grid for each of the inputs `features` [N, F]: N grids of 32^3 cells,
     /// x fastest (the world's order). Decoded a slab of z at a time to bound memory.
     ///
     /// The same function as [`Self::logits`] (a test holds them together), with its input layer split
@@ -153,7 +188,7 @@ impl ShapeHead {
         let centres = voxel_centres(features.device())?;
         let weight = self.input.weight();
         let point_columns = weight.narrow(1, 0, ENCODED_POINT)?.t()?.contiguous()?;
-        let feature_columns = weight.narrow(1, ENCODED_POINT, self.config.feature_dim)?.t()?.contiguous()?;
+        let feature_columns = weight.narrow(1, ENCODED_POINT, self.config.input_dim())?.t()?.contiguous()?;
         // [N, h]: each grid's feature through the input layer, with the bias.
         let per_feature = features.detach().matmul(&feature_columns)?.broadcast_add(self.input.bias())?;
         let mut grids = vec![Vec::with_capacity(r * r * r); n];
@@ -238,6 +273,11 @@ pub fn load_for(weights: &Path, kind: LearnedKind, feature_dim: usize) -> anyhow
         head.config().filter.title(),
         head.config().feature_dim,
         kind.title()
+    );
+    anyhow::ensure!(
+        !head.config().clouds || kind == LearnedKind::Obm,
+        "{} reads the slots' cloud memory, which only OBM-Net keeps",
+        weights.display()
     );
     Ok(head)
 }

@@ -50,6 +50,9 @@ pub struct ShapeTrainConfig {
     pub lr: f64,
     pub weight_decay: f64,
     pub seed: u64,
+    /// Whether the head also reads the slots' cloud memory ([`super::clouds`]; OBM-Net only).
+    #[serde(default)]
+    pub clouds: bool,
     pub validate_every: u64,
     pub validation_episodes: u64,
     pub checkpoint_every: u64,
@@ -68,6 +71,7 @@ impl Default for ShapeTrainConfig {
             lr: 1e-3,
             weight_decay: 1e-4,
             seed: 0,
+            clouds: false,
             validate_every: 500,
             validation_episodes: 64,
             checkpoint_every: 100,
@@ -154,7 +158,7 @@ pub fn train_shape_head<M: SlotFilter>(
     mut on_progress: impl FnMut(&ShapeProgress),
 ) -> Result<(ShapeHead, ShapeReport)> {
     let device = Device::Cpu;
-    let head_config = ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim());
+    let head_config = ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim()).with_clouds(config.clouds);
     let (mut head, varmap) = build(head_config, config.seed, &device)?;
     let parameters = parameter_count(&varmap);
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
@@ -173,7 +177,7 @@ pub fn train_shape_head<M: SlotFilter>(
             let episodes: Vec<_> =
                 (round * n..(round + 1) * n).map(|i| spec.generate(Split::Train, config.seed, i)).collect();
             let every = config.match_every.max(1);
-            pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, &device)?;
+            pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, config.clouds, &device)?;
             truths.clear();
         }
         anyhow::ensure!(!pool.is_empty(), "the training episodes have no objects to learn shapes from");

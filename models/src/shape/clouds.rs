@@ -1,0 +1,157 @@
+//! Per-slot cloud memory: what each slot has seen of its object's point clouds, gathered by the
+//! filter's own attention, for the shape head to read beside the slot's state.
+//!
+//! Why: OBM-Net's slot state is learnt for tables, offsets and classes, and a head on it alone reaches
+//! IoU .456 on household A, while the same head reading the object's own clouds reaches .604
+//! (`cargo run --release -p obm-models --example shape_ceiling`, docs/RESULTS.md, Shapes). This memory
+//! keeps the clouds as the filter assigns them, with no learnt parameters: the filter's weights and
+//! every other report stay as they are. It is an addition to the paper, whose head reads the slot
+//! state only.
+//!
+//! Each detection's cloud is centred on its reported offset and voxelised onto a coarse
+//! [`CLOUD_CELLS`]^3 grid over the head's cube (1 where a point falls). Slot k then moves towards it
+//! by the weight the filter's gated update gave the observation, its attention times the relevance
+//! a_k = w_k r: c_k <- c_k + a_k (v - c_k), the rule of the slot state (s_k <- s_k + a_k (u_k - s_k)).
+//! So a slot that is handed a new object forgets the old one as fast as its state does, and an empty
+//! look or a detection the filter ignores changes nothing.
+
+use obm_world::Observation;
+use obm_world::observation::Detection;
+
+use super::GRID_HALF_EXTENT;
+use crate::estimator::Step;
+
+/// Cells per axis of a slot's cloud memory.
+pub const CLOUD_CELLS: usize = 8;
+/// Width of a slot's cloud memory, [`CLOUD_CELLS`]^3 (x fastest, then y, then z).
+pub const CLOUD_WIDTH: usize = CLOUD_CELLS * CLOUD_CELLS * CLOUD_CELLS;
+
+/// The cell of a point in the object's frame (x, y in [-8, 8] cm around the offset, z in [0, 16] cm
+/// above the table top), if inside the head's cube.
+fn cloud_cell(p: [f32; 3]) -> Option<usize> {
+    let size = 2.0 * GRID_HALF_EXTENT / CLOUD_CELLS as f32;
+    let index = |v: f32| {
+        let i = (v / size).floor();
+        (i >= 0.0 && i < CLOUD_CELLS as f32).then_some(i as usize)
+    };
+    let (i, j, k) = (index(p[0] + GRID_HALF_EXTENT)?, index(p[1] + GRID_HALF_EXTENT)?, index(p[2])?);
+    Some((k * CLOUD_CELLS + j) * CLOUD_CELLS + i)
+}
+
+/// A detection's cloud, centred on its reported offset, as a [`CLOUD_WIDTH`] grid of 0 and 1 (`None`
+/// when it carries no cloud).
+pub fn voxelise(detection: &Detection) -> Option<Vec<f32>> {
+    let points = detection.points.as_ref()?;
+    let mut cells = vec![0f32; CLOUD_WIDTH];
+    let (x, y) = (detection.offset[0] as f32, detection.offset[1] as f32);
+    for p in points {
+        if let Some(cell) = cloud_cell([p[0] - x, p[1] - y, p[2]]) {
+            cells[cell] = 1.0;
+        }
+    }
+    Some(cells)
+}
+
+/// The cloud memory of one session's K slots.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CloudMemory {
+    slots: Vec<Vec<f32>>,
+}
+
+impl CloudMemory {
+    /// An empty memory (nothing seen) for `slots` slots.
+    pub fn new(slots: usize) -> Self {
+        CloudMemory { slots: vec![vec![0.0; CLOUD_WIDTH]; slots] }
+    }
+
+    /// Takes the observation the filter just stepped on, with the step's attention and relevance.
+    /// Steps without attention (filters that have none) and observations without a cloud change nothing.
+    pub fn update(&mut self, obs: &Observation, step: &Step) {
+        let Some(cloud) = obs.detection().and_then(voxelise) else { return };
+        for (slot, &w) in self.slots.iter_mut().zip(&step.attention) {
+            let a = (w * step.relevance).clamp(0.0, 1.0) as f32;
+            if a > 0.0 {
+                for (c, v) in slot.iter_mut().zip(&cloud) {
+                    *c += a * (v - *c);
+                }
+            }
+        }
+    }
+
+    /// Each slot's memory, [`CLOUD_WIDTH`] values in [0, 1].
+    pub fn slots(&self) -> &[Vec<f32>] {
+        &self.slots
+    }
+
+    /// The memory as one row-major K x [`CLOUD_WIDTH`] list (for snapshots).
+    pub fn to_flat(&self) -> Vec<f32> {
+        self.slots.concat()
+    }
+
+    /// A memory saved by [`CloudMemory::to_flat`]; `None` if it does not hold `slots` slots.
+    pub fn from_flat(flat: &[f32], slots: usize) -> Option<Self> {
+        (flat.len() == slots * CLOUD_WIDTH)
+            .then(|| CloudMemory { slots: flat.chunks(CLOUD_WIDTH).map(<[f32]>::to_vec).collect() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn detection(points: Vec<[f32; 3]>) -> Observation {
+        Observation::Detection {
+            t: 0,
+            detection: Detection { table: 0, offset: [0.3, -0.1], class: None, points: Some(points) },
+        }
+    }
+
+    fn step(attention: Vec<f64>, relevance: f64) -> Step {
+        Step { hypotheses: Vec::new(), attention_raw: attention.clone(), attention, relevance }
+    }
+
+    #[test]
+    fn a_cloud_is_centred_on_its_offset_before_it_is_voxelised() {
+        // 1 cm above the table at the offset: the cell at the cube's centre column, lowest layer.
+        let Observation::Detection { detection, .. } = detection(vec![[0.301, -0.099, 0.01], [5.0, 5.0, 0.01]]) else {
+            unreachable!()
+        };
+        let cells = voxelise(&detection).unwrap();
+        let centre = CLOUD_CELLS / 2;
+        assert_eq!(cells.iter().filter(|&&c| c == 1.0).count(), 1, "the far point is outside the cube");
+        assert_eq!(cells[centre * CLOUD_CELLS + centre], 1.0);
+    }
+
+    #[test]
+    fn slots_move_towards_the_cloud_by_attention_times_relevance() {
+        let mut memory = CloudMemory::new(3);
+        let obs = detection(vec![[0.3, -0.1, 0.01]]);
+        let cell = (CLOUD_CELLS / 2) * CLOUD_CELLS + CLOUD_CELLS / 2;
+        memory.update(&obs, &step(vec![0.75, 0.25, 0.0], 0.8));
+        assert!((memory.slots()[0][cell] - 0.6).abs() < 1e-6);
+        assert!((memory.slots()[1][cell] - 0.2).abs() < 1e-6);
+        assert_eq!(memory.slots()[2], vec![0.0; CLOUD_WIDTH], "a slot with no attention is unchanged");
+        // A second, empty cloud pulls slot 0 back by the same rule.
+        memory.update(&detection(vec![]), &step(vec![1.0, 0.0, 0.0], 0.5));
+        assert!((memory.slots()[0][cell] - 0.3).abs() < 1e-6);
+    }
+
+    #[test]
+    fn empty_looks_irrelevant_detections_and_filters_without_attention_change_nothing() {
+        let mut memory = CloudMemory::new(2);
+        let before = memory.clone();
+        memory.update(&Observation::Empty { t: 0 }, &step(vec![1.0, 0.0], 1.0));
+        memory.update(&detection(vec![[0.3, -0.1, 0.01]]), &step(vec![1.0, 0.0], 0.0));
+        memory.update(&detection(vec![[0.3, -0.1, 0.01]]), &step(Vec::new(), 1.0));
+        assert_eq!(memory, before);
+    }
+
+    #[test]
+    fn the_flat_form_round_trips_and_rejects_the_wrong_slot_count() {
+        let mut memory = CloudMemory::new(2);
+        memory.update(&detection(vec![[0.3, -0.1, 0.01], [0.32, -0.1, 0.1]]), &step(vec![0.5, 0.5], 0.9));
+        let flat = memory.to_flat();
+        assert_eq!(CloudMemory::from_flat(&flat, 2), Some(memory));
+        assert_eq!(CloudMemory::from_flat(&flat, 3), None);
+    }
+}
