@@ -249,32 +249,36 @@ fn shipped_shape_head_a_keeps_its_quality() {
     assert_shape_floor(Configuration::A, SHAPE_IOU_FLOOR_A);
 }
 
-/// The committed head (3,000 iterations on the bounded 15,000-iteration household A filter) measured
-/// IoU .467 and voxel accuracy .9686 on this set (75 objects; the head of the unbounded filter before
-/// it .447 and .9690, of the 7,500-iteration one .366 and .9553).
-const SHAPE_IOU_FLOOR_A: f64 = 0.42;
+/// The committed head (3,000 iterations on the bounded 15,000-iteration household A filter, reading
+/// the slot state and the slot's cloud memory) measured IoU .505 and voxel accuracy .9721 on this set
+/// (75 objects; the paper's head on the slot state alone, now `runs/shape-household-a-slot-state`,
+/// .467 and .9686; the head of the unbounded filter before it .447 and .9690, of the 7,500-iteration
+/// one .366 and .9553).
+const SHAPE_IOU_FLOOR_A: f64 = 0.46;
 
 #[test]
 fn shipped_shape_head_b_keeps_its_quality() {
     assert_shape_floor(Configuration::B, SHAPE_IOU_FLOOR_B);
 }
 
-/// The committed head (3,000 iterations on the shipped household B filter, 9,000 bounded iterations)
-/// measured IoU .334 and voxel accuracy .9787 on this set (76 objects; the head of the filter's first
+/// The committed head (3,000 iterations on the shipped household B filter, 9,000 bounded iterations,
+/// with the cloud memory) measured IoU .339 and voxel accuracy .9768 on this set (76 objects; the
+/// paper's head on the slot state alone .334 and .9787; the head of the filter's first
 /// 4,500 iterations: .284 and .9776; of the unbounded 20,000-iteration filter: .250 and .9638). B's
 /// slots often lack their object's class, so its heads blend the classes' shapes (docs/RESULTS.md,
 /// Shapes).
-const SHAPE_IOU_FLOOR_B: f64 = 0.29;
+const SHAPE_IOU_FLOOR_B: f64 = 0.295;
 
 #[test]
 fn shipped_shape_head_c_keeps_its_quality() {
     assert_shape_floor(Configuration::C, SHAPE_IOU_FLOOR_C);
 }
 
-/// The committed head (3,000 iterations on the shipped household C filter, A's fine-tuned on C)
-/// measured IoU .412 and voxel accuracy .9702 on this set (80 objects; the head of the unbounded C
-/// filter before it: .387 and .9639).
-const SHAPE_IOU_FLOOR_C: f64 = 0.365;
+/// The committed head (3,000 iterations on the shipped household C filter, A's fine-tuned on C, with
+/// the cloud memory) measured IoU .443 and voxel accuracy .9729 on this set (80 objects; the paper's
+/// head on the slot state alone .412 and .9702; the head of the unbounded C filter before it: .387
+/// and .9639).
+const SHAPE_IOU_FLOOR_C: f64 = 0.40;
 
 #[test]
 fn shipped_tracking_weights_keep_their_quality() {

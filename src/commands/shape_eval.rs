@@ -77,12 +77,12 @@ fn print_report(kind: LearnedKind, report: &ShapeReport, seconds: f64) {
         report.episodes
     );
     println!(
-        "| after | objects | voxel accuracy | IoU | class template, true pose: accuracy, IoU | class template, any pose: accuracy, IoU | matched slot's class right |"
+        "| after | objects | voxel accuracy | IoU | class template, true pose: accuracy, IoU | class template, any pose: accuracy, IoU | matched slot's class right | IoU there |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for (steps, t) in &report.at {
         println!(
-            "| {steps} | {} | {:.4} | {:.3} | {:.4}, {:.3} | {:.4}, {:.3} | {:.3} |",
+            "| {steps} | {} | {:.4} | {:.3} | {:.4}, {:.3} | {:.4}, {:.3} | {:.3} | {:.3} |",
             t.objects,
             t.accuracy(),
             t.iou(),
@@ -90,24 +90,26 @@ fn print_report(kind: LearnedKind, report: &ShapeReport, seconds: f64) {
             t.template_iou(),
             t.any_pose_accuracy(),
             t.any_pose_iou(),
-            t.class_accuracy()
+            t.class_accuracy(),
+            t.right_class_iou()
         );
     }
     let last = report.at.keys().next_back().copied().unwrap_or(0);
     println!("by class, after {last}:");
     println!(
-        "| class | objects | voxel accuracy | IoU | class template IoU, true pose | any pose | matched slot's class right |"
+        "| class | objects | voxel accuracy | IoU | class template IoU, true pose | any pose | matched slot's class right | IoU there |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for (class, t) in &report.per_class {
         println!(
-            "| {class} | {} | {:.4} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            "| {class} | {} | {:.4} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
             t.objects,
             t.accuracy(),
             t.iou(),
             t.template_iou(),
             t.any_pose_iou(),
-            t.class_accuracy()
+            t.class_accuracy(),
+            t.right_class_iou()
         );
     }
 }

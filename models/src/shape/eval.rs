@@ -134,12 +134,19 @@ pub struct ShapeTally {
     /// Objects whose matched slot's most likely class is theirs.
     #[serde(default)]
     pub right_class: usize,
+    /// The IoU summed over those objects only: the head on slots that hold the object (the rest is
+    /// what the filter's association costs).
+    #[serde(default)]
+    pub right_class_iou_sum: f64,
 }
 
 impl ShapeTally {
     fn add(&mut self, head: (f64, f64), template: (f64, f64), any_pose: (f64, f64), right_class: bool) {
         self.objects += 1;
         self.right_class += usize::from(right_class);
+        if right_class {
+            self.right_class_iou_sum += head.1;
+        }
         self.accuracy_sum += head.0;
         self.iou_sum += head.1;
         self.template_accuracy_sum += template.0;
@@ -181,6 +188,11 @@ impl ShapeTally {
         self.mean(self.right_class as f64)
     }
 
+    /// The mean IoU of the objects whose matched slot has their class.
+    pub fn right_class_iou(&self) -> f64 {
+        if self.right_class == 0 { f64::NAN } else { self.right_class_iou_sum / self.right_class as f64 }
+    }
+
     fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
             "objects": self.objects,
@@ -191,6 +203,7 @@ impl ShapeTally {
             "class_template_any_pose_voxel_accuracy": self.any_pose_accuracy(),
             "class_template_any_pose_iou": self.any_pose_iou(),
             "matched_slot_class_accuracy": self.class_accuracy(),
+            "iou_where_the_slot_class_is_right": self.right_class_iou(),
         })
     }
 }
