@@ -7,6 +7,11 @@
 //! occupied voxels below [`SAME_SHAPE_IOU`]); between, a [`rerun::Transform3D`] places the mesh on the
 //! slot's table at its offset, logged when the slot moved by more than [`MOVE_THRESHOLD`]. A slot that
 //! falls out of use is cleared.
+//!
+//! For a head that reads the slots' cloud memory (`obm_models::shape::clouds`), each decode also logs
+//! that memory at `{root}/world/slots/{k}/mesh/clouds`, beside the mesh and placed with it: one point
+//! per 2 cm cell holding at least [`CLOUD_SHOWN`], sized by its value, so that a wrong shape can be
+//! traced to the clouds the attention gave the slot.
 
 use std::collections::BTreeMap;
 
@@ -15,6 +20,7 @@ use candle_core::{Device, Tensor};
 use obm_models::estimator::Step;
 use obm_models::mesh;
 use obm_models::shape::ShapeHead;
+use obm_models::shape::clouds::cell_centre;
 use obm_world::House;
 use obm_world::sim::occupancy::GRID_RESOLUTION;
 use rerun::RecordingStream;
@@ -25,6 +31,8 @@ pub const SHAPE_CHANGE: f32 = 0.1;
 pub const SAME_SHAPE_IOU: f64 = 0.8;
 /// Movement of a slot (metres) that makes its mesh placed again.
 pub const MOVE_THRESHOLD: f64 = 0.005;
+/// Cloud-memory cells below this value are not drawn.
+pub const CLOUD_SHOWN: f32 = 0.25;
 /// Slots below this confidence have no mesh (as [`crate::memory`] draws them grey).
 const MIN_CONFIDENCE: f64 = 0.02;
 
@@ -75,7 +83,7 @@ impl SlotMeshes {
             let used = h.confidence >= MIN_CONFIDENCE && house.tables.get(h.table() as usize).is_some();
             if !used {
                 if self.logged.remove(&h.slot).is_some() {
-                    rec.log(path, &rerun::Clear::flat())?;
+                    rec.log(path, &rerun::Clear::recursive())?;
                 }
                 continue;
             }
@@ -112,6 +120,19 @@ impl SlotMeshes {
         for (&k, grid) in decode.iter().zip(&grids) {
             let logged = self.logged.get_mut(&k).expect("a decoded slot is placed");
             logged.feature = features[k].clone();
+            if self.head.config().clouds {
+                let memory = &features[k][self.head.config().feature_dim..];
+                let (points, radii): (Vec<[f32; 3]>, Vec<f32>) = memory
+                    .iter()
+                    .enumerate()
+                    .filter(|&(_, &v)| v >= CLOUD_SHOWN)
+                    .map(|(cell, &v)| (cell_centre(cell), 0.006 * v))
+                    .unzip();
+                rec.log(
+                    root_path(&format!("world/slots/{k}/mesh/clouds")),
+                    &rerun::Points3D::new(points).with_radii(radii).with_colors([rerun::Color::from_rgb(90, 90, 90)]),
+                )?;
+            }
             let occupied: Vec<bool> = grid.iter().map(|&p| p >= threshold).collect();
             let (both, either) = occupied
                 .iter()

@@ -256,7 +256,7 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
 
     let stores = stores(&path);
     let store = &stores[&StoreKind::Recording];
-    let mut checked = 0;
+    let (mut checked, mut clouds_drawn) = (0, 0);
     #[allow(clippy::needless_range_loop)] // slot indexes the inner rows of the per-step features
     for slot in 0..k {
         let entity = format!("/world/slots/{slot}/mesh");
@@ -273,11 +273,25 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
         let expected = obm_models::mesh::extract(grid, 32, threshold);
         assert_eq!(vertices.len(), expected.vertices.len(), "slot {slot} at step {t}");
         assert!(vertices.iter().zip(&expected.vertices).all(|(a, b)| [a.x(), a.y(), a.z()] == *b));
+        if head.config().clouds {
+            // The slot's cloud memory, drawn beside the mesh at every decode (the mesh's first one
+            // among them): a point per cell shown, at that step's memory.
+            let clouds =
+                series::<rerun::components::Position3D>(store, &format!("{entity}/clouds"), "Points3D:positions");
+            assert!(clouds.iter().any(|(s, _)| s == t), "slot {slot}'s cloud memory is logged with its mesh");
+            for (s, points) in &clouds {
+                let memory = &features[*s as usize][slot][head.config().feature_dim..];
+                let shown = memory.iter().filter(|&&v| v >= obm_viewer::shapes::CLOUD_SHOWN).count();
+                assert_eq!(points.len(), shown, "slot {slot}'s cloud memory at step {s}");
+                clouds_drawn += shown;
+            }
+        }
         let placed = series::<rerun::components::Translation3D>(store, &entity, "Transform3D:translation");
         assert!(placed.iter().any(|(s, _)| s == t), "slot {slot}'s mesh is placed when it is logged");
         checked += 1;
     }
     assert!(checked > 0, "some slot has a mesh");
+    assert!(!head.config().clouds || clouds_drawn > 0, "the shipped head reads cloud memory, and some is drawn");
 }
 
 /// The layout is encoded once per process and sent to every recording: each file still carries the

@@ -38,6 +38,15 @@ fn cloud_cell(p: [f32; 3]) -> Option<usize> {
     Some((k * CLOUD_CELLS + j) * CLOUD_CELLS + i)
 }
 
+/// The centre of a cloud cell in the object's frame (the shape head's grid frame, metres), the inverse
+/// of the voxelisation: for drawing a slot's cloud memory where its mesh stands.
+pub fn cell_centre(cell: usize) -> [f32; 3] {
+    let size = 2.0 * GRID_HALF_EXTENT / CLOUD_CELLS as f32;
+    let (i, j, k) = (cell % CLOUD_CELLS, (cell / CLOUD_CELLS) % CLOUD_CELLS, cell / (CLOUD_CELLS * CLOUD_CELLS));
+    let at = |n: usize| (n as f32 + 0.5) * size;
+    [at(i) - GRID_HALF_EXTENT, at(j) - GRID_HALF_EXTENT, at(k)]
+}
+
 /// A detection's cloud, centred on its reported offset, as a [`CLOUD_WIDTH`] grid of 0 and 1 (`None`
 /// when it carries no cloud).
 pub fn voxelise(detection: &Detection) -> Option<Vec<f32>> {
@@ -120,6 +129,13 @@ mod tests {
         let centre = CLOUD_CELLS / 2;
         assert_eq!(cells.iter().filter(|&&c| c == 1.0).count(), 1, "the far point is outside the cube");
         assert_eq!(cells[centre * CLOUD_CELLS + centre], 1.0);
+    }
+
+    #[test]
+    fn every_cell_centre_voxelises_back_into_its_cell() {
+        for cell in 0..CLOUD_WIDTH {
+            assert_eq!(cloud_cell(cell_centre(cell)), Some(cell));
+        }
     }
 
     #[test]
