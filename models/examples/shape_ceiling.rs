@@ -7,18 +7,20 @@
 //! Each true object after `t` observations gets a feature made from every cloud of it seen so far (the
 //! simulator keeps an object's yaw when it moves, so all of them show the same table-aligned shape):
 //! the clouds, centred on each detection's reported offset (what the robot knows), voxelised onto an
-//! 8^3 grid over the head's 16 cm cube (occupied or not). The head
+//! 8^3 grid over the head's 16 cm cube (occupied or not; CELLS^3 with the third argument). The head
 //! (positional encoding, 3 hidden layers of 64, `obm_models::shape::ShapeHead`) is trained on training
 //! meshes at 10, 25 and 50 observations with the second stage's sampler and loss, its threshold chosen
 //! on 64 validation episodes, and scored after 50 observations on the 200 test episodes of the shape
 //! table in docs/RESULTS.md (unseen meshes, seed 1), also by how many clouds of the object there were.
 //!
-//! `cargo run --release -p obm-models --example shape_ceiling -- [ITERATIONS] [CONFIG]`
+//! `cargo run --release -p obm-models --example shape_ceiling -- [ITERATIONS] [CONFIG] [CELLS]` (CELLS
+//! per axis of the feature, 8 by default, the cloud memory's).
 
 use std::collections::{BTreeMap, HashMap};
 
 use candle_core::Device;
 use obm_models::optim::AdamW;
+use obm_models::shape::clouds::{CLOUD_CELLS, voxelise_onto};
 use obm_models::shape::eval::{SlotMatch, THRESHOLD_CANDIDATES, ThresholdSearch, feature_tensor, grid_scores};
 use obm_models::shape::target::{aligned_occupancy, class_template, turn};
 use obm_models::shape::train::{bce_with_logits, sample_voxels};
@@ -27,14 +29,9 @@ use obm_world::episode::{Episode, Split, TruthEntry};
 use obm_world::object::ObjectClass;
 use obm_world::sim::Configuration;
 use obm_world::sim::household::{HouseholdConfig, generate};
-use obm_world::sim::occupancy::GRID_HALF_EXTENT;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-
-/// Cells per axis of the cloud feature.
-const FEATURE_CELLS: usize = 8;
-const FEATURE_DIM: usize = FEATURE_CELLS * FEATURE_CELLS * FEATURE_CELLS;
 
 /// One object after some observations: its truth, its feature and how many clouds made the feature.
 struct Sample {
@@ -42,27 +39,25 @@ struct Sample {
     views: usize,
 }
 
-/// Every true object of `episode` after each of `steps` observations, with its cloud feature.
-fn samples(episode: &Episode, index: usize, steps: &[usize]) -> Vec<Sample> {
+/// Every true object of `episode` after each of `steps` observations, with its cloud feature on
+/// `cells`^3 cells: the union of every cloud of it so far, each voxelised as the slots' cloud memory
+/// voxelises it (`obm_models::shape::clouds`).
+fn samples(episode: &Episode, index: usize, steps: &[usize], cells: usize) -> Vec<Sample> {
     let mut out = Vec::new();
     for &t in steps.iter().filter(|&&t| t <= episode.steps.len()) {
         let last = t - 1;
         for entry in &episode.steps[last].truth {
             let TruthEntry::Object { object, class, mesh, yaw, .. } = *entry else { continue };
-            let mut feature = vec![0f32; FEATURE_DIM];
+            let mut feature = vec![0f32; cells * cells * cells];
             let mut views = 0;
-            for s in 0..=last {
-                let step = &episode.steps[s];
+            for step in &episode.steps[..=last] {
                 let Some(detection) = step.obs.detection() else { continue };
                 if step.observed != Some(object) {
                     continue;
                 }
                 views += 1;
-                for p in detection.points.iter().flatten() {
-                    let local = [p[0] - detection.offset[0] as f32, p[1] - detection.offset[1] as f32, p[2]];
-                    if let Some(cell) = feature_cell(local) {
-                        feature[cell] = 1.0;
-                    }
+                for (f, v) in feature.iter_mut().zip(voxelise_onto(detection, cells).unwrap_or_default()) {
+                    *f = f.max(v);
                 }
             }
             out.push(Sample {
@@ -82,17 +77,6 @@ fn samples(episode: &Episode, index: usize, steps: &[usize]) -> Vec<Sample> {
         }
     }
     out
-}
-
-/// The feature cell of an object-frame point (x, y in the head's [-8, 8] cm, z in [0, 16] cm).
-fn feature_cell(p: [f32; 3]) -> Option<usize> {
-    let size = 2.0 * GRID_HALF_EXTENT / FEATURE_CELLS as f32;
-    let index = |v: f32| {
-        let i = (v / size).floor();
-        (i >= 0.0 && i < FEATURE_CELLS as f32).then_some(i as usize)
-    };
-    let (i, j, k) = (index(p[0] + GRID_HALF_EXTENT)?, index(p[1] + GRID_HALF_EXTENT)?, index(p[2])?);
-    Some((k * FEATURE_CELLS + j) * FEATURE_CELLS + i)
 }
 
 /// The head's occupancy probabilities for each sample (a 32^3 grid each), in chunks.
@@ -139,21 +123,26 @@ fn main() -> anyhow::Result<()> {
         "C" => Configuration::C,
         other => anyhow::bail!("unknown configuration {other:?} (A, B or C)"),
     };
+    let cells: usize = args.get(2).map_or(Ok(CLOUD_CELLS), |s| s.parse())?;
+    anyhow::ensure!((1..=32).contains(&cells), "cells per axis must be 1 to 32, not {cells}");
     let config = HouseholdConfig::new(configuration);
     let device = Device::Cpu;
 
     let train: Vec<Sample> = episodes(&config, Split::Train, 0, 0..1500)
         .iter()
         .enumerate()
-        .flat_map(|(i, e)| samples(e, i, &[10, 25, 50]))
+        .flat_map(|(i, e)| samples(e, i, &[10, 25, 50], cells))
         .collect();
     let validation: Vec<Sample> = episodes(&config, Split::Test, 0x5EED_0BAD ^ 0x5A4E, 0..64)
         .iter()
         .enumerate()
-        .flat_map(|(i, e)| samples(e, i, &[50]))
+        .flat_map(|(i, e)| samples(e, i, &[50], cells))
         .collect();
-    let test: Vec<Sample> =
-        episodes(&config, Split::Test, 1, 0..200).iter().enumerate().flat_map(|(i, e)| samples(e, i, &[50])).collect();
+    let test: Vec<Sample> = episodes(&config, Split::Test, 1, 0..200)
+        .iter()
+        .enumerate()
+        .flat_map(|(i, e)| samples(e, i, &[50], cells))
+        .collect();
     println!(
         "configuration {configuration:?}: {} training objects, {} validation, {} test",
         train.len(),
@@ -162,7 +151,7 @@ fn main() -> anyhow::Result<()> {
     );
 
     let (mut head, varmap) =
-        build(ShapeHeadConfig::for_filter(obm_models::learned::LearnedKind::Obm, FEATURE_DIM), 0, &device)?;
+        build(ShapeHeadConfig::for_filter(obm_models::learned::LearnedKind::Obm, cells * cells * cells), 0, &device)?;
     let mut opt = AdamW::new(&varmap, 1e-3, 1e-4)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0x5A4E_0001);
     let mut truths = HashMap::new();

@@ -24,7 +24,7 @@ pub struct LearnedEstimator<M: SlotFilter> {
     /// The slots' features after the last step ([`Estimator::slot_features`]).
     features: Vec<Vec<f32>>,
     /// What each slot has seen of the clouds, by the filter's attention ([`Estimator::slot_clouds`];
-    /// stays empty for filters without attention).
+    /// stays at zero, and is not offered, for filters without attention).
     clouds: CloudMemory,
 }
 

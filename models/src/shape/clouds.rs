@@ -27,15 +27,15 @@ pub const CLOUD_CELLS: usize = 8;
 pub const CLOUD_WIDTH: usize = CLOUD_CELLS * CLOUD_CELLS * CLOUD_CELLS;
 
 /// The cell of a point in the object's frame (x, y in [-8, 8] cm around the offset, z in [0, 16] cm
-/// above the table top), if inside the head's cube.
-fn cloud_cell(p: [f32; 3]) -> Option<usize> {
-    let size = 2.0 * GRID_HALF_EXTENT / CLOUD_CELLS as f32;
+/// above the table top) on a `cells`^3 grid over the head's cube, if inside it.
+fn cloud_cell_of(p: [f32; 3], cells: usize) -> Option<usize> {
+    let size = 2.0 * GRID_HALF_EXTENT / cells as f32;
     let index = |v: f32| {
         let i = (v / size).floor();
-        (i >= 0.0 && i < CLOUD_CELLS as f32).then_some(i as usize)
+        (i >= 0.0 && i < cells as f32).then_some(i as usize)
     };
     let (i, j, k) = (index(p[0] + GRID_HALF_EXTENT)?, index(p[1] + GRID_HALF_EXTENT)?, index(p[2])?);
-    Some((k * CLOUD_CELLS + j) * CLOUD_CELLS + i)
+    Some((k * cells + j) * cells + i)
 }
 
 /// The centre of a cloud cell in the object's frame (the shape head's grid frame, metres), the inverse
@@ -50,15 +50,20 @@ pub fn cell_centre(cell: usize) -> [f32; 3] {
 /// A detection's cloud, centred on its reported offset, as a [`CLOUD_WIDTH`] grid of 0 and 1 (`None`
 /// when it carries no cloud).
 pub fn voxelise(detection: &Detection) -> Option<Vec<f32>> {
+    voxelise_onto(detection, CLOUD_CELLS)
+}
+
+/// [`voxelise`] onto `cells`^3 cells instead (to measure what a finer memory would hold).
+pub fn voxelise_onto(detection: &Detection, cells: usize) -> Option<Vec<f32>> {
     let points = detection.points.as_ref()?;
-    let mut cells = vec![0f32; CLOUD_WIDTH];
+    let mut grid = vec![0f32; cells * cells * cells];
     let (x, y) = (detection.offset[0] as f32, detection.offset[1] as f32);
     for p in points {
-        if let Some(cell) = cloud_cell([p[0] - x, p[1] - y, p[2]]) {
-            cells[cell] = 1.0;
+        if let Some(cell) = cloud_cell_of([p[0] - x, p[1] - y, p[2]], cells) {
+            grid[cell] = 1.0;
         }
     }
-    Some(cells)
+    Some(grid)
 }
 
 /// The cloud memory of one session's K slots.
@@ -134,7 +139,7 @@ mod tests {
     #[test]
     fn every_cell_centre_voxelises_back_into_its_cell() {
         for cell in 0..CLOUD_WIDTH {
-            assert_eq!(cloud_cell(cell_centre(cell)), Some(cell));
+            assert_eq!(cloud_cell_of(cell_centre(cell), CLOUD_CELLS), Some(cell));
         }
     }
 

@@ -4,6 +4,9 @@
 //!
 //! - [`ShapeHead`]: the network: the voxel's coordinates and the slot's feature
 //!   ([`crate::learned::StepOutput::slot_features`]) through a ReLU MLP to one occupancy logit.
+//! - [`clouds`]: each slot's cloud memory, the clouds the filter's attention gave it, which OBM-Net's
+//!   shipped heads read beside the slot's feature (not in the paper: the slot state alone keeps little
+//!   of the clouds).
 //! - [`target`]: the ground truth, the object's mesh as it stands on its table (turned by its yaw).
 //! - [`train`]: the second training stage. The filter is frozen: its shipped weights keep the numbers of
 //!   the household reports, and the head learns what the slot states already hold about shape.
