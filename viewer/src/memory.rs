@@ -411,8 +411,8 @@ impl MemoryRecorder {
         self.meshes.values().map(|m| m.meshes_logged).sum()
     }
 
-    /// The slots' meshes of `root` after the step, from the estimator's slot features (nothing without a
-    /// shape head for the root).
+    /// The slots' meshes of `root` after the step, from the estimator's slot features and, for heads
+    /// that read it, its cloud memory (nothing without a shape head for the root).
     pub fn log_shapes(
         &mut self,
         root: &str,
