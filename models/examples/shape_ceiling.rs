@@ -1,8 +1,9 @@
 //! What the robot's point clouds hold about an object's shape: the shape head's architecture trained
 //! on the object's own clouds (the true association) instead of a slot's state. What it reaches is
 //! what a filter's slots would have to keep of the clouds for a head on them to do as well, and a
-//! floor on what the clouds hold (its reading of them is coarse). Issue 5's IoU bar is .6; the
-//! shipped OBM-Net head on A reaches .456, the true class's template .534 (docs/RESULTS.md, Shapes).
+//! floor on what the clouds hold (its reading of them is coarse). Issue 5's IoU bar is .6; on A the
+//! paper's OBM-Net head (slot state only) reaches .456, the shipped one (with the slots' cloud memory)
+//! .493, the true class's template .534 (docs/RESULTS.md, Shapes).
 //!
 //! Each true object after `t` observations gets a feature made from every cloud of it seen so far (the
 //! simulator keeps an object's yaw when it moves, so all of them show the same table-aligned shape):

@@ -79,7 +79,7 @@ impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
 
 pub fn run(args: &TrainShapeArgs) -> Result<()> {
     let task = TrainTask::Household(args.config);
-    if args.clouds && args.model != LearnedKind::Obm {
+    if args.clouds && !args.model.has_slot_attention() {
         bail!(
             "--clouds needs slot attention to gather the clouds with, which only OBM-Net has (not the {})",
             args.model.title()

@@ -118,6 +118,12 @@ impl LearnedKind {
         }
     }
 
+    /// Whether the model attends over its slots ([`StepOutput::attention`]): what the slots' cloud
+    /// memory (`crate::shape::clouds`) is gathered with.
+    pub fn has_slot_attention(self) -> bool {
+        self == LearnedKind::Obm
+    }
+
     /// The name of this model's weights for a task: OBM-Net's are the task's (`household-a`), the
     /// baselines' carry their name in front (`lstm-household-a`).
     pub fn weights_name(self, task_weights: &str) -> String {

@@ -68,7 +68,7 @@ impl<M: SlotFilter> LearnedEstimator<M> {
         self.state = M::detach(&next);
         let step = step_of(&out, 0)?;
         self.features = out.slot_features.get(0)?.to_vec2::<f32>()?;
-        self.clouds.update(obs, &step);
+        self.clouds.update(obs, &step.attention, step.relevance);
         self.last = Some(step.clone());
         Ok(step)
     }

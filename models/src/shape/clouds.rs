@@ -19,7 +19,6 @@ use obm_world::Observation;
 use obm_world::observation::Detection;
 
 use super::GRID_HALF_EXTENT;
-use crate::estimator::Step;
 
 /// Cells per axis of a slot's cloud memory.
 pub const CLOUD_CELLS: usize = 8;
@@ -78,12 +77,13 @@ impl CloudMemory {
         CloudMemory { slots: vec![vec![0.0; CLOUD_WIDTH]; slots] }
     }
 
-    /// Takes the observation the filter just stepped on, with the step's attention and relevance.
-    /// Steps without attention (filters that have none) and observations without a cloud change nothing.
-    pub fn update(&mut self, obs: &Observation, step: &Step) {
+    /// Takes the observation the filter just stepped on, with that step's attention over the slots
+    /// ([`crate::estimator::Step::attention`]) and relevance. An empty attention (a filter without one) and observations
+    /// without a cloud change nothing.
+    pub fn update(&mut self, obs: &Observation, attention: &[f64], relevance: f64) {
         let Some(cloud) = obs.detection().and_then(voxelise) else { return };
-        for (slot, &w) in self.slots.iter_mut().zip(&step.attention) {
-            let a = (w * step.relevance).clamp(0.0, 1.0) as f32;
+        for (slot, &w) in self.slots.iter_mut().zip(attention) {
+            let a = (w * relevance).clamp(0.0, 1.0) as f32;
             if a > 0.0 {
                 for (c, v) in slot.iter_mut().zip(&cloud) {
                     *c += a * (v - *c);
@@ -120,10 +120,6 @@ mod tests {
         }
     }
 
-    fn step(attention: Vec<f64>, relevance: f64) -> Step {
-        Step { hypotheses: Vec::new(), attention_raw: attention.clone(), attention, relevance }
-    }
-
     #[test]
     fn a_cloud_is_centred_on_its_offset_before_it_is_voxelised() {
         // 1 cm above the table at the offset: the cell at the cube's centre column, lowest layer.
@@ -148,12 +144,12 @@ mod tests {
         let mut memory = CloudMemory::new(3);
         let obs = detection(vec![[0.3, -0.1, 0.01]]);
         let cell = (CLOUD_CELLS / 2) * CLOUD_CELLS + CLOUD_CELLS / 2;
-        memory.update(&obs, &step(vec![0.75, 0.25, 0.0], 0.8));
+        memory.update(&obs, &[0.75, 0.25, 0.0], 0.8);
         assert!((memory.slots()[0][cell] - 0.6).abs() < 1e-6);
         assert!((memory.slots()[1][cell] - 0.2).abs() < 1e-6);
         assert_eq!(memory.slots()[2], vec![0.0; CLOUD_WIDTH], "a slot with no attention is unchanged");
         // A second, empty cloud pulls slot 0 back by the same rule.
-        memory.update(&detection(vec![]), &step(vec![1.0, 0.0, 0.0], 0.5));
+        memory.update(&detection(vec![]), &[1.0, 0.0, 0.0], 0.5);
         assert!((memory.slots()[0][cell] - 0.3).abs() < 1e-6);
     }
 
@@ -161,16 +157,16 @@ mod tests {
     fn empty_looks_irrelevant_detections_and_filters_without_attention_change_nothing() {
         let mut memory = CloudMemory::new(2);
         let before = memory.clone();
-        memory.update(&Observation::Empty { t: 0 }, &step(vec![1.0, 0.0], 1.0));
-        memory.update(&detection(vec![[0.3, -0.1, 0.01]]), &step(vec![1.0, 0.0], 0.0));
-        memory.update(&detection(vec![[0.3, -0.1, 0.01]]), &step(Vec::new(), 1.0));
+        memory.update(&Observation::Empty { t: 0 }, &[1.0, 0.0], 1.0);
+        memory.update(&detection(vec![[0.3, -0.1, 0.01]]), &[1.0, 0.0], 0.0);
+        memory.update(&detection(vec![[0.3, -0.1, 0.01]]), &[], 1.0);
         assert_eq!(memory, before);
     }
 
     #[test]
     fn the_flat_form_round_trips_and_rejects_the_wrong_slot_count() {
         let mut memory = CloudMemory::new(2);
-        memory.update(&detection(vec![[0.3, -0.1, 0.01], [0.32, -0.1, 0.1]]), &step(vec![0.5, 0.5], 0.9));
+        memory.update(&detection(vec![[0.3, -0.1, 0.01], [0.32, -0.1, 0.1]]), &[0.5, 0.5], 0.9);
         let flat = memory.to_flat();
         assert_eq!(CloudMemory::from_flat(&flat, 2), Some(memory));
         assert_eq!(CloudMemory::from_flat(&flat, 3), None);

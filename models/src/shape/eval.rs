@@ -10,7 +10,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use candle_core::{Device, Result, Tensor};
+use candle_core::{DType, Device, Result, Tensor};
 use obm_world::episode::{Episode, TruthEntry};
 use obm_world::object::{MeshId, ObjectClass};
 use serde::{Deserialize, Serialize};
@@ -19,7 +19,7 @@ use super::ShapeHead;
 use super::clouds::CloudMemory;
 use super::target::{aligned_occupancy, class_template, turn};
 use crate::features::EpisodeBatch;
-use crate::learned::{BatchTensors, SlotFilter};
+use crate::learned::{BatchTensors, SlotFilter, StepOutput};
 use crate::metrics::score;
 use crate::obm::estimator::step_of;
 
@@ -56,27 +56,19 @@ pub fn slot_matches<M: SlotFilter>(
         let batch = EpisodeBatch::from_episodes(chunk, &net.dims())?;
         let tensors = BatchTensors::new(&batch, device)?;
         let outputs = net.unroll(&tensors, |_| None)?;
-        anyhow::ensure!(
-            !clouds || outputs.first().is_none_or(|o| o.attention.is_some()),
-            "the {} has no slot attention to gather its slots' clouds with",
-            M::KIND.title()
-        );
+        // With clouds: each step's update weights, read once for the whole batch.
+        let weights = if clouds { Some(update_weights::<M>(&outputs)?) } else { None };
         for (b, episode) in chunk.iter().enumerate() {
             let mut memory = CloudMemory::new(net.slots());
             for (t, (out, step)) in outputs.iter().zip(&episode.steps).enumerate() {
+                if let Some(weights) = &weights {
+                    memory.update(&step.obs, &weights[t].attention[b], weights[t].relevance[b]);
+                }
                 let observations = t + 1;
-                let wanted = at(observations) && !step.truth.is_empty();
-                if !wanted && !clouds {
+                if !at(observations) || step.truth.is_empty() {
                     continue;
                 }
-                let hypotheses = step_of(out, b)?;
-                if clouds {
-                    memory.update(&step.obs, &hypotheses);
-                }
-                if !wanted {
-                    continue;
-                }
-                let hypotheses = hypotheses.hypotheses;
+                let hypotheses = step_of(out, b)?.hypotheses;
                 let features = out.slot_features.get(b)?.to_vec2::<f32>()?;
                 let objects = step.truth.iter().filter_map(|e| match e {
                     TruthEntry::Object { class, mesh, yaw, .. } => Some((*class, *mesh, *yaw)),
@@ -103,6 +95,31 @@ pub fn slot_matches<M: SlotFilter>(
         }
     }
     Ok(matches)
+}
+
+/// One step's weights of the gated update for a batch, what the cloud memory is gathered with (as
+/// [`step_of`] reads them for one session).
+struct UpdateWeights {
+    /// [B][K], after suppression.
+    attention: Vec<Vec<f64>>,
+    /// [B].
+    relevance: Vec<f64>,
+}
+
+/// Each step's [`UpdateWeights`]; an error for a filter without slot attention.
+fn update_weights<M: SlotFilter>(outputs: &[StepOutput]) -> anyhow::Result<Vec<UpdateWeights>> {
+    outputs
+        .iter()
+        .map(|out| {
+            let attention = out.attention.as_ref().ok_or_else(|| {
+                anyhow::anyhow!("the {} has no slot attention to gather its slots' clouds with", M::KIND.title())
+            })?;
+            Ok(UpdateWeights {
+                attention: attention.to_dtype(DType::F64)?.to_vec2::<f64>()?,
+                relevance: out.relevance.to_dtype(DType::F64)?.flatten_all()?.to_vec1::<f64>()?,
+            })
+        })
+        .collect()
 }
 
 /// Voxel accuracy and IoU of one predicted grid (probabilities, occupied from `threshold`) against the

@@ -278,9 +278,10 @@ pub fn load_for(weights: &Path, kind: LearnedKind, feature_dim: usize) -> anyhow
         kind.title()
     );
     anyhow::ensure!(
-        !head.config().clouds || kind == LearnedKind::Obm,
-        "{} reads the slots' cloud memory, which only OBM-Net keeps",
-        weights.display()
+        !head.config().clouds || kind.has_slot_attention(),
+        "{} reads the slots' cloud memory, which the {} has no slot attention to gather",
+        weights.display(),
+        kind.title()
     );
     Ok(head)
 }
