@@ -3,8 +3,9 @@
 //! biases by a matrix product so that their gradients are not folds over the rows (PITFALLS.md); and
 //! the shape head's whole-grid decode of 16 slots (what a recording's meshes and the shape evaluation
 //! cost), by its training path (the feature copied to every voxel) against `ShapeHead::grids` (the
-//! input layer split into point and feature columns): `cargo bench -p obm-models --bench layers`. Run
-//! it with `RAYON_NUM_THREADS=1`, as training does.
+//! input layer split into point and feature columns); and one training step of that head, split against
+//! copied: `cargo bench -p obm-models --bench layers`. Run it with `RAYON_NUM_THREADS=1`, as training
+//! does.
 
 use std::hint::black_box;
 
@@ -81,7 +82,7 @@ fn shape_grids(c: &mut Criterion) {
                     .unwrap()
                     .broadcast_as((slots, slab, 3))
                     .unwrap();
-                black_box(head.logits(&features, &points.contiguous().unwrap()).unwrap());
+                black_box(head.logits_by_copy(&features, &points.contiguous().unwrap()).unwrap());
             }
         })
     });
@@ -89,5 +90,30 @@ fn shape_grids(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, dense, gru, shape_grids);
+/// One training step of the shape head (32 slot-object pairs x 512 sampled voxels, forward and
+/// backward, `obm train-shape`'s defaults) for the paper's head (the 48-wide slot state) and the shipped
+/// cloud-memory head (48 + 512), by the split input layer of `ShapeHead::logits` against the feature
+/// copied to every voxel (`logits_by_copy`).
+fn shape_training(c: &mut Criterion) {
+    use obm_models::learned::LearnedKind;
+    use obm_models::shape::{self, ShapeHeadConfig};
+    let (pairs, points) = (32, 512);
+    let mut group = c.benchmark_group("shape_head_training_step_32x512");
+    for clouds in [false, true] {
+        let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48).with_clouds(clouds);
+        let (head, _) = shape::build(config, 0, &Device::Cpu).unwrap();
+        let features = input(pairs, config.input_dim());
+        let at = (Tensor::rand(0f32, 1.0, (pairs, points, 3), &Device::Cpu).unwrap() * 0.16).unwrap();
+        let width = config.input_dim();
+        group.bench_function(format!("split_{width}_wide"), |b| {
+            b.iter(|| black_box(head.logits(&features, &at).unwrap().sum_all().unwrap().backward().unwrap()))
+        });
+        group.bench_function(format!("copied_{width}_wide"), |b| {
+            b.iter(|| black_box(head.logits_by_copy(&features, &at).unwrap().sum_all().unwrap().backward().unwrap()))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, dense, gru, shape_grids, shape_training);
 criterion_main!(benches);

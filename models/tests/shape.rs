@@ -38,6 +38,31 @@ fn the_head_gives_one_logit_per_voxel_and_whole_grids_of_probabilities() {
 }
 
 #[test]
+fn the_split_input_layer_is_the_decoder_with_the_feature_copied_to_every_point_gradients_too() {
+    // With the cloud memory, as the shipped heads read: 48 + 512 input values.
+    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48).with_clouds(true);
+    let (head, varmap) = shape::build(config, 3, &Device::Cpu).unwrap();
+    let features = Tensor::randn(0f32, 1.0, (4, config.input_dim()), &Device::Cpu).unwrap();
+    let points = (Tensor::rand(0f32, 1.0, (4, 7, 3), &Device::Cpu).unwrap() * 0.16).unwrap();
+    let split = head.logits(&features, &points).unwrap();
+    let copied = head.logits_by_copy(&features, &points).unwrap();
+    let difference = (&split - &copied).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    assert!(difference < 1e-5, "logits differ by {difference}");
+    // A loss that weighs every logit differently, so that no gradient is the same by symmetry.
+    let weights = Tensor::randn(0f32, 1.0, (4, 7), &Device::Cpu).unwrap();
+    let split_grads = (split * &weights).unwrap().sum_all().unwrap().backward().unwrap();
+    let copied_grads = (copied * &weights).unwrap().sum_all().unwrap().backward().unwrap();
+    let vars = varmap.data().lock().unwrap();
+    assert!(!vars.is_empty());
+    for (name, var) in vars.iter() {
+        let (a, b) = (split_grads.get(var).unwrap(), copied_grads.get(var).unwrap());
+        let scale = b.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1e-3);
+        let difference = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(difference < 1e-4 * scale, "{name}: gradients differ by {difference} (largest {scale})");
+    }
+}
+
+#[test]
 fn whole_grids_are_the_heads_logits_at_the_voxel_centres() {
     use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
     let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48);

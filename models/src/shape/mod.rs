@@ -152,19 +152,47 @@ impl ShapeHead {
     }
 
     /// Occupancy logits [N, P] at `points` [N, P, 3] (grid frame, metres) for inputs [N, F]
-    /// ([`Self::inputs`]).
+    /// ([`Self::inputs`]): training's path.
     ///
-    /// The feature joins the point at the input (Occupancy Networks' simple decoder). The features are
-    /// constants here (the filter is frozen), so copying them to every point costs no reduction in the
-    /// backward pass, unlike adding a projected feature to each layer by broadcasting (measured in
-    /// candle 0.11, 64 pairs x 512 voxels: backward 420 ms per step with that, 305 ms with this).
+    /// The feature joins the point at the input (Occupancy Networks' simple decoder), with the input
+    /// layer split into the point's columns and the feature's, as in [`Self::grids`]: each feature goes
+    /// through its columns once, not once per point. With the cloud memory's 512 values (or more) the
+    /// copy of [`Self::logits_by_copy`] made the feature's share of the first layer P times the work of
+    /// everything else. The feature's share reaches the points through a batched product with ones, not
+    /// a broadcast, so that its gradient is a product too and not a fold over a middle dimension
+    /// (PITFALLS.md). `cargo bench -p obm-models --bench layers -- shape_head_training` compares them.
     pub fn logits(&self, features: &Tensor, points: &Tensor) -> Result<Tensor> {
+        let (n, p, _) = points.dims3()?;
+        let h = self.config.hidden;
+        let (point_columns, feature_columns) = self.input_columns()?;
+        let per_point = encode_points(points)?.reshape((n * p, ENCODED_POINT))?.matmul(&point_columns)?;
+        // [N, 1, h]: each feature through its columns, with the bias.
+        let per_feature = features.detach().matmul(&feature_columns)?.broadcast_add(self.input.bias())?.unsqueeze(1)?;
+        let to_points = Tensor::ones((n, p, 1), per_feature.dtype(), per_feature.device())?;
+        let pre_activation = (per_point + to_points.matmul(&per_feature)?.reshape((n * p, h))?)?;
+        self.after_input(&pre_activation)?.reshape((n, p))
+    }
+
+    /// [`Self::logits`] written as the decoder reads: the feature copied to every point and joined to
+    /// its encoding before one dense layer. The same function (a test holds them together, with their
+    /// gradients); kept as the reference the split path is tested and benchmarked against.
+    pub fn logits_by_copy(&self, features: &Tensor, points: &Tensor) -> Result<Tensor> {
         let (n, p, _) = points.dims3()?;
         let f = self.config.input_dim();
         let per_point = features.detach().unsqueeze(1)?.broadcast_as((n, p, f))?;
         let x =
             Tensor::cat(&[encode_points(points)?, per_point.contiguous()?], 2)?.reshape((n * p, ENCODED_POINT + f))?;
         self.after_input(&self.input.forward(&x)?)?.reshape((n, p))
+    }
+
+    /// The input layer's weight split by what it reads, transposed for right products: the encoded
+    /// point's columns [E, h] and the feature's [F, h].
+    fn input_columns(&self) -> Result<(Tensor, Tensor)> {
+        let weight = self.input.weight();
+        Ok((
+            weight.narrow(1, 0, ENCODED_POINT)?.t()?.contiguous()?,
+            weight.narrow(1, ENCODED_POINT, self.config.input_dim())?.t()?.contiguous()?,
+        ))
     }
 
     /// The rest of the network from the input layer's pre-activations [rows, h]: one logit per row.
@@ -179,19 +207,15 @@ impl ShapeHead {
     /// Occupancy probabilities on the whole grid for each of the inputs `features` [N, F]: N grids of 32^3 cells,
     /// x fastest (the world's order). Decoded a slab of z at a time to bound memory.
     ///
-    /// The same function as [`Self::logits`] (a test holds them together), with its input layer split
-    /// into the point's columns and the feature's: every grid shares the same points, so each point's
-    /// share is computed once for all grids and each feature's once for all its points, instead of
-    /// copying the feature to every one of the 32^3 points (`cargo bench -p obm-models --bench layers --
-    /// shape_head`).
+    /// The same function as [`Self::logits`] (a test holds them together). Every grid has the same
+    /// points, so each point's share of the split input layer is computed once for all grids, and no
+    /// graph is kept (`cargo bench -p obm-models --bench layers -- shape_head`).
     pub fn grids(&self, features: &Tensor) -> Result<Vec<Vec<f32>>> {
         let n = features.dim(0)?;
         let r = GRID_RESOLUTION;
         let h = self.config.hidden;
         let centres = voxel_centres(features.device())?;
-        let weight = self.input.weight();
-        let point_columns = weight.narrow(1, 0, ENCODED_POINT)?.t()?.contiguous()?;
-        let feature_columns = weight.narrow(1, ENCODED_POINT, self.config.input_dim())?.t()?.contiguous()?;
+        let (point_columns, feature_columns) = self.input_columns()?;
         // [N, h]: each grid's feature through the input layer, with the bias.
         let per_feature = features.detach().matmul(&feature_columns)?.broadcast_add(self.input.bias())?;
         let mut grids = vec![Vec::with_capacity(r * r * r); n];
