@@ -242,6 +242,23 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
     let objects: usize =
         spec.generate_range(obm_world::episode::Split::Test, 1, 0..2).iter().map(|e| e.steps[49].truth.len()).sum();
     assert_eq!(report["meshes"], objects as u64, "one reconstruction per true object");
+    let levels: Vec<f64> = report["grasp_levels"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let default = [0.15, 0.25, 0.5, 0.7];
+    assert!(
+        levels.len() == 4 && levels.iter().zip(default).all(|(a, b)| (a - b).abs() < 1e-6),
+        "ranked by agreement on {default:?} by default, not {levels:?}"
+    );
+    for (class, t) in report["by_class"].as_object().unwrap() {
+        let right = t["slot_class_right"].as_u64().unwrap();
+        assert!(right <= t["meshes"].as_u64().unwrap(), "{class}");
+        assert!(t["held_where_the_slot_class_is_right"].as_u64().unwrap() <= right.min(t["held"].as_u64().unwrap()));
+    }
+    let bad = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["eval", "--task", "grasp", "--model", "obm", "--episodes", "1", "--grasp-levels", "0.2,1.5"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("strictly between 0 and 1"), "{bad:?}");
 
     let json = scratch("grasp.json");
     obm(&["eval", "--task", "grasp", "--model", "oracle", "--json", json.to_str().unwrap()]);

@@ -193,6 +193,20 @@ pub fn plan(mesh: &Mesh, gripper: &Gripper) -> Vec<Grasp> {
     ranked.into_iter().map(|(g, ..)| g).collect()
 }
 
+/// Re-ranks `grasps` (planned on one isosurface of an occupancy grid, best first) by how many of
+/// `others`, the same grid's isosurfaces at other levels, each also holds on; the planning order breaks
+/// ties. A head's probabilities say how sure it is of each voxel: a grasp that holds on the grid's
+/// fatter and thinner readings alike does not depend on where the uncertain surface is drawn.
+pub fn rank_by_agreement(grasps: Vec<Grasp>, gripper: &Gripper, others: &[MeshSolid]) -> Vec<Grasp> {
+    let mut agreed: Vec<(usize, Grasp)> = grasps
+        .into_iter()
+        .map(|g| (others.iter().filter(|solid| check(&g, gripper, *solid).is_ok()).count(), g))
+        .collect();
+    // Stable: within an agreement, the planning order.
+    agreed.sort_by_key(|(agreement, _)| std::cmp::Reverse(*agreement));
+    agreed.into_iter().map(|(_, g)| g).collect()
+}
+
 /// How far from the centre each finger's pad starts before closing: the planned contact plus the
 /// gripper's clearance, within its opening.
 fn start_distance(grasp: &Grasp, gripper: &Gripper) -> f32 {
@@ -328,6 +342,22 @@ mod tests {
         let mut low = *best;
         low.center[2] = 0.002;
         assert_eq!(check(&low, &gripper, &Posed(&cuboid, on_table)), Err(GraspFailure::HitsTable));
+    }
+
+    #[test]
+    fn grasps_that_also_hold_on_the_other_readings_of_the_grid_go_first() {
+        // Planned on a 5 x 9 cm box: across x first (the narrower), across y as well.
+        let gripper = Gripper::default();
+        let planned = plan(&box_mesh([0.025, 0.045, 0.04]), &gripper);
+        assert!(planned[0].axis[0].abs() > 0.99, "{:?}", planned[0]);
+        assert!(planned.iter().any(|g| g.axis[1].abs() > 0.99), "the box has grasps across y too");
+        // Another reading of the same grid 12 cm across x: only the grasps across y hold on it too.
+        let wider = MeshSolid::new(&box_mesh([0.06, 0.045, 0.04])).unwrap();
+        let ranked = rank_by_agreement(planned.clone(), &gripper, &[wider]);
+        assert_eq!(ranked.len(), planned.len(), "re-ranked, none dropped");
+        assert!(ranked[0].axis[1].abs() > 0.99, "{:?}", ranked[0]);
+        // With no other reading, the planning order stands.
+        assert_eq!(rank_by_agreement(planned.clone(), &gripper, &[]), planned);
     }
 
     #[test]

@@ -65,6 +65,11 @@ pub struct EvalArgs {
     /// head of the filter's weights, `shape-<weights>.safetensors` beside them).
     #[arg(long)]
     pub shape_weights: Option<PathBuf>,
+    /// Grasp task, learned models: also draw the head's grid at these occupancy levels and rank the
+    /// planned grasps by how many of them each holds on (`grasp::rank_by_agreement`); `none` plans on
+    /// the head's threshold alone (docs/RESULTS.md, Grasps).
+    #[arg(long, default_value = "0.15,0.25,0.5,0.7")]
+    pub grasp_levels: GraspLevels,
     /// Test episodes (the fetch task asks one query after each).
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,
@@ -81,6 +86,27 @@ pub struct EvalArgs {
     /// directory, as `household-CONFIG.{md,json}` and `recovery-CONFIG.png`.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
+}
+
+/// Occupancy levels strictly between 0 and 1, comma-separated, or `none`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraspLevels(pub Vec<f32>);
+
+impl std::str::FromStr for GraspLevels {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if s == "none" {
+            return Ok(GraspLevels(Vec::new()));
+        }
+        s.split(',')
+            .map(|level| match level.trim().parse::<f32>() {
+                Ok(p) if p > 0.0 && p < 1.0 => Ok(p),
+                _ => Err(format!("{level:?} is not an occupancy level strictly between 0 and 1 (or say none)")),
+            })
+            .collect::<std::result::Result<_, _>>()
+            .map(GraspLevels)
+    }
 }
 
 /// The methods of the vector tasks: the learned models, and the task's references.

@@ -32,6 +32,10 @@ use super::eval::EvalArgs;
 struct ClassTally {
     meshes: usize,
     held: usize,
+    /// Of the reconstructions, those from a slot whose most likely class is the object's (learned
+    /// models), and how many of their top grasps held: the grasps the association did not spoil.
+    slot_class_right: usize,
+    held_where_the_slot_class_is_right: usize,
     no_grasp: usize,
     failures: BTreeMap<String, usize>,
 }
@@ -39,15 +43,31 @@ struct ClassTally {
 impl ClassTally {
     /// Plans on `reconstruction` and checks the top-ranked grasp on `truth` (in the reconstruction's
     /// frame).
-    fn add(&mut self, reconstruction: &mesh::Mesh, gripper: &Gripper, truth: &impl Solid) {
+    /// With `others` (the grid's isosurfaces at other levels), the grasps are ranked by agreement first.
+    /// Returns whether the top grasp held.
+    fn add(
+        &mut self,
+        reconstruction: &mesh::Mesh,
+        others: &[grasp::MeshSolid],
+        gripper: &Gripper,
+        truth: &impl Solid,
+    ) -> bool {
         self.meshes += 1;
-        let Some(best) = grasp::plan(reconstruction, gripper).into_iter().next() else {
+        let planned = grasp::plan(reconstruction, gripper);
+        let ranked = if others.is_empty() { planned } else { grasp::rank_by_agreement(planned, gripper, others) };
+        let Some(best) = ranked.into_iter().next() else {
             self.no_grasp += 1;
-            return;
+            return false;
         };
         match grasp::check(&best, gripper, truth) {
-            Ok(()) => self.held += 1,
-            Err(failure) => *self.failures.entry(failure_name(failure).into()).or_default() += 1,
+            Ok(()) => {
+                self.held += 1;
+                true
+            }
+            Err(failure) => {
+                *self.failures.entry(failure_name(failure).into()).or_default() += 1;
+                false
+            }
         }
     }
 }
@@ -89,6 +109,8 @@ struct Reconstructed<'a> {
     episodes: &'a [Episode],
     steps: usize,
     gripper: Gripper,
+    /// The grid's other occupancy levels grasps are ranked by agreement on.
+    levels: &'a [f32],
 }
 
 impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
@@ -100,8 +122,18 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
             let reconstruction = grasp_mesh(grid, GRID_RESOLUTION, threshold);
+            let others: Vec<grasp::MeshSolid> = self
+                .levels
+                .iter()
+                .filter_map(|&level| grasp::MeshSolid::new(&grasp_mesh(grid, GRID_RESOLUTION, level)))
+                .collect();
             let truth = TrueShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
-            tallies.entry(m.class.to_string()).or_default().add(&reconstruction, &self.gripper, &truth);
+            let tally = tallies.entry(m.class.to_string()).or_default();
+            let held = tally.add(&reconstruction, &others, &self.gripper, &truth);
+            if m.slot_class == Some(m.class) {
+                tally.slot_class_right += 1;
+                tally.held_where_the_slot_class_is_right += usize::from(held);
+            }
         })?;
         Ok(tallies)
     }
@@ -131,7 +163,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 0..args.episodes,
             );
             let steps = task.report_steps().into_iter().max().unwrap_or(1);
-            let job = Reconstructed { head: &head, episodes: &episodes, steps, gripper };
+            let job = Reconstructed { head: &head, episodes: &episodes, steps, gripper, levels: &args.grasp_levels.0 };
             let tallies = shape::with_filter(kind, &filter, job)?;
             let source = format!(
                 "{}'s shape head on the slot matched to each true object after {steps} observations, {} household test episodes (configuration {})",
@@ -152,19 +184,27 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         gripper.pad * 100.0,
         gripper.friction_angle.to_degrees()
     );
-    println!("| class | meshes | top grasp holds | no grasp found | failures |");
-    println!("|---|---|---|---|---|");
+    let rate =
+        |held: usize, of: usize| if of == 0 { "-".to_string() } else { format!("{:.2}", held as f64 / of as f64) };
+    println!("| class | meshes | top grasp holds | where the slot's class is right | no grasp found | failures |");
+    println!("|---|---|---|---|---|---|");
     for (class, t) in &tallies {
         let failures: Vec<String> = t.failures.iter().map(|(f, n)| format!("{f} {n}")).collect();
         println!(
-            "| {class} | {} | {:.2} | {} | {} |",
+            "| {class} | {} | {} | {} | {} | {} |",
             t.meshes,
-            t.held as f64 / t.meshes.max(1) as f64,
+            rate(t.held, t.meshes),
+            rate(t.held_where_the_slot_class_is_right, t.slot_class_right),
             t.no_grasp,
             failures.join(", ")
         );
     }
-    println!("| all | {meshes} | {:.2} | {} | |", held as f64 / meshes.max(1) as f64, total(|t| t.no_grasp));
+    println!(
+        "| all | {meshes} | {} | {} | {} | |",
+        rate(held, meshes),
+        rate(total(|t| t.held_where_the_slot_class_is_right), total(|t| t.slot_class_right)),
+        total(|t| t.no_grasp)
+    );
     if let Some(path) = &args.json {
         let json = serde_json::json!({
             "task": "grasp",
@@ -174,6 +214,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             "gripper": gripper,
             "meshes": meshes,
             "success_rate": held as f64 / meshes.max(1) as f64,
+            "grasp_levels": args.grasp_levels.0,
             "by_class": tallies,
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)?)
@@ -193,7 +234,7 @@ fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
             let reconstruction = grasp_mesh(&cells, grid.resolution, 0.5);
-            tally.add(&reconstruction, gripper, &TrueShape { shape, yaw: 0.0 });
+            tally.add(&reconstruction, &[], gripper, &TrueShape { shape, yaw: 0.0 });
         }
     }
     tallies
