@@ -294,3 +294,28 @@ fn shipped_tracking_weights_keep_their_quality() {
 /// committed (the 64-wide weights of 12,000 iterations), about 12% below; the 6,000-iteration
 /// weights before them scored .346 / .466 here and fail it.
 const TRACKING_MSE_FLOOR: [f64; 2] = [0.22, 0.39];
+
+/// The grasp pipeline on the shipped household A filter and its shape head (`obm eval --task grasp`),
+/// 8 fixed test episodes: the share of true objects whose top-ranked grasp, planned on the matched
+/// slot's reconstruction, holds on the true mesh.
+#[test]
+fn shipped_shape_head_a_keeps_its_grasps() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("grasp.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["eval", "--task", "grasp", "--config", "A", "--model", "obm", "--episodes", "8", "--seed", "1"])
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rate = report["success_rate"].as_f64().unwrap();
+    println!("grasps on the shipped A reconstructions, 8 test episodes: {rate:.3} of {} objects", report["meshes"]);
+    assert!(rate >= GRASP_FLOOR_A, "top grasps holding: {rate} (floor {GRASP_FLOOR_A})");
+}
+
+/// Measured .52 on this set (75 objects) with the grasps ranked by agreement across the head's
+/// occupancy levels (the default), .45 ranked on the head's threshold alone (`--grasp-levels none`);
+/// the floor leaves two standard errors (about .06 each on 75 objects) for a regression to cross.
+const GRASP_FLOOR_A: f64 = 0.40;
