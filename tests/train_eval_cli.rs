@@ -252,6 +252,7 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         let right = t["slot_class_right"].as_u64().unwrap();
         assert!(right <= t["meshes"].as_u64().unwrap(), "{class}");
         assert!(t["held_where_the_slot_class_is_right"].as_u64().unwrap() <= right.min(t["held"].as_u64().unwrap()));
+        assert!(t["held_on_the_class_template"].as_u64().unwrap() <= t["meshes"].as_u64().unwrap(), "{class}");
     }
     let bad = Command::new(env!("CARGO_BIN_EXE_obm"))
         .args(["eval", "--task", "grasp", "--model", "obm", "--episodes", "1", "--grasp-levels", "0.2,1.5"])

@@ -17,6 +17,7 @@ use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::mesh;
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
+use obm_models::shape::target::{class_template, turn};
 use obm_models::shape::{self, FilterFn};
 use obm_world::ObjectClass;
 use obm_world::episode::{Episode, Split};
@@ -36,6 +37,9 @@ struct ClassTally {
     /// models), and how many of their top grasps held: the grasps the association did not spoil.
     slot_class_right: usize,
     held_where_the_slot_class_is_right: usize,
+    /// Top grasps planned on the true class's template turned by the true yaw (learned models' runs):
+    /// what knowing the class and the pose, and no more of the instance, gives the planner.
+    held_on_the_class_template: usize,
     no_grasp: usize,
     failures: BTreeMap<String, usize>,
 }
@@ -119,6 +123,7 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let threshold = head.config().threshold;
         let lib = ShapeLibrary::standard();
         let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
+        let mut templates = BTreeMap::new();
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
             let reconstruction = grasp_mesh(grid, GRID_RESOLUTION, threshold);
@@ -134,6 +139,11 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
                 tally.slot_class_right += 1;
                 tally.held_where_the_slot_class_is_right += usize::from(held);
             }
+            let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
+            let posed = grasp_mesh(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, 0.5);
+            let top = grasp::plan(&posed, &self.gripper).into_iter().next();
+            tally.held_on_the_class_template +=
+                usize::from(top.is_some_and(|g| grasp::check(&g, &self.gripper, &truth).is_ok()));
         })?;
         Ok(tallies)
     }
@@ -176,6 +186,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         _ => bail!("the grasp task evaluates one method at a time: oracle, obm, lstm or set-transformer"),
     };
     let total = |f: fn(&ClassTally) -> usize| tallies.values().map(f).sum::<usize>();
+    let learned = model != "oracle";
     let (meshes, held) = (total(|t| t.meshes), total(|t| t.held));
     println!(
         "grasp, {meshes} unseen test objects, {source}; gripper: {:.0} cm opening, {:.1} cm pads, {:.0} degree \
@@ -186,23 +197,27 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     );
     let rate =
         |held: usize, of: usize| if of == 0 { "-".to_string() } else { format!("{:.2}", held as f64 / of as f64) };
-    println!("| class | meshes | top grasp holds | where the slot's class is right | no grasp found | failures |");
-    println!("|---|---|---|---|---|---|");
+    println!(
+        "| class | meshes | top grasp holds | where the slot's class is right | on the class template, true pose | no grasp found | failures |"
+    );
+    println!("|---|---|---|---|---|---|---|");
     for (class, t) in &tallies {
         let failures: Vec<String> = t.failures.iter().map(|(f, n)| format!("{f} {n}")).collect();
         println!(
-            "| {class} | {} | {} | {} | {} | {} |",
+            "| {class} | {} | {} | {} | {} | {} | {} |",
             t.meshes,
             rate(t.held, t.meshes),
             rate(t.held_where_the_slot_class_is_right, t.slot_class_right),
+            rate(t.held_on_the_class_template, if learned { t.meshes } else { 0 }),
             t.no_grasp,
             failures.join(", ")
         );
     }
     println!(
-        "| all | {meshes} | {} | {} | {} | |",
+        "| all | {meshes} | {} | {} | {} | {} | |",
         rate(held, meshes),
         rate(total(|t| t.held_where_the_slot_class_is_right), total(|t| t.slot_class_right)),
+        rate(total(|t| t.held_on_the_class_template), if learned { meshes } else { 0 }),
         total(|t| t.no_grasp)
     );
     if let Some(path) = &args.json {
