@@ -15,7 +15,7 @@
 //! table in docs/RESULTS.md (unseen meshes, seed 1), also by how many clouds of the object there were.
 //!
 //! `cargo run --release -p obm-models --example shape_ceiling -- [ITERATIONS] [CONFIG] [CELLS]` (CELLS
-//! per axis of the feature, 8 by default, the cloud memory's).
+//! per axis of the feature, 8 by default, the cloud memory's; on B, 16 scored .434 against 8's .469).
 
 use std::collections::{BTreeMap, HashMap};
 
