@@ -229,7 +229,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             "gripper": gripper,
             "meshes": meshes,
             "success_rate": held as f64 / meshes.max(1) as f64,
-            "grasp_levels": args.grasp_levels.0,
+            // The true grids are planned on alone: they have no other levels.
+            "grasp_levels": if learned { args.grasp_levels.0.as_slice() } else { &[] },
             "by_class": tallies,
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)?)
