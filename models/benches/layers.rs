@@ -71,7 +71,7 @@ fn shape_grids(c: &mut Criterion) {
     let mut group = c.benchmark_group("shape_head_16_grids_of_32768");
     group.sample_size(10);
     group.bench_function("per_voxel_logits", |b| {
-        // The decode before `grids` was split: slabs of 8 z-layers through `logits`.
+        // The decode before `grids` was split: slabs of 8 z-layers with the feature copied to every voxel.
         b.iter(|| {
             let slab = r * r * 8;
             for start in (0..r * r * r).step_by(slab) {

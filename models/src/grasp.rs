@@ -10,7 +10,8 @@
 //! grasps as long as they are flat at that scale. Grasps are ranked by robustness: how many of the
 //! nearby grasps of [`perturbations`] (the centre a voxel off, the axis tilted) also hold on the mesh,
 //! since a reconstruction is a voxel off here and there; then the narrower (more of the opening to
-//! spare), then the one nearest the mesh's centre.
+//! spare), then the one nearest the mesh's centre. [`rank_by_agreement`] re-ranks them by how many
+//! other isosurfaces of the same occupancy grid they hold on, for grids of probabilities.
 
 use parry3d::math::Vector;
 use parry3d::query::{PointQuery, Ray, RayCast};

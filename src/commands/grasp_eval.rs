@@ -5,7 +5,10 @@
 //! The grid comes from the method: `oracle` uses each test shape's true 32^3 grid, the upper bound of
 //! the pipeline; a learned model (obm, lstm, set-transformer) its shape head's grid of the slot matched
 //! to each true object after the last of `--episodes` household test episodes, in the table-aligned
-//! frame, checked against the true mesh turned by the object's yaw.
+//! frame, checked against the true mesh turned by the object's yaw. A learned model's grasps are
+//! ranked first by how many of the grid's other occupancy levels (`--grasp-levels`) they hold on
+//! ([`grasp::rank_by_agreement`]); beside its rate the report gives the rate on objects whose slot has
+//! their class, and on the true class's template in the true pose.
 
 use std::collections::BTreeMap;
 
@@ -46,9 +49,8 @@ struct ClassTally {
 
 impl ClassTally {
     /// Plans on `reconstruction` and checks the top-ranked grasp on `truth` (in the reconstruction's
-    /// frame).
-    /// With `others` (the grid's isosurfaces at other levels), the grasps are ranked by agreement first.
-    /// Returns whether the top grasp held.
+    /// frame); with `others` (the grid's isosurfaces at other levels) the grasps are ranked by agreement
+    /// first. Returns whether the top grasp held.
     fn add(
         &mut self,
         reconstruction: &mesh::Mesh,
