@@ -12,7 +12,7 @@
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-/// `v` [w] repeated as the `n` rows of an [n, w] tensor, by a matrix product so that the gradient
+/// `v` `[w]` repeated as the `n` rows of an `[n, w]` tensor, by a matrix product so that the gradient
 /// back to `v` is one too.
 pub fn tile_rows(v: &Tensor, n: usize) -> Result<Tensor> {
     let ones = Tensor::ones((n, 1), v.dtype(), v.device())?;
@@ -33,7 +33,7 @@ fn affine(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
     x.matmul(&weight.t()?)? + tile_rows(bias, x.dim(0)?)?
 }
 
-/// A dense layer `y = x W^T + b` with candle_nn's `linear` names (`weight` [out, in], `bias` [out])
+/// A dense layer `y = x W^T + b` with candle_nn's `linear` names (`weight` `[out, in]`, `bias` `[out]`)
 /// and initialisation hints, so checkpoints written with either load into the other.
 #[derive(Debug, Clone)]
 pub struct Dense {

@@ -1,7 +1,7 @@
 //! The learned slot filters: OBM-Net ([`crate::obm`]) and the paper's learned baselines, an [`lstm`] and
 //! an online [`set_transformer`]. All three read observations through the same [`ObservationEncoder`],
 //! emit the same [`StepOutput`] (K slots with table, offset, class and a confidence that sums to 1), and
-//! so share the losses, the training loop, checkpoints and the [`LearnedEstimator`] of
+//! so share the losses, the training loop, checkpoints and the [`LearnedEstimator`](crate::obm::estimator::LearnedEstimator) of
 //! [`crate::obm`]: only the recurrent step differs, behind [`SlotFilter`].
 
 pub mod encoder;

@@ -85,7 +85,7 @@ impl Surface {
 
     /// A solid of revolution about z. `profile` lists (radius, height) points; an open profile must start
     /// and end on the axis (radius 0), a `closed` one is a loop off the axis (a shell open at both ends).
-    /// `segments` around the axis: [`ROUND_SEGMENTS`] for round objects, 4-8 for polygonal ones.
+    /// `segments` around the axis: `ROUND_SEGMENTS` for round objects, 4-8 for polygonal ones.
     pub fn revolve(profile: &[[f32; 2]], segments: usize, phase: f32, closed: bool) -> Surface {
         let ring = |[r, z]: [f32; 2]| -> Vec<Vector> {
             (0..segments)
