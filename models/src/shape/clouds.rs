@@ -17,33 +17,19 @@
 
 use obm_world::Observation;
 use obm_world::observation::Detection;
-
-use super::GRID_HALF_EXTENT;
+use obm_world::sim::occupancy::OccupancyGrid;
 
 /// Cells per axis of a slot's cloud memory.
 pub const CLOUD_CELLS: usize = 8;
 /// Width of a slot's cloud memory, [`CLOUD_CELLS`]^3 (x fastest, then y, then z).
 pub const CLOUD_WIDTH: usize = CLOUD_CELLS * CLOUD_CELLS * CLOUD_CELLS;
 
-/// The cell of a point in the object's frame (x, y in [-8, 8] cm around the offset, z in [0, 16] cm
-/// above the table top) on a `cells`^3 grid over the head's cube, if inside it.
-fn cloud_cell_of(p: [f32; 3], cells: usize) -> Option<usize> {
-    let size = 2.0 * GRID_HALF_EXTENT / cells as f32;
-    let index = |v: f32| {
-        let i = (v / size).floor();
-        (i >= 0.0 && i < cells as f32).then_some(i as usize)
-    };
-    let (i, j, k) = (index(p[0] + GRID_HALF_EXTENT)?, index(p[1] + GRID_HALF_EXTENT)?, index(p[2])?);
-    Some((k * cells + j) * cells + i)
-}
-
 /// The centre of a cloud cell in the object's frame (the shape head's grid frame, metres), the inverse
 /// of the voxelisation: for drawing a slot's cloud memory where its mesh stands.
 pub fn cell_centre(cell: usize) -> [f32; 3] {
-    let size = 2.0 * GRID_HALF_EXTENT / CLOUD_CELLS as f32;
-    let (i, j, k) = (cell % CLOUD_CELLS, (cell / CLOUD_CELLS) % CLOUD_CELLS, cell / (CLOUD_CELLS * CLOUD_CELLS));
-    let at = |n: usize| (n as f32 + 0.5) * size;
-    [at(i) - GRID_HALF_EXTENT, at(j) - GRID_HALF_EXTENT, at(k)]
+    let n = CLOUD_CELLS;
+    let c = OccupancyGrid::center_of(n, cell % n, (cell / n) % n, cell / (n * n));
+    [c.x, c.y, c.z]
 }
 
 /// A detection's cloud, centred on its reported offset, as a [`CLOUD_WIDTH`] grid of 0 and 1 (`None`
@@ -58,7 +44,7 @@ pub fn voxelise_onto(detection: &Detection, cells: usize) -> Option<Vec<f32>> {
     let mut grid = vec![0f32; cells * cells * cells];
     let (x, y) = (detection.offset[0] as f32, detection.offset[1] as f32);
     for p in points {
-        if let Some(cell) = cloud_cell_of([p[0] - x, p[1] - y, p[2]], cells) {
+        if let Some(cell) = OccupancyGrid::cell_at(cells, p[0] - x, p[1] - y, p[2]) {
             grid[cell] = 1.0;
         }
     }
@@ -135,7 +121,8 @@ mod tests {
     #[test]
     fn every_cell_centre_voxelises_back_into_its_cell() {
         for cell in 0..CLOUD_WIDTH {
-            assert_eq!(cloud_cell_of(cell_centre(cell), CLOUD_CELLS), Some(cell));
+            let [x, y, z] = cell_centre(cell);
+            assert_eq!(OccupancyGrid::cell_at(CLOUD_CELLS, x, y, z), Some(cell));
         }
     }
 

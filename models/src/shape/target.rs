@@ -6,23 +6,11 @@
 //! turned back by -yaw, reads the mesh-frame cell it falls in (empty outside the grid).
 
 use obm_world::object::MeshId;
-use obm_world::sim::occupancy::{GRID_HALF_EXTENT, GRID_RESOLUTION, OccupancyGrid};
+use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
 use obm_world::sim::shapes::ShapeLibrary;
 
 /// Cells of one grid (32^3).
 pub const CELLS: usize = GRID_RESOLUTION * GRID_RESOLUTION * GRID_RESOLUTION;
-
-/// The mesh-frame cell a table-aligned point falls in, if inside the grid.
-fn cell_of(x: f32, y: f32, z: f32) -> Option<usize> {
-    let r = GRID_RESOLUTION;
-    let voxel = 2.0 * GRID_HALF_EXTENT / r as f32;
-    let index = |v: f32| {
-        let i = (v / voxel).floor();
-        (i >= 0.0 && i < r as f32).then_some(i as usize)
-    };
-    let (i, j, k) = (index(x + GRID_HALF_EXTENT)?, index(y + GRID_HALF_EXTENT)?, index(z)?);
-    Some((k * r + j) * r + i)
-}
 
 /// Resamples a mesh-frame grid of any cell type onto the table-aligned grid of an object turned by
 /// `yaw` (nearest cell; `empty` outside).
@@ -36,7 +24,7 @@ pub fn turn<T: Copy>(cells: &[T], yaw: f64, empty: T) -> Vec<T> {
                 let p = OccupancyGrid::center_of(r, i, j, k);
                 // Rotate by -yaw: table-aligned -> mesh frame.
                 let (x, y) = (c * p.x + s * p.y, -s * p.x + c * p.y);
-                out.push(cell_of(x, y, p.z).map_or(empty, |cell| cells[cell]));
+                out.push(OccupancyGrid::cell_at(r, x, y, p.z).map_or(empty, |cell| cells[cell]));
             }
         }
     }

@@ -44,6 +44,18 @@ impl OccupancyGrid {
         )
     }
 
+    /// The index (x fastest) of the voxel of a `resolution`^3 grid that holds an object-frame point, if
+    /// the point is inside the cube: the inverse of [`Self::center_of`].
+    pub fn cell_at(resolution: usize, x: f32, y: f32, z: f32) -> Option<usize> {
+        let voxel = 2.0 * GRID_HALF_EXTENT / resolution as f32;
+        let index = |v: f32| {
+            let i = (v / voxel).floor();
+            (i >= 0.0 && i < resolution as f32).then_some(i as usize)
+        };
+        let (i, j, k) = (index(x + GRID_HALF_EXTENT)?, index(y + GRID_HALF_EXTENT)?, index(z)?);
+        Some((k * resolution + j) * resolution + i)
+    }
+
     /// Edge length of one voxel (metres).
     pub fn voxel_size(&self) -> f32 {
         2.0 * GRID_HALF_EXTENT / self.resolution as f32
@@ -70,8 +82,21 @@ impl OccupancyGrid {
 
 #[cfg(test)]
 mod tests {
+    use super::{GRID_HALF_EXTENT, OccupancyGrid};
     use crate::object::{MeshId, ObjectClass};
     use crate::sim::shapes::ShapeLibrary;
+
+    #[test]
+    fn every_voxel_centre_falls_back_into_its_voxel_and_points_outside_the_cube_in_none() {
+        for r in [8, 32] {
+            for cell in 0..r * r * r {
+                let c = OccupancyGrid::center_of(r, cell % r, (cell / r) % r, cell / (r * r));
+                assert_eq!(OccupancyGrid::cell_at(r, c.x, c.y, c.z), Some(cell));
+            }
+        }
+        assert_eq!(OccupancyGrid::cell_at(32, 0.0, 0.0, -0.001), None, "below the table top");
+        assert_eq!(OccupancyGrid::cell_at(32, GRID_HALF_EXTENT, 0.0, 0.01), None, "beyond the side");
+    }
 
     #[test]
     fn grids_agree_with_mesh_volumes() {
