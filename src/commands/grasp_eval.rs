@@ -128,11 +128,13 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let mut templates = BTreeMap::new();
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
-            let reconstruction = grasp_mesh(grid, GRID_RESOLUTION, threshold);
+            // Closed once, read at the head's threshold and at every other level.
+            let closed = mesh::close(grid, GRID_RESOLUTION);
+            let reconstruction = mesh::extract(&closed, GRID_RESOLUTION, threshold);
             let others: Vec<grasp::MeshSolid> = self
                 .levels
                 .iter()
-                .filter_map(|&level| grasp::MeshSolid::new(&grasp_mesh(grid, GRID_RESOLUTION, level)))
+                .filter_map(|&level| grasp::MeshSolid::new(&mesh::extract(&closed, GRID_RESOLUTION, level)))
                 .collect();
             let truth = TrueShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();
