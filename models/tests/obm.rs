@@ -218,12 +218,12 @@ fn the_per_detection_class_loss_reaches_the_point_mlp_and_counts_only_detections
 
 #[test]
 fn the_per_detection_place_loss_trains_the_slots_and_ignores_empty_looks() {
-    use obm_models::obm::train::detection_place_loss;
+    use obm_models::obm::train::{PlaceTarget, detection_place_loss};
     let c = small_config();
     let (net, varmap) = build(c, 6, &Device::Cpu).unwrap();
     let eps = episodes(3, 10);
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&eps, &c.dims).unwrap(), &Device::Cpu).unwrap();
-    let loss = detection_place_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
+    let loss = detection_place_loss(&net.unroll(&b, |_| None).unwrap(), &b, PlaceTarget::Attended).unwrap();
     let value = loss.to_scalar::<f32>().unwrap();
     assert!(value > 0.0 && value.is_finite(), "{value}");
     let grads = loss.backward().unwrap();
@@ -239,8 +239,52 @@ fn the_per_detection_place_loss_trains_the_slots_and_ignores_empty_looks() {
         step.observed = None;
     }
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&looks, &c.dims).unwrap(), &Device::Cpu).unwrap();
-    let loss = detection_place_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
+    let loss = detection_place_loss(&net.unroll(&b, |_| None).unwrap(), &b, PlaceTarget::Attended).unwrap();
     assert_eq!(loss.to_scalar::<f32>().unwrap(), 0.0);
+}
+
+#[test]
+fn the_place_loss_on_the_most_attended_slot_is_that_slots_table_cross_entropy_and_offset_distance() {
+    use obm_models::obm::train::{PlaceTarget, detection_place_loss};
+    let c = small_config();
+    let (net, _) = build(c, 7, &Device::Cpu).unwrap();
+    let eps = episodes(3, 10);
+    let batch = EpisodeBatch::from_episodes(&eps, &c.dims).unwrap();
+    let b = BatchTensors::new(&batch, &Device::Cpu).unwrap();
+    let outputs = net.unroll(&b, |_| None).unwrap();
+    let loss = detection_place_loss(&outputs, &b, PlaceTarget::MostAttended).unwrap().to_scalar::<f32>().unwrap();
+
+    // By hand: at every detection, -log p(detected table) + |offset - detected offset| of the one slot
+    // with the largest attention, averaged over the step's detections and summed over steps.
+    let tables = batch.dims.tables;
+    let mut expected = 0.0f64;
+    for (t, out) in outputs.iter().enumerate() {
+        let attention = out.attention.as_ref().unwrap().to_vec2::<f32>().unwrap();
+        let logits = out.table_logits.to_vec3::<f32>().unwrap();
+        let offsets = out.offset.to_vec3::<f32>().unwrap();
+        let (mut sum, mut detections) = (0.0f64, 0usize);
+        for e in 0..batch.batch {
+            let i = e * batch.steps + t;
+            if batch.obs_valid[i] == 0.0 {
+                continue;
+            }
+            detections += 1;
+            let k = (0..attention[e].len()).max_by(|&a, &b| attention[e][a].total_cmp(&attention[e][b])).unwrap();
+            let table = (0..tables).find(|&j| batch.obs_table[i * tables + j] == 1.0).unwrap();
+            let row = &logits[e][k];
+            let max = row.iter().cloned().fold(f32::MIN, f32::max);
+            let log_sum = max + row.iter().map(|l| (l - max).exp()).sum::<f32>().ln();
+            let (dx, dy) = (offsets[e][k][0] - batch.obs_offset[2 * i], offsets[e][k][1] - batch.obs_offset[2 * i + 1]);
+            sum += f64::from(log_sum - row[table]) + f64::from((dx * dx + dy * dy).sqrt());
+        }
+        if detections > 0 {
+            expected += sum / detections as f64;
+        }
+    }
+    assert!(expected > 0.0);
+    assert!((f64::from(loss) - expected).abs() < 1e-4 * expected, "{loss} against {expected}");
+    let attended = detection_place_loss(&outputs, &b, PlaceTarget::Attended).unwrap().to_scalar::<f32>().unwrap();
+    assert!((attended - loss).abs() > 1e-6, "spread attention gives another loss ({attended} and {loss})");
 }
 
 #[test]

@@ -10,7 +10,7 @@ use obm_models::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet
 use obm_models::obm::ObmNet;
 use obm_models::obm::checkpoint;
 use obm_models::obm::loss::ObjectMatching;
-use obm_models::obm::train::{TrainConfig, TrainTask, Validation, train};
+use obm_models::obm::train::{PlaceTarget, TrainConfig, TrainTask, Validation, train};
 use obm_world::episode::Task;
 
 #[derive(Args, Debug)]
@@ -60,6 +60,10 @@ pub struct TrainArgs {
     /// 0.2) and the paper's loss alone trains the rest (default: constant weight).
     #[arg(long, value_name = "SHARE")]
     pub detection_place_until: Option<f64>,
+    /// Which slots the place loss trains: `attended` (every slot the detection is written to, by its
+    /// attention) or `most-attended` (that slot alone): see `obm_models::obm::train::PlaceTarget`.
+    #[arg(long, default_value = "attended")]
+    pub detection_place_target: PlaceTarget,
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
@@ -140,6 +144,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.class_weight = args.class_weight.unwrap_or(config.class_weight);
     config.detection_class_weight = args.detection_class_weight;
     config.detection_place_weight = args.detection_place_weight;
+    config.detection_place_target = args.detection_place_target;
     if let Some(until) = args.detection_place_until {
         if !(until > 0.0 && until <= 1.0) {
             bail!("--detection-place-until must be a share of the run in (0, 1], got {until}");

@@ -153,6 +153,9 @@ pub struct TrainConfig {
     /// `None`: the weight is constant.
     #[serde(default)]
     pub detection_place_until: Option<f64>,
+    /// Which slots the place loss asks to show the detection's place (see [`PlaceTarget`]).
+    #[serde(default)]
+    pub detection_place_target: PlaceTarget,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -188,6 +191,7 @@ impl TrainConfig {
             detection_class_weight: 0.0,
             detection_place_weight: 0.0,
             detection_place_until: None,
+            detection_place_target: PlaceTarget::Attended,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -399,10 +403,39 @@ pub fn detection_class_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_
     Ok(total)
 }
 
+/// Which slots the per-detection place loss trains to show where the detection was seen.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlaceTarget {
+    /// Every slot the detection is written to, by its attention weight (the top M after suppression).
+    /// Trains up to M slots towards one place, which makes duplicates: a fine-tune of the shipped
+    /// household-a with it lost table accuracy (models/weights/runs/README.md).
+    #[default]
+    Attended,
+    /// The most attended slot alone: one slot answers for each detection.
+    MostAttended,
+}
+
+impl std::str::FromStr for PlaceTarget {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "attended" => Ok(PlaceTarget::Attended),
+            "most-attended" => Ok(PlaceTarget::MostAttended),
+            _ => Err(format!("unknown place target {s:?} (known: attended, most-attended)")),
+        }
+    }
+}
+
 /// The per-detection place loss summed over steps (see [`TrainConfig::detection_place_weight`]): at each
 /// step, sum_k a_k (CE(table_k, detected table) + |offset_k - detected offset|), averaged over the
 /// batch's detections. Models without attention over slots use their confidence as the weights.
-pub fn detection_place_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_core::Result<Tensor> {
+pub fn detection_place_loss(
+    outputs: &[StepOutput],
+    b: &BatchTensors,
+    target: PlaceTarget,
+) -> candle_core::Result<Tensor> {
     let device = b.obs_valid.device();
     let mut total = Tensor::zeros((), candle_core::DType::F32, device)?;
     let tables = b.obs_table.dim(1)?;
@@ -420,7 +453,13 @@ pub fn detection_place_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_
         let ce = cross_entropy_per_slot(&out.table_logits, &obs_table.narrow(1, t, 1)?.contiguous()?)?;
         let offset = obs_offset.narrow(1, t, 1)?.contiguous()?; // [B, 1, 2]
         let distance = (out.offset.broadcast_sub(&offset)?.sqr()?.sum(2)? + 1e-9)?.sqrt()?; // [B, K]
-        let weights = written_to(out)?.broadcast_mul(&detected)?;
+        let written = written_to(out)?;
+        let written = match target {
+            PlaceTarget::Attended => written,
+            // Ties (rare) share the loss.
+            PlaceTarget::MostAttended => written.broadcast_ge(&written.max_keepdim(1)?)?.to_dtype(written.dtype())?,
+        };
+        let weights = written.broadcast_mul(&detected)?;
         total = (total + (((ce + distance)? * weights)?.sum_all()? / detections)?)?;
     }
     Ok(total)
@@ -631,7 +670,8 @@ fn train_model<M: SlotFilter>(
         }
         let place_weight = config.detection_place_weight_at(it);
         if place_weight > 0.0 {
-            total = (total + (detection_place_loss(&outputs, &tensors)? * place_weight)?)?;
+            total =
+                (total + (detection_place_loss(&outputs, &tensors, config.detection_place_target)? * place_weight)?)?;
         }
         let steps = outputs.len() as f64;
         let loss = (total / steps)?;
