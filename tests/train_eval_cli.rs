@@ -100,6 +100,27 @@ fn a_missing_checkpoint_is_a_clear_error() {
 }
 
 #[test]
+fn a_place_target_without_a_place_loss_or_of_an_unknown_kind_is_refused_before_training() {
+    let dir = scratch_dir();
+    let out_file = dir.path().join("w.safetensors");
+    let out = out_file.to_str().unwrap();
+    let refused = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["train", "--iterations", "1", "--detection-place-target", "most-attended", "--out", out])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("needs --detection-place-weight above 0"));
+    let unknown = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["train", "--iterations", "1", "--detection-place-weight", "0.3", "--detection-place-target", "nearest"])
+        .args(["--out", out])
+        .output()
+        .unwrap();
+    assert!(!unknown.status.success());
+    assert!(String::from_utf8_lossy(&unknown.stderr).contains("known: attended, most-attended"));
+    assert!(!out_file.exists(), "nothing is written");
+}
+
+#[test]
 fn eval_all_writes_the_comparison_report() {
     let tmp = scratch_dir();
     let scratch = |name: &str| tmp.path().join(name);

@@ -144,6 +144,11 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.class_weight = args.class_weight.unwrap_or(config.class_weight);
     config.detection_class_weight = args.detection_class_weight;
     config.detection_place_weight = args.detection_place_weight;
+    if args.detection_place_target != PlaceTarget::Attended && args.detection_place_weight <= 0.0 {
+        bail!(
+            "--detection-place-target chooses the slots of the place loss: it needs --detection-place-weight above 0"
+        );
+    }
     config.detection_place_target = args.detection_place_target;
     if let Some(until) = args.detection_place_until {
         if !(until > 0.0 && until <= 1.0) {

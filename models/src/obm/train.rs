@@ -430,7 +430,9 @@ impl std::str::FromStr for PlaceTarget {
 
 /// The per-detection place loss summed over steps (see [`TrainConfig::detection_place_weight`]): at each
 /// step, sum_k a_k (CE(table_k, detected table) + |offset_k - detected offset|), averaged over the
-/// batch's detections. Models without attention over slots use their confidence as the weights.
+/// batch's detections, with a_k the attention ([`PlaceTarget::Attended`]) or 1 on the most attended
+/// slot and 0 elsewhere ([`PlaceTarget::MostAttended`]). Models without attention over slots use
+/// their confidence in its place.
 pub fn detection_place_loss(
     outputs: &[StepOutput],
     b: &BatchTensors,
