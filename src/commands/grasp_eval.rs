@@ -59,8 +59,8 @@ impl ClassTally {
         truth: &impl Solid,
     ) -> bool {
         self.meshes += 1;
-        let planned = grasp::plan(reconstruction, gripper);
-        let ranked = if others.is_empty() { planned } else { grasp::rank_by_agreement(planned, gripper, others) };
+        // With no other levels the ranking is the planning order.
+        let ranked = grasp::rank_by_agreement(grasp::plan(reconstruction, gripper), gripper, others);
         let Some(best) = ranked.into_iter().next() else {
             self.no_grasp += 1;
             return false;
