@@ -121,6 +121,26 @@ fn a_place_target_without_a_place_loss_or_of_an_unknown_kind_is_refused_before_t
 }
 
 #[test]
+fn a_commitment_loss_for_a_model_without_attention_or_of_negative_weight_is_refused_before_training() {
+    let dir = scratch_dir();
+    let out_file = dir.path().join("w.safetensors");
+    let out = out_file.to_str().unwrap();
+    let lstm = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["train", "--iterations", "1", "--model", "lstm", "--detection-commit-weight", "0.1", "--out", out])
+        .output()
+        .unwrap();
+    assert!(!lstm.status.success());
+    assert!(String::from_utf8_lossy(&lstm.stderr).contains("has no attention"));
+    let negative = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["train", "--iterations", "1", "--detection-commit-weight=-0.1", "--out", out])
+        .output()
+        .unwrap();
+    assert!(!negative.status.success());
+    assert!(String::from_utf8_lossy(&negative.stderr).contains("must be 0 or more"));
+    assert!(!out_file.exists(), "nothing is written");
+}
+
+#[test]
 fn eval_all_writes_the_comparison_report() {
     let tmp = scratch_dir();
     let scratch = |name: &str| tmp.path().join(name);

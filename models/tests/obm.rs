@@ -288,6 +288,55 @@ fn the_place_loss_on_the_most_attended_slot_is_that_slots_table_cross_entropy_an
 }
 
 #[test]
+fn the_commitment_loss_is_minus_log_the_share_the_most_attended_slot_takes_and_trains_where_it_goes() {
+    use obm_models::obm::train::detection_commit_loss;
+    let c = small_config();
+    let (net, varmap) = build(c, 8, &Device::Cpu).unwrap();
+    let eps = episodes(3, 10);
+    let batch = EpisodeBatch::from_episodes(&eps, &c.dims).unwrap();
+    let b = BatchTensors::new(&batch, &Device::Cpu).unwrap();
+    let outputs = net.unroll(&b, |_| None).unwrap();
+    let loss = detection_commit_loss(&outputs, &b).unwrap();
+
+    // By hand: at every detection, -ln(r max_k a_k), averaged over the step's detections and summed
+    // over steps; empty looks count for nothing.
+    let mut expected = 0.0f64;
+    for (t, out) in outputs.iter().enumerate() {
+        let attention = out.attention.as_ref().unwrap().to_vec2::<f32>().unwrap();
+        let relevance = out.relevance.to_vec2::<f32>().unwrap();
+        let (mut sum, mut detections) = (0.0f64, 0usize);
+        for e in 0..batch.batch {
+            if batch.obs_valid[e * batch.steps + t] == 0.0 {
+                continue;
+            }
+            detections += 1;
+            let top = attention[e].iter().cloned().fold(0.0f32, f32::max);
+            sum -= f64::from(relevance[e][0] * top).ln();
+        }
+        if detections > 0 {
+            expected += sum / detections as f64;
+        }
+    }
+    let value = f64::from(loss.to_scalar::<f32>().unwrap());
+    assert!(expected > 0.0);
+    assert!((value - expected).abs() < 1e-4 * expected, "{value} against {expected}");
+
+    // It trains the attention and the relevance, which decide where a detection goes, and not the
+    // decoder, which reads the slots.
+    let grads = loss.backward().unwrap();
+    let data = varmap.data().lock().unwrap();
+    let reaches = |prefix: &str| {
+        data.iter().filter(|(name, _)| name.starts_with(prefix)).any(|(_, v)| {
+            grads
+                .get(v.as_tensor())
+                .is_some_and(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0)
+        })
+    };
+    assert!(reaches("attend") && reaches("relevance_in") && reaches("relevance_out"));
+    assert!(!reaches("decoder"), "the decoder does not decide where a detection goes");
+}
+
+#[test]
 fn the_place_warm_up_fades_to_zero_at_its_share_and_a_constant_weight_stays() {
     use obm_models::obm::train::TrainConfig;
     let mut c = TrainConfig::household(Configuration::B);

@@ -64,6 +64,10 @@ pub struct TrainArgs {
     /// attention) or `most-attended` (that slot alone): see `obm_models::obm::train::PlaceTarget`.
     #[arg(long, default_value = "attended")]
     pub detection_place_target: PlaceTarget,
+    /// Weight of the experimental per-detection commitment loss, `-ln(r max_k a_k)`: each detection
+    /// written whole into one slot (0: off; OBM-Net only; see `TrainConfig::detection_commit_weight`).
+    #[arg(long, default_value_t = 0.0)]
+    pub detection_commit_weight: f64,
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
@@ -150,6 +154,16 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
         );
     }
     config.detection_place_target = args.detection_place_target;
+    if args.detection_commit_weight < 0.0 || !args.detection_commit_weight.is_finite() {
+        bail!("--detection-commit-weight must be 0 or more, got {}", args.detection_commit_weight);
+    }
+    if args.detection_commit_weight > 0.0 && args.model != LearnedKind::Obm {
+        bail!(
+            "--detection-commit-weight trains where OBM-Net's attention writes a detection; the {} has no attention",
+            args.model.title()
+        );
+    }
+    config.detection_commit_weight = args.detection_commit_weight;
     if let Some(until) = args.detection_place_until {
         if !(until > 0.0 && until <= 1.0) {
             bail!("--detection-place-until must be a share of the run in (0, 1], got {until}");

@@ -156,6 +156,16 @@ pub struct TrainConfig {
     /// Which slots the place loss asks to show the detection's place (see [`PlaceTarget`]).
     #[serde(default)]
     pub detection_place_target: PlaceTarget,
+    /// Weight of an extra, per-detection commitment loss, `-ln(r max_k a_k)`: each detection written
+    /// whole (relevance 1) into one slot (all of the kept attention). The update `u_k` still sees the
+    /// slot's old state, so a committed write can average what the slot held with what it sees; what
+    /// it loses is the blend of a slot's old and new decodings, which on the shipped household-a sits
+    /// 4 cm from the detection and on its table 70% of the time when `r a < 0.3`, against 1 cm and
+    /// 100% when `r a > 0.8`. Fine-tunes with it make the write almost exact and move none of the
+    /// household metrics (docs/training.md). Not in the paper; 0 (off) in every shipped recipe;
+    /// OBM-Net only (the baselines have no attention).
+    #[serde(default)]
+    pub detection_commit_weight: f64,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -192,6 +202,7 @@ impl TrainConfig {
             detection_place_weight: 0.0,
             detection_place_until: None,
             detection_place_target: PlaceTarget::Attended,
+            detection_commit_weight: 0.0,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -467,6 +478,32 @@ pub fn detection_place_loss(
     Ok(total)
 }
 
+/// The per-detection commitment loss summed over steps (see [`TrainConfig::detection_commit_weight`]):
+/// at each step, `-ln(r max_k a_k)` averaged over the batch's detections, with `a` the attention after
+/// suppression and `r` the relevance. Unlike the other per-detection losses it trains where the
+/// detection goes (the attention and the relevance), not what the slots show.
+pub fn detection_commit_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_core::Result<Tensor> {
+    let device = b.obs_valid.device();
+    let mut total = Tensor::zeros((), candle_core::DType::F32, device)?;
+    for (t, out) in outputs.iter().enumerate() {
+        let detected = b.obs_valid.narrow(1, t, 1)?.contiguous()?; // [B, 1]: 1 for a detection
+        let detections = f64::from(detected.sum_all()?.to_scalar::<f32>()?);
+        if detections == 0.0 {
+            continue;
+        }
+        let attention = out
+            .attention
+            .as_ref()
+            .ok_or_else(|| candle_core::Error::Msg("the commitment loss needs attention over slots".into()))?;
+        // The share of the detection the most attended slot takes: r a_max [B, 1] (0 for empty looks,
+        // whose relevance is forced to 0; the mask keeps them out).
+        let taken = attention.max_keepdim(1)?.broadcast_mul(&out.relevance)?;
+        let surprise = (taken + 1e-6)?.log()?.neg()?;
+        total = (total + ((surprise * &detected)?.sum_all()? / detections)?)?;
+    }
+    Ok(total)
+}
+
 /// -log p_k(target) for every slot: logits [B, K, C], a one-hot target [B, 1, C] -> [B, K].
 fn cross_entropy_per_slot(logits: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
     let log_p = candle_nn::ops::log_softmax(logits, candle_core::D::Minus1)?;
@@ -674,6 +711,9 @@ fn train_model<M: SlotFilter>(
         if place_weight > 0.0 {
             total =
                 (total + (detection_place_loss(&outputs, &tensors, config.detection_place_target)? * place_weight)?)?;
+        }
+        if config.detection_commit_weight > 0.0 {
+            total = (total + (detection_commit_loss(&outputs, &tensors)? * config.detection_commit_weight)?)?;
         }
         let steps = outputs.len() as f64;
         let loss = (total / steps)?;
