@@ -221,6 +221,14 @@ pub struct Tally {
     pub idle_slots: usize,
     #[serde(default)]
     pub idle_beside_matched: usize,
+    /// Objects whose matched slot is another object's match too (the many-to-one matching's slots that
+    /// stand for several objects), and the sum of their position errors (report steps only): at 10
+    /// observations on A a third of OBM-Net's objects, and half its position error (docs/RESULTS.md,
+    /// point 2).
+    #[serde(default)]
+    pub shared_objects: usize,
+    #[serde(default)]
+    pub shared_position_error_sum: f64,
     /// Right tables and position errors per scene again, for the standard errors over episodes
     /// (report steps only: one scene per episode).
     #[serde(default)]
@@ -248,6 +256,8 @@ impl Tally {
         self.used_slots += other.used_slots;
         self.idle_slots += other.idle_slots;
         self.idle_beside_matched += other.idle_beside_matched;
+        self.shared_objects += other.shared_objects;
+        self.shared_position_error_sum += other.shared_position_error_sum;
         self.correct_by_scene.merge(&other.correct_by_scene);
         self.position_error_by_scene.merge(&other.position_error_by_scene);
     }
@@ -274,6 +284,17 @@ impl Tally {
     /// The share of the scored slots that no object is matched to (report steps only).
     pub fn idle_slot_share(&self) -> f64 {
         self.idle_slots as f64 / self.used_slots.max(1) as f64
+    }
+
+    /// The share of the objects whose matched slot is matched to another object as well (report
+    /// steps only).
+    pub fn shared_slot_share(&self) -> f64 {
+        self.shared_objects as f64 / self.objects.max(1) as f64
+    }
+
+    /// The mean position error of the objects that share their matched slot (0 without any).
+    pub fn shared_slot_position_error(&self) -> f64 {
+        self.shared_position_error_sum / self.shared_objects.max(1) as f64
     }
 
     /// The share of the idle slots that sit beside a matched one (a second slot on one object).
@@ -410,6 +431,10 @@ impl HouseholdReport {
             tally.used_slots += idle.used;
             tally.idle_slots += idle.idle;
             tally.idle_beside_matched += idle.beside_matched;
+            for shared in scores.iter().filter(|s| scores.iter().filter(|o| o.slot == s.slot).count() > 1) {
+                tally.shared_objects += 1;
+                tally.shared_position_error_sum += shared.position_error;
+            }
             let correct = scores.iter().filter(|s| s.correct_table).count() as f64;
             tally.correct_by_scene.add(correct, scores.len());
             tally.position_error_by_scene.add(scores.iter().map(|s| s.position_error).sum(), scores.len());
@@ -451,6 +476,8 @@ impl HouseholdReport {
             "idle_slot_share": by_step(&|t| t.idle_slot_share()),
             "idle_beside_matched_share": by_step(&|t| t.idle_beside_matched_share()),
             "position_error": by_step(&|t| t.position_error()),
+            "shared_slot_share": by_step(&|t| t.shared_slot_share()),
+            "shared_slot_position_error": by_step(&|t| t.shared_slot_position_error()),
             "standard_error": {
                 "table_accuracy": by_step(&|t| t.table_accuracy_standard_error()),
                 "position_error": by_step(&|t| t.position_error_standard_error()),
@@ -462,6 +489,7 @@ impl HouseholdReport {
             "updated_slot_offset_error": self.updated_slot_offset_error(),
             "recovery": self.recovery.iter().enumerate().map(|(since, t)| serde_json::json!({
                 "steps_since_seen": since, "objects": t.objects, "table_accuracy": t.table_accuracy(),
+                "position_error": t.position_error(),
             })).collect::<Vec<_>>(),
         })
     }
@@ -909,6 +937,28 @@ mod tests {
         assert_eq!(report.recovery[0].correct, 1);
         assert_eq!(report.recovery[4].correct, 0);
         assert_eq!(report.recovery[4].objects, 1);
+    }
+
+    #[test]
+    fn objects_that_share_their_matched_slot_are_counted_with_their_position_errors() {
+        // Objects 3 and 4 both nearest slot 0 (2 and 4 cm off), object 9 alone on slot 1 (on its table).
+        let hs = vec![hyp(0, 0.4, 2, [0.0, 0.0]), hyp(1, 0.35, 5, [0.0, 0.05]), hyp(2, 0.25, 6, [0.1, 0.1])];
+        let t = vec![truth(3, 2, [0.02, 0.0]), truth(4, 2, [0.0, -0.04]), truth(9, 5, [0.0, 0.05])];
+        let mut report = HouseholdReport::new();
+        report.add(10, &hs, &t, |_| 0);
+        let at10 = report.tally(10).unwrap();
+        assert_eq!(at10.shared_objects, 2);
+        assert!((at10.shared_slot_share() - 2.0 / 3.0).abs() < 1e-12);
+        assert!((at10.shared_slot_position_error() - 0.03).abs() < 1e-9);
+        // Each object its own slot: none shared, and no error to average.
+        let mut alone = HouseholdReport::new();
+        alone.add(10, &hs, &[truth(3, 2, [0.02, 0.0]), truth(9, 5, [0.0, 0.05])], |_| 0);
+        let at10 = alone.tally(10).unwrap();
+        assert_eq!((at10.shared_objects, at10.shared_slot_position_error()), (0, 0.0));
+        // Merged reports add their counts.
+        let merged = report.merge(&alone);
+        assert_eq!(merged.tally(10).unwrap().shared_objects, 2);
+        assert_eq!(merged.tally(10).unwrap().objects, 5);
     }
 
     #[test]

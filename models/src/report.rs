@@ -13,6 +13,9 @@ pub struct RecoveryPoint {
     pub steps_since_seen: usize,
     pub objects: usize,
     pub table_accuracy: f64,
+    /// Absent in reports written before it.
+    #[serde(default)]
+    pub position_error: f64,
 }
 
 /// One method's results. Maps are keyed by the number of observations ("10", "25", "50").
@@ -32,6 +35,12 @@ pub struct MethodResult {
     pub idle_slot_share: BTreeMap<String, f64>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub idle_beside_matched_share: BTreeMap<String, f64>,
+    /// The share of the objects whose matched slot is another object's match too, and their mean
+    /// position error ([`crate::metrics::Tally::shared_objects`]); absent in reports written before them.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub shared_slot_share: BTreeMap<String, f64>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub shared_slot_position_error: BTreeMap<String, f64>,
     /// Standard errors over episodes of table accuracy and position error
     /// ([`crate::metrics::EpisodeMean`]); absent in reports written before them.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -58,6 +67,8 @@ impl MethodResult {
             table_accuracy_one_to_one: by_step(&|t| t.table_accuracy_one_to_one()),
             idle_slot_share: by_step(&|t| t.idle_slot_share()),
             idle_beside_matched_share: by_step(&|t| t.idle_beside_matched_share()),
+            shared_slot_share: by_step(&|t| t.shared_slot_share()),
+            shared_slot_position_error: by_step(&|t| t.shared_slot_position_error()),
             table_accuracy_standard_error: by_step(&|t| t.table_accuracy_standard_error()),
             position_error_standard_error: by_step(&|t| t.position_error_standard_error()),
             objects: report.at.iter().map(|(s, t)| (s.to_string(), t.objects)).collect(),
@@ -69,6 +80,7 @@ impl MethodResult {
                     steps_since_seen: since,
                     objects: t.objects,
                     table_accuracy: t.table_accuracy(),
+                    position_error: t.position_error(),
                 })
                 .collect(),
             seconds,
@@ -232,18 +244,23 @@ impl HouseholdComparison {
             "\nTable accuracy with the same cost matched one-to-one (each of the J most confident slots \
              stands for one object at most; Hungarian assignment), beside the paper's many-to-one; and the \
              share of the J slots the paper's matching gives no object (idle), with the share of those \
-             within half a table of a matched slot on its table (a second slot on one object):\n\n\
-             | method | many-to-one {head} | one-to-one {head} | idle slots {head} | of them beside a matched one {head} |\n\
-             |---|---|---|---|---|\n"
+             within half a table of a matched slot on its table (a second slot on one object); and the share \
+             of the objects whose matched slot is matched to another object too, with their mean position \
+             error:\n\n\
+             | method | many-to-one {head} | one-to-one {head} | idle slots {head} | of them beside a matched one {head} \
+             | objects sharing a slot {head} | their position error {head} |\n\
+             |---|---|---|---|---|---|---|\n"
         ));
         for m in &self.methods {
             out.push_str(&format!(
-                "| {} | {} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} |\n",
                 m.method,
                 three(&m.table_accuracy),
                 three(&m.table_accuracy_one_to_one),
                 three(&m.idle_slot_share),
-                three(&m.idle_beside_matched_share)
+                three(&m.idle_beside_matched_share),
+                three(&m.shared_slot_share),
+                three(&m.shared_slot_position_error)
             ));
         }
         out.push_str(&format!(
@@ -306,9 +323,13 @@ mod tests {
         assert!(md.contains("| daf | 0.500 0.500 0.500 | 0.080 0.080 0.080 |"), "{md}");
         assert!(md.contains("0.959 0.807 0.670"), "the paper's DAF row of configuration A: {md}");
         // Objects on tables 1 and 2, slots on 1 and 3: one right either way. Many-to-one both objects
-        // take slot 0 (table 1; the object on table 2 ties), so slot 1, on table 3, is idle.
+        // take slot 0 (table 1; the object on table 2 ties), so slot 1, on table 3, is idle, and both
+        // objects share their slot, with the position error of all objects.
         assert!(
-            md.contains("| daf | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.000 0.000 0.000 |\n"),
+            md.contains(
+                "| daf | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.500 0.500 0.500 | 0.000 0.000 0.000 \
+                 | 1.000 1.000 1.000 | 0.080 0.080 0.080 |\n"
+            ),
             "the one-to-one table: {md}"
         );
         assert!(md.contains("c = 0.15"), "{md}");

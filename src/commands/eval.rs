@@ -402,22 +402,23 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     );
     println!(
         "| method | table accuracy 10 / 25 / 50 | position error 10 / 25 / 50 | GOSPA 10 / 25 / 50 | \
-         one-to-one 10 / 25 / 50 | idle slots 10 / 25 / 50 | s.e. of table accuracy 10 / 25 / 50 | \
-         s.e. of position error 10 / 25 / 50 | time |"
+         one-to-one 10 / 25 / 50 | idle slots 10 / 25 / 50 | objects sharing a slot 10 / 25 / 50 | \
+         s.e. of table accuracy 10 / 25 / 50 | s.e. of position error 10 / 25 / 50 | time |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for (method, (report, time)) in methods.iter().zip(&results) {
         let three = |f: fn(&Tally) -> f64| {
             let t = |s| report.tally(s).copied().unwrap_or_default();
             REPORT_STEPS.iter().map(|&s| format!("{:.3}", f(&t(s)))).collect::<Vec<_>>().join(" ")
         };
         println!(
-            "| {method} | {} | {} | {} | {} | {} | {} | {} | {:.1} s |",
+            "| {method} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} s |",
             three(|t| t.table_accuracy()),
             three(|t| t.position_error()),
             three(|t| t.gospa()),
             three(|t| t.table_accuracy_one_to_one()),
             three(|t| t.idle_slot_share()),
+            three(|t| t.shared_slot_share()),
             three(|t| t.table_accuracy_standard_error()),
             three(|t| t.position_error_standard_error()),
             time.as_secs_f64(),
