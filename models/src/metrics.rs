@@ -99,10 +99,14 @@ impl<'a> Scene<'a> {
         assigned.iter().enumerate().filter(|(i, j)| j.is_some_and(|j| used[j].table() == objects[*i].table)).count()
     }
 
+    /// The used slots the matching `scores` gives an object, and those it gives none.
+    fn matched_and_idle(&self, scores: &[ObjectScore]) -> (Vec<&'a Hypothesis>, Vec<&'a Hypothesis>) {
+        self.used.iter().copied().partition(|h| scores.iter().any(|s| s.slot == h.slot))
+    }
+
     /// See [`idle_slots`]; `scores` is [`Scene::score`]'s.
     fn idle_slots(&self, scores: &[ObjectScore]) -> IdleSlots {
-        let (matched, idle): (Vec<&Hypothesis>, Vec<&Hypothesis>) =
-            self.used.iter().copied().partition(|h| scores.iter().any(|s| s.slot == h.slot));
+        let (matched, idle) = self.matched_and_idle(scores);
         let beside = |h: &Hypothesis| {
             matched.iter().any(|m| m.table() == h.table() && offset_distance(m.offset, h.offset) <= WRONG_TABLE_PENALTY)
         };
@@ -136,6 +140,13 @@ pub fn score(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<ObjectScore
 /// (docs/RESULTS.md, point 2).
 pub fn correct_one_to_one(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> usize {
     Scene::new(hypotheses, truth).correct_one_to_one()
+}
+
+/// The ids of the J most confident slots that the paper's matching gives no object (the slots
+/// [`idle_slots`] counts), most confident first.
+pub fn idle_slot_ids(hypotheses: &[Hypothesis], truth: &[TruthEntry]) -> Vec<usize> {
+    let scene = Scene::new(hypotheses, truth);
+    scene.matched_and_idle(&scene.score()).1.iter().map(|h| h.slot).collect()
 }
 
 /// The slots the paper's matching scores that stand for no object, counted at one scene.
@@ -1023,6 +1034,7 @@ mod tests {
         let twins = vec![hyp(0, 0.6, 2, [0.0, 0.0]), hyp(1, 0.4, 2, [0.03, 0.0])];
         let idle = idle_slots(&twins, &apart);
         assert_eq!(idle, IdleSlots { used: 2, idle: 1, beside_matched: 1 });
+        assert_eq!(idle_slot_ids(&twins, &apart), vec![1], "the less confident twin");
     }
 
     #[test]
