@@ -121,7 +121,7 @@ fn a_place_target_without_a_place_loss_or_of_an_unknown_kind_is_refused_before_t
 }
 
 #[test]
-fn a_commitment_loss_for_a_model_without_attention_or_of_negative_weight_is_refused_before_training() {
+fn a_commitment_or_association_loss_for_a_model_without_attention_or_of_negative_weight_is_refused_before_training() {
     let dir = scratch_dir();
     let out_file = dir.path().join("w.safetensors");
     let out = out_file.to_str().unwrap();
@@ -137,6 +137,13 @@ fn a_commitment_loss_for_a_model_without_attention_or_of_negative_weight_is_refu
         .unwrap();
     assert!(!negative.status.success());
     assert!(String::from_utf8_lossy(&negative.stderr).contains("must be 0 or more"));
+    let association = Command::new(env!("CARGO_BIN_EXE_obm"))
+        .args(["train", "--iterations", "1", "--model", "set-transformer", "--detection-association-weight", "0.3"])
+        .args(["--out", out])
+        .output()
+        .unwrap();
+    assert!(!association.status.success());
+    assert!(String::from_utf8_lossy(&association.stderr).contains("has no attention"));
     assert!(!out_file.exists(), "nothing is written");
 }
 

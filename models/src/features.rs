@@ -182,6 +182,9 @@ pub struct EpisodeBatch {
     /// One-hot class of the object each step's observation shows (zeros for empty looks and tasks
     /// without classes), `dims.classes` per step: training's per-detection class signal.
     pub obs_class: Vec<f32>,
+    /// The true object each step's observation shows (`None` for empty looks and padding): the
+    /// identities training's association loss supervises with.
+    pub observed: Vec<Option<u32>>,
 }
 
 impl EpisodeBatch {
@@ -202,6 +205,7 @@ impl EpisodeBatch {
             truth_class: Vec::new(),
             truth_mask: Vec::new(),
             obs_class: Vec::new(),
+            observed: Vec::new(),
         };
         let padding = EpisodeStep { obs: Observation::Empty { t: 0 }, observed: None, robot: None, truth: Vec::new() };
         for ep in episodes {
@@ -225,6 +229,7 @@ impl EpisodeBatch {
                     class[c.index().min(dims.classes - 1)] = 1.0;
                 }
                 b.obs_class.extend(class);
+                b.observed.push(step.observed.filter(|_| o.valid > 0.0));
             }
         }
         Ok(b)

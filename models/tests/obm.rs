@@ -336,6 +336,74 @@ fn the_commitment_loss_is_minus_log_the_share_the_most_attended_slot_takes_and_t
     assert!(!reaches("decoder"), "the decoder does not decide where a detection goes");
 }
 
+/// A step's outputs with the given attention (before and after suppression alike) over K slots, for
+/// one session; the other outputs are zeros (the association loss reads the attention alone).
+fn attention_only(weights: &[f32]) -> obm_models::obm::StepOutput {
+    let k = weights.len();
+    let zeros = |shape: &[usize]| Tensor::zeros(shape, DType::F32, &Device::Cpu).unwrap();
+    let attention = Tensor::from_slice(weights, (1, k), &Device::Cpu).unwrap();
+    obm_models::obm::StepOutput {
+        table_logits: zeros(&[1, k, 8]),
+        offset: zeros(&[1, k, 2]),
+        class_logits: zeros(&[1, k, 7]),
+        confidence: zeros(&[1, k]),
+        attention_raw: Some(attention.clone()),
+        attention: Some(attention),
+        relevance: zeros(&[1, 1]),
+        slot_features: zeros(&[1, k, 1]),
+    }
+}
+
+#[test]
+fn the_association_loss_sends_an_object_back_to_its_slot_and_a_new_one_to_a_free_slot() {
+    use obm_models::obm::train::{association_targets, detection_association_loss};
+    // One session of six steps over three slots: objects A, B, A, (empty look), C, B, written to the
+    // slots the attention below peaks at: 0, 0 (B over A's slot), 1, -, 2, 0.
+    let c = small_config();
+    let mut batch = EpisodeBatch::from_episodes(&episodes(1, 6), &c.dims).unwrap();
+    let (a, b, c_) = (Some(4), Some(7), Some(9));
+    batch.observed = vec![a, b, a, None, c_, b];
+    let tensors = BatchTensors::new(&batch, &Device::Cpu).unwrap();
+    let attention =
+        [[0.6, 0.3, 0.1], [0.5, 0.2, 0.3], [0.2, 0.7, 0.1], [0.4, 0.3, 0.3], [0.1, 0.2, 0.7], [0.8, 0.1, 0.1]];
+    let outputs: Vec<_> = attention.iter().map(|w| attention_only(w)).collect();
+    let targets = association_targets(&outputs, &tensors).unwrap();
+    let mask = |t: usize| targets[t][0].clone();
+    // A, new: any slot. B, new: a slot A does not hold. A again, its slot now B's: a slot no other
+    // object holds. The empty look: none. C, new: neither B's slot nor A's. B again: its own slot.
+    assert_eq!(mask(0), Some(vec![1.0, 1.0, 1.0]));
+    assert_eq!(mask(1), Some(vec![0.0, 1.0, 1.0]));
+    assert_eq!(mask(2), Some(vec![0.0, 1.0, 1.0]));
+    assert_eq!(mask(3), None);
+    assert_eq!(mask(4), Some(vec![0.0, 0.0, 1.0]));
+    assert_eq!(mask(5), Some(vec![1.0, 0.0, 0.0]));
+    // The loss: -ln of the attention on the target, one detection per step, summed over the steps.
+    let expected: f32 = [1.0f32, 0.5, 0.8, 0.7, 0.8].iter().map(|p| -p.ln()).sum();
+    let loss = detection_association_loss(&outputs, &tensors).unwrap().to_scalar::<f32>().unwrap();
+    assert!((loss - expected).abs() < 1e-4, "{loss} against {expected}");
+}
+
+#[test]
+fn the_association_loss_trains_the_attention_of_the_filter() {
+    use obm_models::obm::train::detection_association_loss;
+    let c = small_config();
+    let (net, varmap) = build(c, 9, &Device::Cpu).unwrap();
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(3, 10), &c.dims).unwrap(), &Device::Cpu).unwrap();
+    let loss = detection_association_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
+    assert!(loss.to_scalar::<f32>().unwrap() > 0.0);
+    let grads = loss.backward().unwrap();
+    let data = varmap.data().lock().unwrap();
+    let reaches = |prefix: &str| {
+        data.iter().filter(|(name, _)| name.starts_with(prefix)).any(|(_, v)| {
+            grads
+                .get(v.as_tensor())
+                .is_some_and(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0)
+        })
+    };
+    assert!(reaches("attend") && reaches("encoder"), "where a detection goes");
+    assert!(!reaches("decoder"), "not what the slots show");
+}
+
 #[test]
 fn the_place_warm_up_fades_to_zero_at_its_share_and_a_constant_weight_stays() {
     use obm_models::obm::train::TrainConfig;

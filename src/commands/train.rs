@@ -68,6 +68,11 @@ pub struct TrainArgs {
     /// written whole into one slot (0: off; OBM-Net only; see `TrainConfig::detection_commit_weight`).
     #[arg(long, default_value_t = 0.0)]
     pub detection_commit_weight: f64,
+    /// Weight of the experimental per-detection association loss, supervised by the simulator's
+    /// object identities: each detection to its object's slot, or a new object's to a free one (0: off;
+    /// OBM-Net only; see `TrainConfig::detection_association_weight`).
+    #[arg(long, default_value_t = 0.0)]
+    pub detection_association_weight: f64,
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
@@ -164,6 +169,16 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
         );
     }
     config.detection_commit_weight = args.detection_commit_weight;
+    if args.detection_association_weight < 0.0 || !args.detection_association_weight.is_finite() {
+        bail!("--detection-association-weight must be 0 or more, got {}", args.detection_association_weight);
+    }
+    if args.detection_association_weight > 0.0 && args.model != LearnedKind::Obm {
+        bail!(
+            "--detection-association-weight trains where OBM-Net's attention writes a detection; the {} has no attention",
+            args.model.title()
+        );
+    }
+    config.detection_association_weight = args.detection_association_weight;
     if let Some(until) = args.detection_place_until {
         if !(until > 0.0 && until <= 1.0) {
             bail!("--detection-place-until must be a share of the run in (0, 1], got {until}");

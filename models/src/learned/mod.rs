@@ -243,6 +243,8 @@ pub struct BatchTensors {
     pub truth_mask: Tensor,
     /// [B, T, classes]: the observed object's class, one-hot (zeros without one).
     pub obs_class: Tensor,
+    /// The true object of each (b, t) observation, batch-major (see [`EpisodeBatch::observed`]).
+    pub observed: Vec<Option<u32>>,
 }
 
 impl BatchTensors {
@@ -269,6 +271,7 @@ impl BatchTensors {
             truth_class: v(&b.truth_class, &[n, t, j, d.classes])?,
             truth_mask: v(&b.truth_mask, &[n, t, j])?,
             obs_class: v(&b.obs_class, &[n, t, d.classes])?,
+            observed: b.observed.clone(),
         })
     }
 }

@@ -166,6 +166,14 @@ pub struct TrainConfig {
     /// OBM-Net only (the baselines have no attention).
     #[serde(default)]
     pub detection_commit_weight: f64,
+    /// Weight of an extra, per-detection association loss, supervised by the simulator's object
+    /// identities ([`detection_association_loss`]): a detection of an object seen before goes to the
+    /// slot its last detection went to, and one of a new object to a slot that holds no other object.
+    /// After 10 observations on A, 15% of the objects seen have had their slot written over by another
+    /// object's detection, mostly on the same table (`models/examples/stale_slots.rs`). Not in the
+    /// paper; 0 (off) in every shipped recipe; OBM-Net only.
+    #[serde(default)]
+    pub detection_association_weight: f64,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -203,6 +211,7 @@ impl TrainConfig {
             detection_place_until: None,
             detection_place_target: PlaceTarget::Attended,
             detection_commit_weight: 0.0,
+            detection_association_weight: 0.0,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -504,6 +513,81 @@ pub fn detection_commit_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle
     Ok(total)
 }
 
+/// The slots each detection of a batch should go to, from the simulator's identities and the
+/// memory's own writes (each detection's most attended slot, as the metrics trace them): for an
+/// object whose last detection's slot no other object's detection has been written to since, that
+/// slot; otherwise every slot that holds no other object (the last detection written to it was of
+/// this object, or none was). `[t][b]`: a mask over the K slots, `None` for steps without a detection.
+pub fn association_targets(
+    outputs: &[StepOutput],
+    b: &BatchTensors,
+) -> candle_core::Result<Vec<Vec<Option<Vec<f32>>>>> {
+    let attention: Vec<Vec<Vec<f32>>> = outputs
+        .iter()
+        .map(|out| {
+            out.attention
+                .as_ref()
+                .ok_or_else(|| candle_core::Error::Msg("the association loss needs attention over slots".into()))?
+                .to_vec2::<f32>()
+        })
+        .collect::<candle_core::Result<_>>()?;
+    let k = attention.first().and_then(|a| a.first()).map_or(0, Vec::len);
+    let mut targets = vec![vec![None; b.batch]; outputs.len()];
+    for e in 0..b.batch {
+        // The object whose detection was last written to each slot, and each object's slot.
+        let mut holder: Vec<Option<u32>> = vec![None; k];
+        let mut slot_of: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
+        for (t, weights) in attention.iter().enumerate() {
+            let Some(object) = b.observed[e * b.steps + t] else { continue };
+            let own = slot_of.get(&object).copied().filter(|&s| holder[s] == Some(object));
+            let mask: Vec<f32> = match own {
+                Some(slot) => (0..k).map(|s| f32::from(u8::from(s == slot))).collect(),
+                None => holder.iter().map(|h| f32::from(u8::from(h.is_none_or(|h| h == object)))).collect(),
+            };
+            if mask.iter().any(|&m| m > 0.0) {
+                targets[t][e] = Some(mask);
+            }
+            let written = crate::estimator::argmax(&weights[e].iter().map(|&w| f64::from(w)).collect::<Vec<_>>());
+            holder[written] = Some(object);
+            slot_of.insert(object, written);
+        }
+    }
+    Ok(targets)
+}
+
+/// The per-detection association loss summed over steps (see
+/// [`TrainConfig::detection_association_weight`]): at each step, `-ln(sum_k in target w_k)` averaged
+/// over the batch's detections, with `w` the attention before suppression (so that a target slot
+/// outside the top M still gets a gradient) and the target of [`association_targets`].
+pub fn detection_association_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle_core::Result<Tensor> {
+    let device = b.obs_valid.device();
+    let mut total = Tensor::zeros((), candle_core::DType::F32, device)?;
+    let targets = association_targets(outputs, b)?;
+    for (out, step_targets) in outputs.iter().zip(&targets) {
+        let detections = step_targets.iter().flatten().count();
+        if detections == 0 {
+            continue;
+        }
+        let raw = out
+            .attention_raw
+            .as_ref()
+            .ok_or_else(|| candle_core::Error::Msg("the association loss needs attention over slots".into()))?;
+        let k = raw.dim(1)?;
+        let mut mask = Vec::with_capacity(b.batch * k);
+        let mut counted = Vec::with_capacity(b.batch);
+        for target in step_targets {
+            mask.extend(target.clone().unwrap_or_else(|| vec![0.0; k]));
+            counted.push(f32::from(u8::from(target.is_some())));
+        }
+        let mask = Tensor::from_vec(mask, (b.batch, k), device)?;
+        let counted = Tensor::from_vec(counted, b.batch, device)?;
+        let on_target = (raw * mask)?.sum(1)?; // [B]
+        let surprise = (on_target + 1e-6)?.log()?.neg()?;
+        total = (total + ((surprise * counted)?.sum_all()? / detections as f64)?)?;
+    }
+    Ok(total)
+}
+
 /// -log p_k(target) for every slot: logits [B, K, C], a one-hot target [B, 1, C] -> [B, K].
 fn cross_entropy_per_slot(logits: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
     let log_p = candle_nn::ops::log_softmax(logits, candle_core::D::Minus1)?;
@@ -711,6 +795,9 @@ fn train_model<M: SlotFilter>(
         if place_weight > 0.0 {
             total =
                 (total + (detection_place_loss(&outputs, &tensors, config.detection_place_target)? * place_weight)?)?;
+        }
+        if config.detection_association_weight > 0.0 {
+            total = (total + (detection_association_loss(&outputs, &tensors)? * config.detection_association_weight)?)?;
         }
         if config.detection_commit_weight > 0.0 {
             total = (total + (detection_commit_loss(&outputs, &tensors)? * config.detection_commit_weight)?)?;
