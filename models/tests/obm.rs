@@ -324,16 +324,17 @@ fn the_commitment_loss_is_minus_log_the_share_the_most_attended_slot_takes_and_t
     // It trains the attention and the relevance, which decide where a detection goes, and not the
     // decoder, which reads the slots.
     let grads = loss.backward().unwrap();
-    let data = varmap.data().lock().unwrap();
-    let reaches = |prefix: &str| {
-        data.iter().filter(|(name, _)| name.starts_with(prefix)).any(|(_, v)| {
-            grads
-                .get(v.as_tensor())
-                .is_some_and(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0)
-        })
-    };
+    let reaches = |prefix: &str| gradient_reaches(&varmap, &grads, prefix);
     assert!(reaches("attend") && reaches("relevance_in") && reaches("relevance_out"));
     assert!(!reaches("decoder"), "the decoder does not decide where a detection goes");
+}
+
+/// Whether `grads` holds a nonzero gradient for some variable whose name starts with `prefix`.
+fn gradient_reaches(varmap: &candle_nn::VarMap, grads: &candle_core::backprop::GradStore, prefix: &str) -> bool {
+    let data = varmap.data().lock().unwrap();
+    data.iter().filter(|(name, _)| name.starts_with(prefix)).any(|(_, v)| {
+        grads.get(v.as_tensor()).is_some_and(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0)
+    })
 }
 
 /// A step's outputs with the given attention (before and after suppression alike) over K slots, for
@@ -392,14 +393,7 @@ fn the_association_loss_trains_the_attention_of_the_filter() {
     let loss = detection_association_loss(&net.unroll(&b, |_| None).unwrap(), &b).unwrap();
     assert!(loss.to_scalar::<f32>().unwrap() > 0.0);
     let grads = loss.backward().unwrap();
-    let data = varmap.data().lock().unwrap();
-    let reaches = |prefix: &str| {
-        data.iter().filter(|(name, _)| name.starts_with(prefix)).any(|(_, v)| {
-            grads
-                .get(v.as_tensor())
-                .is_some_and(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0)
-        })
-    };
+    let reaches = |prefix: &str| gradient_reaches(&varmap, &grads, prefix);
     assert!(reaches("attend") && reaches("encoder"), "where a detection goes");
     assert!(!reaches("decoder"), "not what the slots show");
 }

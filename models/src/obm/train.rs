@@ -487,6 +487,12 @@ pub fn detection_place_loss(
     Ok(total)
 }
 
+/// A step's attention over slots, which the losses on where detections go need (OBM-Net has it, the
+/// baselines do not).
+fn slot_attention<'a>(attention: Option<&'a Tensor>, loss: &str) -> candle_core::Result<&'a Tensor> {
+    attention.ok_or_else(|| candle_core::Error::Msg(format!("the {loss} loss needs attention over slots")))
+}
+
 /// The per-detection commitment loss summed over steps (see [`TrainConfig::detection_commit_weight`]):
 /// at each step, `-ln(r max_k a_k)` averaged over the batch's detections, with `a` the attention after
 /// suppression and `r` the relevance. Unlike the other per-detection losses it trains where the
@@ -500,10 +506,7 @@ pub fn detection_commit_loss(outputs: &[StepOutput], b: &BatchTensors) -> candle
         if detections == 0.0 {
             continue;
         }
-        let attention = out
-            .attention
-            .as_ref()
-            .ok_or_else(|| candle_core::Error::Msg("the commitment loss needs attention over slots".into()))?;
+        let attention = slot_attention(out.attention.as_ref(), "commitment")?;
         // The share of the detection the most attended slot takes: r a_max [B, 1] (0 for empty looks,
         // whose relevance is forced to 0; the mask keeps them out).
         let taken = attention.max_keepdim(1)?.broadcast_mul(&out.relevance)?;
@@ -524,12 +527,7 @@ pub fn association_targets(
 ) -> candle_core::Result<Vec<Vec<Option<Vec<f32>>>>> {
     let attention: Vec<Vec<Vec<f32>>> = outputs
         .iter()
-        .map(|out| {
-            out.attention
-                .as_ref()
-                .ok_or_else(|| candle_core::Error::Msg("the association loss needs attention over slots".into()))?
-                .to_vec2::<f32>()
-        })
+        .map(|out| slot_attention(out.attention.as_ref(), "association")?.to_vec2::<f32>())
         .collect::<candle_core::Result<_>>()?;
     let k = attention.first().and_then(|a| a.first()).map_or(0, Vec::len);
     let mut targets = vec![vec![None; b.batch]; outputs.len()];
@@ -568,10 +566,7 @@ pub fn detection_association_loss(outputs: &[StepOutput], b: &BatchTensors) -> c
         if detections == 0 {
             continue;
         }
-        let raw = out
-            .attention_raw
-            .as_ref()
-            .ok_or_else(|| candle_core::Error::Msg("the association loss needs attention over slots".into()))?;
+        let raw = slot_attention(out.attention_raw.as_ref(), "association")?;
         let k = raw.dim(1)?;
         let mut mask = Vec::with_capacity(b.batch * k);
         let mut counted = Vec::with_capacity(b.batch);
