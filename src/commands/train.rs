@@ -132,6 +132,21 @@ fn update_name(bounded: bool) -> &'static str {
     if bounded { "bounded (tanh)" } else { "linear" }
 }
 
+/// The weight of `--detection-{loss}-weight`, a loss on where OBM-Net's attention writes a detection:
+/// refused when negative, or for a model without attention over slots.
+fn attention_loss_weight(loss: &str, weight: f64, model: LearnedKind) -> Result<f64> {
+    if weight < 0.0 || !weight.is_finite() {
+        bail!("--detection-{loss}-weight must be 0 or more, got {weight}");
+    }
+    if weight > 0.0 && model != LearnedKind::Obm {
+        bail!(
+            "--detection-{loss}-weight trains where OBM-Net's attention writes a detection; the {} has no attention",
+            model.title()
+        );
+    }
+    Ok(weight)
+}
+
 fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     let mut config = match args.target.task {
         Task::Household => {
@@ -159,26 +174,9 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
         );
     }
     config.detection_place_target = args.detection_place_target;
-    if args.detection_commit_weight < 0.0 || !args.detection_commit_weight.is_finite() {
-        bail!("--detection-commit-weight must be 0 or more, got {}", args.detection_commit_weight);
-    }
-    if args.detection_commit_weight > 0.0 && args.model != LearnedKind::Obm {
-        bail!(
-            "--detection-commit-weight trains where OBM-Net's attention writes a detection; the {} has no attention",
-            args.model.title()
-        );
-    }
-    config.detection_commit_weight = args.detection_commit_weight;
-    if args.detection_association_weight < 0.0 || !args.detection_association_weight.is_finite() {
-        bail!("--detection-association-weight must be 0 or more, got {}", args.detection_association_weight);
-    }
-    if args.detection_association_weight > 0.0 && args.model != LearnedKind::Obm {
-        bail!(
-            "--detection-association-weight trains where OBM-Net's attention writes a detection; the {} has no attention",
-            args.model.title()
-        );
-    }
-    config.detection_association_weight = args.detection_association_weight;
+    config.detection_commit_weight = attention_loss_weight("commit", args.detection_commit_weight, args.model)?;
+    config.detection_association_weight =
+        attention_loss_weight("association", args.detection_association_weight, args.model)?;
     if let Some(until) = args.detection_place_until {
         if !(until > 0.0 && until <= 1.0) {
             bail!("--detection-place-until must be a share of the run in (0, 1], got {until}");
