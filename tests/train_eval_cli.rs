@@ -13,6 +13,14 @@ fn obm(args: &[&str]) -> Output {
     out
 }
 
+/// Runs `obm` with `args`, which must fail with `message` in its error output.
+fn obm_refused(args: &[&str], message: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_obm")).args(args).output().expect("the obm binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "obm {args:?} should fail");
+    assert!(stderr.contains(message), "obm {args:?} should say {message:?}:\n{stderr}");
+}
+
 /// A directory for one test's files, removed when the test ends (pass or fail).
 fn scratch_dir() -> tempfile::TempDir {
     tempfile::Builder::new().prefix("obm-train-tests-").tempdir().unwrap()
@@ -104,19 +112,24 @@ fn a_place_target_without_a_place_loss_or_of_an_unknown_kind_is_refused_before_t
     let dir = scratch_dir();
     let out_file = dir.path().join("w.safetensors");
     let out = out_file.to_str().unwrap();
-    let refused = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["train", "--iterations", "1", "--detection-place-target", "most-attended", "--out", out])
-        .output()
-        .unwrap();
-    assert!(!refused.status.success());
-    assert!(String::from_utf8_lossy(&refused.stderr).contains("needs --detection-place-weight above 0"));
-    let unknown = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["train", "--iterations", "1", "--detection-place-weight", "0.3", "--detection-place-target", "nearest"])
-        .args(["--out", out])
-        .output()
-        .unwrap();
-    assert!(!unknown.status.success());
-    assert!(String::from_utf8_lossy(&unknown.stderr).contains("known: attended, most-attended"));
+    obm_refused(
+        &["train", "--iterations", "1", "--detection-place-target", "most-attended", "--out", out],
+        "needs --detection-place-weight above 0",
+    );
+    obm_refused(
+        &[
+            "train",
+            "--iterations",
+            "1",
+            "--detection-place-weight",
+            "0.3",
+            "--detection-place-target",
+            "nearest",
+            "--out",
+            out,
+        ],
+        "known: attended, most-attended",
+    );
     assert!(!out_file.exists(), "nothing is written");
 }
 
@@ -125,25 +138,25 @@ fn a_commitment_or_association_loss_for_a_model_without_attention_or_of_negative
     let dir = scratch_dir();
     let out_file = dir.path().join("w.safetensors");
     let out = out_file.to_str().unwrap();
-    let lstm = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["train", "--iterations", "1", "--model", "lstm", "--detection-commit-weight", "0.1", "--out", out])
-        .output()
-        .unwrap();
-    assert!(!lstm.status.success());
-    assert!(String::from_utf8_lossy(&lstm.stderr).contains("has no attention"));
-    let negative = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["train", "--iterations", "1", "--detection-commit-weight=-0.1", "--out", out])
-        .output()
-        .unwrap();
-    assert!(!negative.status.success());
-    assert!(String::from_utf8_lossy(&negative.stderr).contains("must be 0 or more"));
-    let association = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["train", "--iterations", "1", "--model", "set-transformer", "--detection-association-weight", "0.3"])
-        .args(["--out", out])
-        .output()
-        .unwrap();
-    assert!(!association.status.success());
-    assert!(String::from_utf8_lossy(&association.stderr).contains("has no attention"));
+    obm_refused(
+        &["train", "--iterations", "1", "--model", "lstm", "--detection-commit-weight", "0.1", "--out", out],
+        "has no attention",
+    );
+    obm_refused(&["train", "--iterations", "1", "--detection-commit-weight=-0.1", "--out", out], "must be 0 or more");
+    obm_refused(
+        &[
+            "train",
+            "--iterations",
+            "1",
+            "--model",
+            "set-transformer",
+            "--detection-association-weight",
+            "0.3",
+            "--out",
+            out,
+        ],
+        "has no attention",
+    );
     assert!(!out_file.exists(), "nothing is written");
 }
 
