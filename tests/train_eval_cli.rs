@@ -504,3 +504,62 @@ fn household_runs_default_to_the_bounded_update_and_a_resume_keeps_its_checkpoin
     );
     assert_eq!(meta_of(&linear)["training"]["iteration"], 2);
 }
+
+#[test]
+fn a_warm_start_adds_the_geometric_attention_term_and_continues_the_run() {
+    let tmp = scratch_dir();
+    let meta_of = |weights: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap()
+    };
+    let base = tmp.path().join("base.safetensors");
+    let geometric = tmp.path().join("geometric.safetensors");
+    let (b, g) = (base.to_str().unwrap(), geometric.to_str().unwrap());
+    let household = ["train", "--task", "household", "--batch", "2", "--validate-every", "1"];
+    let with = |extra: &[&'static str]| -> Vec<&str> { household.iter().chain(extra).copied().collect() };
+    let mut first = with(&["--iterations", "1"]);
+    first.extend(["--out", b]);
+    obm(&first);
+    assert_eq!(meta_of(&base)["config"]["attend_geometry"], false);
+
+    // Refused before anything is written: the term on a resumed run, a missing source, the source as
+    // --out, a model or task without it.
+    let mut resumed = with(&["--iterations", "2", "--resume", "--attend-geometry"]);
+    resumed.extend(["--out", b]);
+    obm_refused(&resumed, "has no geometric attention term");
+    let mut missing = with(&["--iterations", "2", "--attend-geometry", "--warm-start", "nowhere.safetensors"]);
+    missing.extend(["--out", g]);
+    obm_refused(&missing, "no such checkpoint");
+    let mut itself = with(&["--iterations", "2", "--attend-geometry"]);
+    itself.extend(["--warm-start", b, "--out", b]);
+    obm_refused(&itself, "is --out itself");
+    obm_refused(
+        &["train", "--model", "lstm", "--task", "household", "--attend-geometry", "--out", g],
+        "adds a term to OBM-Net's attention",
+    );
+    obm_refused(
+        &["train", "--task", "clustering", "--attend-geometry", "--out", g],
+        "household and kitchen tasks only",
+    );
+    assert!(!geometric.exists());
+    assert_eq!(meta_of(&base)["training"]["iteration"], 1);
+
+    // The warm start continues the base run's iteration into a new checkpoint with the term, and that
+    // one resumes as usual.
+    let mut warm = with(&["--iterations", "2", "--attend-geometry"]);
+    warm.extend(["--warm-start", b, "--out", g]);
+    obm(&warm);
+    let meta = meta_of(&geometric);
+    assert_eq!(
+        (meta["config"]["attend_geometry"].clone(), meta["training"]["iteration"].clone()),
+        (true.into(), 2.into())
+    );
+    let mut again = with(&["--iterations", "3", "--resume"]);
+    again.extend(["--out", g]);
+    obm(&again);
+    let meta = meta_of(&geometric);
+    assert_eq!(
+        (meta["config"]["attend_geometry"].clone(), meta["training"]["iteration"].clone()),
+        (true.into(), 3.into())
+    );
+    assert_eq!(meta_of(&base)["training"]["iteration"], 1, "the source is left as it was");
+}

@@ -172,7 +172,7 @@ fn the_set_transformer_ignores_what_an_empty_look_encodes() {
     let run = |value: f64, valid: f32| {
         let e = (Tensor::ones((1, c.width), DType::F32, &Device::Cpu).unwrap() * value).unwrap();
         let valid = Tensor::from_slice(&[valid], (1, 1), &Device::Cpu).unwrap();
-        net.step(&state, &EncodedStep { e, valid }, None).unwrap()
+        net.step(&state, &EncodedStep { e, valid, place: None }, None).unwrap()
     };
     // An empty look's token is masked out: its encoding cannot matter.
     let ((a, _), (b, _)) = (run(0.3, 0.0), run(-2.0, 0.0));

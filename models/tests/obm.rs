@@ -4,9 +4,11 @@
 use candle_core::{D, DType, Device, Tensor};
 use obm_models::Estimator;
 use obm_models::features::EpisodeBatch;
+use obm_models::learned::DetectionPlace;
+use obm_models::obm::train::load_warm_start;
 use obm_models::obm::{
-    BatchTensors, EncodedStep, ObmConfig, ObmEstimator, ObmNet, SlotFilter, build, checkpoint, parameter_count,
-    suppress,
+    BatchTensors, EncodedStep, GEOMETRY_SCALE, ObmConfig, ObmEstimator, ObmNet, SlotFilter, build, checkpoint,
+    parameter_count, suppress,
 };
 use obm_models::optim::AdamW;
 use obm_world::Episode;
@@ -26,6 +28,11 @@ fn small_config() -> ObmConfig {
     let mut c = ObmConfig::default();
     c.dims.points = 16;
     c
+}
+
+/// [`small_config`] with the geometric attention term.
+fn geometry_config() -> ObmConfig {
+    ObmConfig { attend_geometry: true, ..small_config() }
 }
 
 /// 40 AdamW steps on one fixed batch must cut the loss by at least 20%.
@@ -93,7 +100,7 @@ fn an_empty_look_leaves_the_memory_unchanged_but_for_time() {
     let invalid = Tensor::zeros((1, 1), DType::F32, &Device::Cpu).unwrap();
     let run = |seed: f64| {
         let e = (Tensor::ones((1, c.hidden), DType::F32, &Device::Cpu).unwrap() * seed).unwrap();
-        net.step(&state, &EncodedStep { e, valid: invalid.clone() }, None).unwrap()
+        net.step(&state, &EncodedStep { e, valid: invalid.clone(), place: None }, None).unwrap()
     };
     let (next_a, out_a) = run(0.3);
     let (next_b, out_b) = run(-2.0);
@@ -107,17 +114,20 @@ fn an_empty_look_leaves_the_memory_unchanged_but_for_time() {
 
 #[test]
 fn gradients_reach_every_module() {
-    let c = small_config();
-    let (net, varmap) = build(c, 3, &Device::Cpu).unwrap();
-    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(4, 10), &c.dims).unwrap(), &Device::Cpu).unwrap();
-    let grads = mean_loss(&net, &b).backward().unwrap();
-    let data = varmap.data().lock().unwrap();
-    let mut names: Vec<_> = data.keys().cloned().collect();
-    names.sort();
-    for name in names {
-        let g = grads.get(data[&name].as_tensor()).unwrap_or_else(|| panic!("{name} gets no gradient"));
-        let norm = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
-        assert!(norm > 0.0 && norm.is_finite(), "{name}: gradient norm {norm}");
+    for c in [small_config(), geometry_config()] {
+        let (net, varmap) = build(c, 3, &Device::Cpu).unwrap();
+        let b =
+            BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(4, 10), &c.dims).unwrap(), &Device::Cpu).unwrap();
+        let grads = mean_loss(&net, &b).backward().unwrap();
+        let data = varmap.data().lock().unwrap();
+        let mut names: Vec<_> = data.keys().cloned().collect();
+        names.sort();
+        assert_eq!(names.iter().any(|n| n.starts_with("attend_geometry")), c.attend_geometry);
+        for name in names {
+            let g = grads.get(data[&name].as_tensor()).unwrap_or_else(|| panic!("{name} gets no gradient"));
+            let norm = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(norm > 0.0 && norm.is_finite(), "{name}: gradient norm {norm}");
+        }
     }
 }
 
@@ -155,7 +165,12 @@ fn a_checkpoint_round_trip_gives_identical_outputs() {
 
 #[test]
 fn batched_training_step_and_single_session_inference_agree() {
-    let c = small_config();
+    for c in [small_config(), geometry_config()] {
+        batched_and_single_session_agree(c);
+    }
+}
+
+fn batched_and_single_session_agree(c: ObmConfig) {
     let (net, _) = build(c, 6, &Device::Cpu).unwrap();
     let eps = episodes(3, 10);
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&eps, &c.dims).unwrap(), &Device::Cpu).unwrap();
@@ -424,7 +439,7 @@ fn a_bounded_update_keeps_slot_states_in_the_unit_box_where_the_linear_one_leave
         for t in 0..20 {
             // Large, varied encodings: what a trained encoder's activations can reach.
             let e = Tensor::randn(0f32, 30.0 + t as f32, (1, c.hidden), &Device::Cpu).unwrap();
-            state = net.step(&state, &EncodedStep { e, valid: valid.clone() }, None).unwrap().0;
+            state = net.step(&state, &EncodedStep { e, valid: valid.clone(), place: None }, None).unwrap().0;
             largest = largest.max(state.s.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap());
         }
         largest
@@ -442,4 +457,61 @@ fn a_checkpoint_with_an_architecture_field_this_build_does_not_know_is_refused()
     std::fs::write(&json, text.to_string()).unwrap();
     let err = format!("{:#}", checkpoint::load::<ObmNet>(&path, &Device::Cpu).err().expect("refused"));
     assert!(err.contains("gated_transition") && err.contains("newer obm"), "{err}");
+}
+
+#[test]
+fn the_geometric_attention_term_reads_the_table_probability_and_offset_distance_of_each_slot() {
+    let c = geometry_config();
+    let (net, _) = build(c, 13, &Device::Cpu).unwrap();
+    let device = Device::Cpu;
+    let s = Tensor::randn(0f32, 0.5, (1, c.slots, c.slot_dim), &device).unwrap();
+    let state =
+        obm_models::obm::SlotState { s: s.clone(), n: Tensor::ones((1, c.slots), DType::F32, &device).unwrap() };
+    let (table, offset) = (5usize, [0.04f32, -0.03]);
+    let mut one_hot = vec![0f32; c.dims.tables];
+    one_hot[table] = 1.0;
+    let place = DetectionPlace {
+        table: Tensor::from_slice(&one_hot, (1, c.dims.tables), &device).unwrap(),
+        offset: Tensor::from_slice(&offset, (1, 2), &device).unwrap(),
+    };
+    let features = net.geometry_features(&s, &place).unwrap().to_vec2::<f32>().unwrap();
+    // An empty look writes nothing, so its outputs decode the memory the features read.
+    let empty = EncodedStep {
+        e: Tensor::zeros((1, c.hidden), DType::F32, &device).unwrap(),
+        valid: Tensor::zeros((1, 1), DType::F32, &device).unwrap(),
+        place: Some(place),
+    };
+    let (_, out) = net.step(&state, &empty, None).unwrap();
+    let logits = out.table_logits.to_vec3::<f32>().unwrap();
+    let offsets = out.offset.to_vec3::<f32>().unwrap();
+    assert_eq!(features.len(), c.slots);
+    for (k, row) in features.iter().enumerate() {
+        let max = logits[0][k].iter().cloned().fold(f32::MIN, f32::max);
+        let log_sum = max + logits[0][k].iter().map(|l| (l - max).exp()).sum::<f32>().ln();
+        let log_p = (logits[0][k][table] - log_sum).max(-10.0);
+        let distance = (offsets[0][k][0] - offset[0]).hypot(offsets[0][k][1] - offset[1]) / GEOMETRY_SCALE as f32;
+        assert!((row[0] - log_p).abs() < 1e-4, "slot {k}: {} against {log_p}", row[0]);
+        assert!((row[1] - distance).abs() < 1e-3, "slot {k}: {} against {distance}", row[1]);
+        assert!((row[2] - distance * distance).abs() < 1e-2 * distance.max(1.0), "slot {k}");
+    }
+}
+
+#[test]
+fn a_warm_start_adds_the_geometric_term_switched_off_and_keeps_the_checkpoints_outputs() {
+    let (_dir, path, plain, _) = saved_checkpoint(small_config());
+    let c = geometry_config();
+    let (geometric, varmap) = build(c, 14, &Device::Cpu).unwrap();
+    let zeroed = load_warm_start(&varmap, &path).unwrap();
+    assert_eq!(zeroed, ["attend_geometry.bias", "attend_geometry.weight"]);
+    let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(2, 8), &c.dims).unwrap(), &Device::Cpu).unwrap();
+    let (x, y) = (plain.unroll(&b, |_| None).unwrap(), geometric.unroll(&b, |_| None).unwrap());
+    for (x, y) in x.iter().zip(&y) {
+        let attention = |o: &obm_models::obm::StepOutput| o.attention.as_ref().unwrap().to_vec2::<f32>().unwrap();
+        assert_eq!(attention(x), attention(y));
+        assert_eq!(x.offset.to_vec3::<f32>().unwrap(), y.offset.to_vec3::<f32>().unwrap());
+    }
+    // A module of another size is not a warm start.
+    let (_, narrow) = build(ObmConfig { slot_dim: 32, ..c }, 14, &Device::Cpu).unwrap();
+    let err = load_warm_start(&narrow, &path).unwrap_err().to_string();
+    assert!(err.contains("warm starts add modules"), "{err}");
 }

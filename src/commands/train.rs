@@ -10,7 +10,7 @@ use obm_models::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet
 use obm_models::obm::ObmNet;
 use obm_models::obm::checkpoint;
 use obm_models::obm::loss::ObjectMatching;
-use obm_models::obm::train::{PlaceTarget, TrainConfig, TrainTask, Validation, train};
+use obm_models::obm::train::{PlaceTarget, Start, TrainConfig, TrainTask, Validation, train};
 use obm_world::episode::Task;
 
 #[derive(Args, Debug)]
@@ -40,6 +40,12 @@ pub struct TrainArgs {
     /// Start over even if --out holds a checkpoint (it is overwritten).
     #[arg(long, conflicts_with = "resume")]
     pub force: bool,
+    /// Continue another checkpoint's run into --out with modules added to its architecture (so far
+    /// `--attend-geometry`): its weights, optimiser state and iteration, the added variables at zero,
+    /// so the run starts from the checkpoint's function and schedule. Its architecture is kept
+    /// otherwise, as by --resume.
+    #[arg(long, value_name = "CHECKPOINT", conflicts_with = "resume")]
+    pub warm_start: Option<PathBuf>,
     #[arg(long, default_value_t = 250)]
     pub validate_every: u64,
     /// Weight of the table cross-entropy in the loss distance (default: TrainConfig's).
@@ -115,6 +121,11 @@ pub struct TrainArgs {
     /// architecture of household runs before the bounded one became their default). A fresh run only.
     #[arg(long, conflicts_with = "bounded_update")]
     pub linear_update: bool,
+    /// Add OBM-Net's geometric attention term (`ObmConfig::attend_geometry`: each slot's attention
+    /// also weighs how well its decoded table and offset explain the detection; not in the paper).
+    /// Household and kitchen tasks; a fresh run or a --warm-start.
+    #[arg(long)]
+    pub attend_geometry: bool,
 }
 
 impl TrainArgs {
@@ -210,6 +221,17 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
             ),
         }
     }
+    if args.attend_geometry {
+        match &mut config.model {
+            LearnedConfig::Obm(c) if !c.dims.is_vector() => c.attend_geometry = true,
+            LearnedConfig::Obm(_) => {
+                bail!(
+                    "--attend-geometry compares a slot's table and offset with a detection's: household and kitchen tasks only"
+                )
+            }
+            _ => bail!("--attend-geometry adds a term to OBM-Net's attention; the {} has none", args.model.title()),
+        }
+    }
     if args.paper_obj_weighting {
         config.share_cap = false;
     }
@@ -290,7 +312,19 @@ fn keep_checkpoint_architecture(args: &TrainArgs, mut config: TrainConfig, out: 
             update_name(asked.bounded_update)
         );
     }
-    config.model = LearnedConfig::Obm(held);
+    let mut kept = held;
+    if args.warm_start.is_some() {
+        // The one change a warm start makes: the modules it adds.
+        kept.attend_geometry |= args.attend_geometry;
+    } else if args.attend_geometry && !held.attend_geometry {
+        bail!(
+            "{} has no geometric attention term and a resumed run keeps its architecture: add it with \
+             --warm-start {} --out NEW",
+            out.display(),
+            out.display()
+        );
+    }
+    config.model = LearnedConfig::Obm(kept);
     Ok(config)
 }
 
@@ -298,6 +332,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let config = config_of(args)?;
     let name = config.weights_name();
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("models/weights/{name}.safetensors")));
+    if let Some(source) = &args.warm_start {
+        if !source.exists() {
+            bail!("--warm-start {}: no such checkpoint", source.display());
+        }
+        if source == &out {
+            bail!("--warm-start {} is --out itself: pass --resume to continue it", source.display());
+        }
+    }
     if out.exists() && !args.resume && !args.force {
         bail!(
             "{} already holds a checkpoint (the shipped weights, perhaps): pass --resume to continue it, \
@@ -305,7 +347,16 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             out.display()
         );
     }
-    let config = if args.resume && out.exists() { keep_checkpoint_architecture(args, config, &out)? } else { config };
+    let config = match &args.warm_start {
+        Some(source) => keep_checkpoint_architecture(args, config, source)?,
+        None if args.resume && out.exists() => keep_checkpoint_architecture(args, config, &out)?,
+        None => config,
+    };
+    let start = match (&args.warm_start, args.resume) {
+        (Some(source), _) => Start::WarmStart(source.clone()),
+        (None, true) => Start::Resume,
+        (None, false) => Start::Fresh,
+    };
     let command = std::env::args().collect::<Vec<_>>().join(" ");
 
     let bar = ProgressBar::new(config.iterations).with_style(
@@ -318,7 +369,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         .as_ref()
         .map(|path| obm_viewer::TrainingRecorder::create(path, &format!("{name}-{}", args.seed)))
         .transpose()?;
-    let report = train(&config, &out, args.resume, &command, |p| {
+    let report = train(&config, &out, &start, &command, |p| {
         if let Some(r) = &recorder {
             let mut scalars: Vec<(String, f64)> = vec![
                 ("loss/total".into(), p.loss),

@@ -39,6 +39,18 @@ impl Mlp2 {
 pub struct EncodedStep {
     pub e: Tensor,
     pub valid: Tensor,
+    /// Where the household detections were seen, unencoded (vector tasks: `None`): OBM-Net's
+    /// geometric attention term ([`crate::obm::ObmConfig::attend_geometry`]) compares it with each
+    /// slot's decoded belief.
+    pub place: Option<DetectionPlace>,
+}
+
+/// The table one-hots [B, tables] and offsets in metres [B, 2] of a batch's detections at one step
+/// (zeros for empty looks).
+#[derive(Debug, Clone)]
+pub struct DetectionPlace {
+    pub table: Tensor,
+    pub offset: Tensor,
 }
 
 /// Observation encoder shared by OBM-Net and the learned baselines.
@@ -105,9 +117,14 @@ impl ObservationEncoder {
             let cloud = &f.points[..clouds * dims.points * 3];
             let points = Tensor::from_slice(cloud, (clouds * dims.points, 3), device)?;
             let placement = Tensor::ones((1, clouds), candle_core::DType::F32, device)?;
-            self.encode(&table, &offset, &points, &placement)?
+            let e = self.encode(&table, &offset, &points, &placement)?;
+            return Ok(EncodedStep {
+                e,
+                valid: Tensor::from_slice(&[f.valid], (1, 1), device)?,
+                place: Some(DetectionPlace { table, offset }),
+            });
         };
-        Ok(EncodedStep { e, valid: Tensor::from_slice(&[f.valid], (1, 1), device)? })
+        Ok(EncodedStep { e, valid: Tensor::from_slice(&[f.valid], (1, 1), device)?, place: None })
     }
 
     /// Encodes every observation of a batch at once, then splits them into steps.
@@ -119,12 +136,21 @@ impl ObservationEncoder {
             self.encode(&batch.obs_table, &batch.obs_offset, &batch.obs_points, &batch.placement)?
         }
         .reshape((b, t, ()))?;
+        let at_step = |x: &Tensor, i: usize| x.narrow(1, i, 1)?.squeeze(1)?.contiguous();
+        let places = if self.dims.is_vector() {
+            None
+        } else {
+            Some((batch.obs_table.reshape((b, t, ()))?, batch.obs_offset.reshape((b, t, 2))?))
+        };
         (0..t)
             .map(|i| {
-                Ok(EncodedStep {
-                    e: e.narrow(1, i, 1)?.squeeze(1)?.contiguous()?,
-                    valid: batch.obs_valid.narrow(1, i, 1)?.contiguous()?,
-                })
+                let place = match &places {
+                    Some((table, offset)) => {
+                        Some(DetectionPlace { table: at_step(table, i)?, offset: at_step(offset, i)? })
+                    }
+                    None => None,
+                };
+                Ok(EncodedStep { e: at_step(&e, i)?, valid: batch.obs_valid.narrow(1, i, 1)?.contiguous()?, place })
             })
             .collect()
     }

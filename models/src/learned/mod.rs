@@ -16,7 +16,7 @@ use candle_nn::{VarBuilder, VarMap};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-pub use encoder::{EncodedStep, INPUT_SCALE, Mlp2, ObservationEncoder};
+pub use encoder::{DetectionPlace, EncodedStep, INPUT_SCALE, Mlp2, ObservationEncoder};
 pub use lstm::{LstmConfig, LstmNet};
 pub use set_transformer::{SetTransformerConfig, SetTransformerNet};
 

@@ -3,7 +3,9 @@
 //! One recurrent step, exactly as SPEC.md gives it:
 //! 1. `e = encode(z)`: a shared per-point MLP with max pooling over the cloud, joined by the table one-hot
 //!    and the offset, then two dense layers;
-//! 2. `w = softmax_k(attend(s_k, 1/(1+n_k), e))`, `a = suppress(w)`: the top-M weights, renormalised;
+//! 2. `w = softmax_k(attend(s_k, 1/(1+n_k), e))`, `a = suppress(w)`: the top-M weights, renormalised
+//!    (optionally plus a learnt term in how well each slot's decoded belief explains the detection:
+//!    [`ObmConfig::attend_geometry`]);
 //! 3. `u_k = update(s_k, 1/(1+n_k), e)` (optionally through tanh: [`ObmConfig::bounded_update`]);
 //! 4. `r = sigmoid(NN2(mean_k NN1(s_k, 1/(1+n_k), e)))`, forced to 0 for empty looks (they carry no
 //!    object, only the passage of time);
@@ -33,8 +35,8 @@ pub use crate::learned::{
 pub use estimator::{LearnedEstimator, ObmEstimator};
 
 use crate::features::FeatureDims;
-use crate::learned::{Mlp2, ObservationEncoder, slot_output_width};
-use crate::nn::{Gru, repeat_middle};
+use crate::learned::{DetectionPlace, Mlp2, ObservationEncoder, slot_output_width};
+use crate::nn::{Dense, Gru, repeat_middle};
 
 /// The architecture; defaults give about 50,000 parameters, as the paper's models.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -61,7 +63,21 @@ pub struct ObmConfig {
     /// Off in the shipped checkpoints (absent from their configs); `obm train --bounded-update`.
     #[serde(default)]
     pub bounded_update: bool,
+    /// Adds to each slot's attention logit a learnt linear function (`attend_geometry`, 3 -> 1) of how
+    /// well the slot's decoded belief before the update explains the detection: the log-probability
+    /// it gives the detection's table (floored at -10), and the distance from its offset to the
+    /// detection's, in units of [`GEOMETRY_SCALE`], and that distance squared. Not in the paper,
+    /// whose attention must find the slot's place inside `s_k` with an MLP; this is the gate of a
+    /// classical data-association filter, handed to the learnt one, for telling apart two objects on
+    /// one table. Household models only (vector tasks have no table); off in the shipped
+    /// checkpoints (absent from their configs): `obm train --attend-geometry`.
+    #[serde(default)]
+    pub attend_geometry: bool,
 }
+
+/// The unit of the offset distance in the geometric attention term (metres): about two steps of an
+/// object's drift, so that the learnt weights are of order one.
+pub const GEOMETRY_SCALE: f64 = 0.02;
 
 impl Default for ObmConfig {
     fn default() -> Self {
@@ -75,6 +91,7 @@ impl Default for ObmConfig {
             dims: FeatureDims::default(),
             initial_count: 0.01,
             bounded_update: false,
+            attend_geometry: false,
         }
     }
 }
@@ -91,6 +108,8 @@ pub struct ObmNet {
     pub config: ObmConfig,
     encoder: ObservationEncoder,
     attend: Mlp2,
+    /// The geometric attention term ([`ObmConfig::attend_geometry`]), when the config asks for it.
+    attend_geometry: Option<Dense>,
     update: Mlp2,
     relevance_in: Mlp2,
     relevance_out: Mlp2,
@@ -110,6 +129,11 @@ impl SlotFilter for ObmNet {
         Ok(ObmNet {
             encoder: ObservationEncoder::new(c.dims, c.point_hidden, c.hidden, &vb)?,
             attend: Mlp2::new(slot_in, c.slot_dim, 1, false, vb.pp("attend"))?,
+            attend_geometry: if c.attend_geometry && !c.dims.is_vector() {
+                Some(Dense::new(GEOMETRY_FEATURES, 1, vb.pp("attend_geometry"))?)
+            } else {
+                None
+            },
             update: Mlp2::new(slot_in, c.slot_dim, c.slot_dim, false, vb.pp("update"))?,
             relevance_in: Mlp2::new(slot_in, c.relevance_hidden, c.relevance_hidden, true, vb.pp("relevance_in"))?,
             relevance_out: Mlp2::new(c.relevance_hidden, c.relevance_hidden, 1, false, vb.pp("relevance_out"))?,
@@ -165,6 +189,9 @@ impl SlotFilter for ObmNet {
         let x = Tensor::cat(&[state.s.clone(), inv_n, e], 2)?.reshape((b * k, d + 1 + h))?;
 
         let mut logits = self.attend.forward(&x)?.reshape((b, k))?;
+        if let (Some(geometry), Some(place)) = (&self.attend_geometry, &obs.place) {
+            logits = (logits + geometry.forward(&self.geometry_features(&state.s, place)?)?.reshape((b, k))?)?;
+        }
         if let Some(g) = gumbel {
             logits = (logits + g)?;
         }
@@ -203,6 +230,27 @@ impl SlotFilter for ObmNet {
 
     fn detach(state: &SlotState) -> SlotState {
         SlotState { s: state.s.detach(), n: state.n.detach() }
+    }
+}
+
+/// The inputs of the geometric attention term: one row per slot.
+pub const GEOMETRY_FEATURES: usize = 3;
+
+impl ObmNet {
+    /// How well each slot's decoded belief explains the detection at `place`, [B * K, 3]: the log
+    /// probability of the detection's table (floored at -10), the offset distance in units of
+    /// [`GEOMETRY_SCALE`], and its square. `s` [B, K, D] is the memory before the update.
+    pub fn geometry_features(&self, s: &Tensor, place: &DetectionPlace) -> Result<Tensor> {
+        let (b, k, d) = s.dims3()?;
+        let y = self.decoder.forward(&s.reshape((b * k, d))?)?;
+        let (table_logits, offset, _) = split_slot_outputs(&y, b, k, self.config.dims)?;
+        let log_p = candle_nn::ops::log_softmax(&table_logits, D::Minus1)?;
+        let table_fit = log_p.broadcast_mul(&place.table.unsqueeze(1)?)?.sum(D::Minus1)?.clamp(-10.0, 0.0)?;
+        let squared = offset.broadcast_sub(&place.offset.unsqueeze(1)?)?.sqr()?.sum(D::Minus1)?;
+        // The epsilon keeps the gradient of the square root finite where a slot sits on the detection.
+        let distance = (squared.affine(1.0, 1e-8)?.sqrt()? / GEOMETRY_SCALE)?;
+        let features = Tensor::stack(&[table_fit, distance.clone(), distance.sqr()?], 2)?;
+        features.reshape((b * k, GEOMETRY_FEATURES))
     }
 }
 

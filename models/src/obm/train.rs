@@ -9,12 +9,13 @@
 //! - AdamW, lr 1e-3 with cosine decay to 5e-5, batch 32, fresh episodes every batch, gradient-norm
 //!   clipping at 1.0; losses summed over objects and slots, averaged over batch and time.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::{
     ClusteringConfig, ClusteringVariant, Configuration, HouseholdConfig, KitchenConfig, TaskSpec, TrackingConfig,
@@ -710,29 +711,73 @@ pub fn validation_episodes(config: &TrainConfig) -> Vec<Episode> {
     spec.generate_range(Split::Test, 0x5EED_0BAD, 0..config.validation_episodes)
 }
 
+/// Where a run starts.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Start {
+    /// From the seeded initialisation, at iteration 0.
+    Fresh,
+    /// From the checkpoint being written (weights, optimiser state and iteration), if it exists.
+    Resume,
+    /// From another checkpoint of a model that lacks some of this run's variables (an added module,
+    /// such as [`super::ObmConfig::attend_geometry`]): its weights, optimiser state and iteration,
+    /// every variable it lacks at zero, so that an additive module starts switched off and the run
+    /// continues the checkpoint's function and schedule. The variables it has must have this run's
+    /// shapes.
+    WarmStart(PathBuf),
+}
+
 /// Trains (or resumes) and writes checkpoints to `weights`. `command` is recorded beside them.
 pub fn train(
     config: &TrainConfig,
     weights: &PathBuf,
-    resume: bool,
+    start: &Start,
     command: &str,
     on_progress: impl FnMut(&Progress),
 ) -> Result<Validation> {
     anyhow::ensure!(config.model.dims() == config.task.dims(), "the model's dimensions do not fit the task");
     match config.model {
-        LearnedConfig::Obm(c) => train_model::<super::ObmNet>(c, config, weights, resume, command, on_progress),
-        LearnedConfig::Lstm(c) => train_model::<LstmNet>(c, config, weights, resume, command, on_progress),
+        LearnedConfig::Obm(c) => train_model::<super::ObmNet>(c, config, weights, start, command, on_progress),
+        LearnedConfig::Lstm(c) => train_model::<LstmNet>(c, config, weights, start, command, on_progress),
         LearnedConfig::SetTransformer(c) => {
-            train_model::<SetTransformerNet>(c, config, weights, resume, command, on_progress)
+            train_model::<SetTransformerNet>(c, config, weights, start, command, on_progress)
         }
     }
+}
+
+/// Sets every variable of `varmap` that `source` holds to its value there and the others to zero;
+/// returns the names set to zero. Refuses a variable whose shape differs.
+pub fn load_warm_start(varmap: &VarMap, source: &Path) -> Result<Vec<String>> {
+    let held = candle_core::safetensors::load(source, &Device::Cpu)
+        .with_context(|| format!("cannot read the weights of {}", source.display()))?;
+    let data = varmap.data().lock().expect("varmap lock");
+    let mut zeroed = Vec::new();
+    for (name, var) in data.iter() {
+        match held.get(name) {
+            Some(t) => {
+                anyhow::ensure!(
+                    t.shape() == var.shape(),
+                    "{} holds {name} as {:?}, this run's model as {:?}: warm starts add modules, they do not resize them",
+                    source.display(),
+                    t.dims(),
+                    var.dims()
+                );
+                var.set(t)?;
+            }
+            None => {
+                var.set(&var.zeros_like()?)?;
+                zeroed.push(name.clone());
+            }
+        }
+    }
+    zeroed.sort();
+    Ok(zeroed)
 }
 
 fn train_model<M: SlotFilter>(
     model: M::Config,
     config: &TrainConfig,
     weights: &PathBuf,
-    resume: bool,
+    how: &Start,
     command: &str,
     mut on_progress: impl FnMut(&Progress),
 ) -> Result<Validation> {
@@ -740,13 +785,31 @@ fn train_model<M: SlotFilter>(
     let (net, varmap) = build::<M>(model, config.seed, &device)?;
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
     let mut start = 0;
-    if resume && weights.exists() {
-        let meta = checkpoint::load_meta(weights)?;
-        anyhow::ensure!(meta.config_of::<M>()? == model, "the checkpoint's architecture differs from this run's");
-        let mut vm = varmap.clone();
-        vm.load(weights).with_context(|| format!("cannot resume from {}", weights.display()))?;
-        opt.load(&weights.with_extension("optimizer.safetensors"))?;
-        start = opt.step;
+    match how {
+        Start::Resume if weights.exists() => {
+            let meta = checkpoint::load_meta(weights)?;
+            anyhow::ensure!(meta.config_of::<M>()? == model, "the checkpoint's architecture differs from this run's");
+            let mut vm = varmap.clone();
+            vm.load(weights).with_context(|| format!("cannot resume from {}", weights.display()))?;
+            opt.load(&weights.with_extension("optimizer.safetensors"))?;
+            start = opt.step;
+        }
+        Start::WarmStart(source) => {
+            let meta = checkpoint::load_meta(source)?;
+            anyhow::ensure!(
+                meta.model == M::KIND.name(),
+                "{} holds a {} model, not {}",
+                source.display(),
+                meta.model,
+                M::KIND.name()
+            );
+            load_warm_start(&varmap, source)?;
+            // The optimiser keeps zero moments for the variables the checkpoint lacks.
+            opt.load(&source.with_extension("optimizer.safetensors"))
+                .with_context(|| format!("cannot read the optimiser state of {}", source.display()))?;
+            start = opt.step;
+        }
+        Start::Resume | Start::Fresh => {}
     }
     let parameters = parameter_count(&varmap);
     let validation = validation_episodes(config);
