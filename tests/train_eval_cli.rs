@@ -50,9 +50,7 @@ fn train_resume_and_evaluate_a_checkpoint() {
     assert!(meta["training"]["command"].as_str().unwrap().contains("train"));
 
     // Without --resume or --force an existing checkpoint is never overwritten.
-    let refused = Command::new(env!("CARGO_BIN_EXE_obm")).args(&first).output().unwrap();
-    assert!(!refused.status.success());
-    assert!(String::from_utf8_lossy(&refused.stderr).contains("already holds a checkpoint"));
+    obm_refused(&first, "already holds a checkpoint");
 
     let mut resumed = base.to_vec();
     resumed.extend(["--iterations", "3", "--resume"]);
@@ -99,12 +97,10 @@ fn the_oracle_evaluates_near_its_bound() {
 
 #[test]
 fn a_missing_checkpoint_is_a_clear_error() {
-    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["eval", "--model", "obm", "--weights", "/nonexistent/w.safetensors", "--episodes", "1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot load OBM-Net from /nonexistent/w.safetensors"));
+    obm_refused(
+        &["eval", "--model", "obm", "--weights", "/nonexistent/w.safetensors", "--episodes", "1"],
+        "cannot load OBM-Net from /nonexistent/w.safetensors",
+    );
 }
 
 #[test]
@@ -211,13 +207,10 @@ fn learned_baselines_train_and_evaluate_through_the_cli() {
         let out = obm(&["eval", "--model", model, "--weights", w, "--episodes", "4"]);
         assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("| {model} |")));
         // A baseline's checkpoint is not OBM-Net's.
-        let wrong = Command::new(env!("CARGO_BIN_EXE_obm"))
-            .args(["eval", "--model", "obm", "--weights", w, "--episodes", "1"])
-            .output()
-            .unwrap();
-        assert!(!wrong.status.success());
-        let stderr = String::from_utf8_lossy(&wrong.stderr);
-        assert!(stderr.contains(&format!("holds a {model} model, not obm")), "{stderr}");
+        obm_refused(
+            &["eval", "--model", "obm", "--weights", w, "--episodes", "1"],
+            &format!("holds a {model} model, not obm"),
+        );
     }
 }
 
@@ -246,12 +239,7 @@ fn fetch_eval_plays_queries_and_refuses_methods_without_classes() {
     assert!(success >= 0.8, "oracle fetch success {success}");
     let visits = report["mean_visits"].as_f64().unwrap();
     assert!((1.0..=10.0).contains(&visits), "{visits}");
-    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["eval", "--task", "fetch", "--model", "daf", "--episodes", "1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("daf predicts no classes"));
+    obm_refused(&["eval", "--task", "fetch", "--model", "daf", "--episodes", "1"], "daf predicts no classes");
 }
 
 #[test]
@@ -282,12 +270,7 @@ fn the_kitchen_trains_and_evaluates() {
     assert_eq!(accuracy.len(), 5, "one figure per look");
     // DS-SLAM holds what it saw at the first look.
     assert!(accuracy[0].as_f64().unwrap() > 0.9, "{accuracy:?}");
-    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["eval", "--task", "kitchen", "--model", "oracle", "--episodes", "1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("does not run on the kitchen"));
+    obm_refused(&["eval", "--task", "kitchen", "--model", "oracle", "--episodes", "1"], "does not run on the kitchen");
 }
 
 #[test]
@@ -315,12 +298,10 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         assert!(t["held_where_the_slot_class_is_right"].as_u64().unwrap() <= right.min(t["held"].as_u64().unwrap()));
         assert!(t["held_on_the_class_template"].as_u64().unwrap() <= t["meshes"].as_u64().unwrap(), "{class}");
     }
-    let bad = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["eval", "--task", "grasp", "--model", "obm", "--episodes", "1", "--grasp-levels", "0.2,1.5"])
-        .output()
-        .unwrap();
-    assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("strictly between 0 and 1"), "{bad:?}");
+    obm_refused(
+        &["eval", "--task", "grasp", "--model", "obm", "--episodes", "1", "--grasp-levels", "0.2,1.5"],
+        "strictly between 0 and 1",
+    );
 
     let json = scratch("grasp.json");
     obm(&["eval", "--task", "grasp", "--model", "oracle", "--json", json.to_str().unwrap()]);
@@ -345,20 +326,12 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         let accounted = t["held"].as_u64().unwrap() + t["no_grasp"].as_u64().unwrap() + failures;
         assert_eq!(accounted, t["meshes"].as_u64().unwrap(), "{class}: every mesh held, failed or had no grasp");
     }
-    let out =
-        Command::new(env!("CARGO_BIN_EXE_obm")).args(["eval", "--task", "grasp", "--model", "daf"]).output().unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("shape head"), "{}", String::from_utf8_lossy(&out.stderr));
+    obm_refused(&["eval", "--task", "grasp", "--model", "daf"], "shape head");
 }
 
 #[test]
 fn unknown_methods_are_a_clear_error() {
-    let out = Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["eval", "--model", "daf,kalman", "--episodes", "1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown method \"kalman\" (known: clustering"), "{out:?}");
+    obm_refused(&["eval", "--model", "daf,kalman", "--episodes", "1"], "unknown method \"kalman\" (known: clustering");
 }
 
 #[test]
@@ -371,8 +344,7 @@ fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_templat
     let out = obm(&args);
     assert!(String::from_utf8_lossy(&out.stdout).contains("class template"));
     // An existing head is not overwritten by accident.
-    let again = Command::new(env!("CARGO_BIN_EXE_obm")).args(args).output().unwrap();
-    assert!(!again.status.success() && String::from_utf8_lossy(&again.stderr).contains("--force"));
+    obm_refused(&args, "--force");
 
     let json = scratch("shape.json");
     obm(&[
@@ -400,9 +372,7 @@ fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_templat
         assert!((0.0..=1.0).contains(&v), "{key} = {v}");
     }
 
-    let refused =
-        Command::new(env!("CARGO_BIN_EXE_obm")).args(["eval", "--task", "shape", "--model", "daf"]).output().unwrap();
-    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("no shape head"));
+    obm_refused(&["eval", "--task", "shape", "--model", "daf"], "no shape head");
 }
 
 #[test]
@@ -422,9 +392,7 @@ fn slot_dim_widens_obm_net_and_is_refused_for_the_baselines() {
     let lstm_weights = tmp.path().join("lstm.safetensors");
     let mut lstm = run.to_vec();
     lstm.extend(["--model", "lstm", "--slot-dim", "20", "--out", lstm_weights.to_str().unwrap()]);
-    let refused = Command::new(env!("CARGO_BIN_EXE_obm")).args(&lstm).output().unwrap();
-    assert!(!refused.status.success());
-    assert!(String::from_utf8_lossy(&refused.stderr).contains("--slot-dim sets OBM-Net's slot width"));
+    obm_refused(&lstm, "--slot-dim sets OBM-Net's slot width");
 }
 
 #[test]
