@@ -69,8 +69,10 @@ pub struct ObmConfig {
     /// detection's, in units of [`GEOMETRY_SCALE`], and that distance squared. Not in the paper,
     /// whose attention must find the slot's place inside `s_k` with an MLP; this is the gate of a
     /// classical data-association filter, handed to the learnt one, for telling apart two objects on
-    /// one table. Household models only (vector tasks have no table); off in the shipped
-    /// checkpoints (absent from their configs): `obm train --attend-geometry`.
+    /// one table. The features are not detached: their gradient reaches the decoder too. Household
+    /// models only (vector tasks have no table); off in the shipped checkpoints (absent from their
+    /// configs): `obm train --attend-geometry`, and `--warm-start` to add it to a trained
+    /// checkpoint (from a fresh initialisation it learnt the wrong signs: docs/training.md).
     #[serde(default)]
     pub attend_geometry: bool,
 }
