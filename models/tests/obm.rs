@@ -513,5 +513,13 @@ fn a_warm_start_adds_the_geometric_term_switched_off_and_keeps_the_checkpoints_o
     // A module of another size is not a warm start.
     let (_, narrow) = build(ObmConfig { slot_dim: 32, ..c }, 14, &Device::Cpu).unwrap();
     let err = load_warm_start(&narrow, &path).unwrap_err().to_string();
-    assert!(err.contains("warm starts add modules"), "{err}");
+    assert!(err.contains("warm starts add modules, they do not resize them"), "{err}");
+    // Nor is one that drops a module the checkpoint holds.
+    let dir = tempfile::tempdir().unwrap();
+    let with_term = dir.path().join("geometric.safetensors");
+    varmap.save(&with_term).unwrap();
+    let (_, without) = build(small_config(), 14, &Device::Cpu).unwrap();
+    let err = load_warm_start(&without, &with_term).unwrap_err().to_string();
+    assert!(err.contains("[\"attend_geometry.bias\", \"attend_geometry.weight\"]"), "{err}");
+    assert!(err.contains("they do not remove them"), "{err}");
 }

@@ -745,11 +745,19 @@ pub fn train(
 }
 
 /// Sets every variable of `varmap` that `source` holds to its value there and the others to zero;
-/// returns the names set to zero. Refuses a variable whose shape differs.
+/// returns the names set to zero. Refuses a variable whose shape differs, and a tensor of `source`
+/// that `varmap` lacks (a module the run would silently drop).
 pub fn load_warm_start(varmap: &VarMap, source: &Path) -> Result<Vec<String>> {
     let held = candle_core::safetensors::load(source, &Device::Cpu)
         .with_context(|| format!("cannot read the weights of {}", source.display()))?;
     let data = varmap.data().lock().expect("varmap lock");
+    let mut dropped: Vec<&String> = held.keys().filter(|name| !data.contains_key(*name)).collect();
+    dropped.sort();
+    anyhow::ensure!(
+        dropped.is_empty(),
+        "{} holds {dropped:?}, which this run's model lacks: warm starts add modules, they do not remove them",
+        source.display()
+    );
     let mut zeroed = Vec::new();
     for (name, var) in data.iter() {
         match held.get(name) {
