@@ -347,15 +347,15 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             out.display()
         );
     }
-    let config = match &args.warm_start {
-        Some(source) => keep_checkpoint_architecture(args, config, source)?,
-        None if args.resume && out.exists() => keep_checkpoint_architecture(args, config, &out)?,
-        None => config,
-    };
     let start = match (&args.warm_start, args.resume) {
         (Some(source), _) => Start::WarmStart(source.clone()),
         (None, true) => Start::Resume,
         (None, false) => Start::Fresh,
+    };
+    let config = match &start {
+        Start::WarmStart(source) => keep_checkpoint_architecture(args, config, source)?,
+        Start::Resume if out.exists() => keep_checkpoint_architecture(args, config, &out)?,
+        Start::Resume | Start::Fresh => config,
     };
     let command = std::env::args().collect::<Vec<_>>().join(" ");
 

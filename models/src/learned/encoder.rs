@@ -108,8 +108,8 @@ impl ObservationEncoder {
     /// Encodes one session's observation (inference).
     pub fn encode_one(&self, f: &ObsFeatures, device: &candle_core::Device) -> Result<EncodedStep> {
         let dims = self.dims;
-        let e = if dims.is_vector() {
-            self.encode_vectors(&Tensor::from_slice(&f.value, (1, dims.vector), device)?)?
+        let (e, place) = if dims.is_vector() {
+            (self.encode_vectors(&Tensor::from_slice(&f.value, (1, dims.vector), device)?)?, None)
         } else {
             let table = Tensor::from_slice(&f.table, (1, dims.tables), device)?;
             let offset = Tensor::from_slice(&f.offset, (1, 2), device)?;
@@ -117,14 +117,9 @@ impl ObservationEncoder {
             let cloud = &f.points[..clouds * dims.points * 3];
             let points = Tensor::from_slice(cloud, (clouds * dims.points, 3), device)?;
             let placement = Tensor::ones((1, clouds), candle_core::DType::F32, device)?;
-            let e = self.encode(&table, &offset, &points, &placement)?;
-            return Ok(EncodedStep {
-                e,
-                valid: Tensor::from_slice(&[f.valid], (1, 1), device)?,
-                place: Some(DetectionPlace { table, offset }),
-            });
+            (self.encode(&table, &offset, &points, &placement)?, Some(DetectionPlace { table, offset }))
         };
-        Ok(EncodedStep { e, valid: Tensor::from_slice(&[f.valid], (1, 1), device)?, place: None })
+        Ok(EncodedStep { e, valid: Tensor::from_slice(&[f.valid], (1, 1), device)?, place })
     }
 
     /// Encodes every observation of a batch at once, then splits them into steps.

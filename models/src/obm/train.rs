@@ -803,14 +803,10 @@ fn train_model<M: SlotFilter>(
             start = opt.step;
         }
         Start::WarmStart(source) => {
-            let meta = checkpoint::load_meta(source)?;
-            anyhow::ensure!(
-                meta.model == M::KIND.name(),
-                "{} holds a {} model, not {}",
-                source.display(),
-                meta.model,
-                M::KIND.name()
-            );
+            // The kind must match; the architecture differs by the modules the run adds.
+            checkpoint::load_meta(source)?
+                .config_of::<M>()
+                .with_context(|| format!("cannot warm-start from {}", source.display()))?;
             load_warm_start(&varmap, source)?;
             // The optimiser keeps zero moments for the variables the checkpoint lacks.
             opt.load(&source.with_extension("optimizer.safetensors"))
