@@ -46,7 +46,7 @@ fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
 
 /// Every shipped household filter must write a detection where it reads it back: the slot a detection
 /// goes to shows the detection's table at least this often right after the update. The committed
-/// weights measure .950 / .943 / .951 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
+/// weights measure .950 / .943 / .947 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
 /// (B's 15,000-iteration run in models/weights/runs/) measures about .13 (chance: .125) while its table
 /// accuracy at 25 and 50 observations still passes, so this is the check that catches it.
 const WRITTEN_FLOOR: f64 = 0.75;
@@ -79,11 +79,10 @@ fn shipped_household_c_weights_keep_their_quality() {
     assert_household_floor(Configuration::C, FLOOR_C);
 }
 
-/// The committed weights (a second run of household A's recipe fine-tuned on C) measured .934 / .982
-/// / .996 on this set (the shipped A weights fine-tuned the same way, before them: .913 / .911 /
-/// .922; the unbounded 15,000 iterations on C: .791 / .844 / .855, which fail it; the 7,500-iteration
-/// ones: .602 / .753 / .757); the same margin as A's.
-const FLOOR_C: [f64; 3] = [0.865, 0.91, 0.925];
+/// The committed weights (household A's bounded weights fine-tuned on C) measured .913 / .911 / .922
+/// on this set (the unbounded 15,000 iterations on C before them: .791 / .844 / .855, which fail it;
+/// the 7,500-iteration ones: .602 / .753 / .757); the same margin as A's.
+const FLOOR_C: [f64; 3] = [0.84, 0.84, 0.85];
 
 /// The learned baselines' shipped household weights, on the same episodes: floors at 10 / 25 / 50
 /// observations for the LSTM and the Set Transformer of A, B and C, about .07 below what the committed
@@ -275,10 +274,10 @@ fn shipped_shape_head_c_keeps_its_quality() {
     assert_shape_floor(Configuration::C, SHAPE_IOU_FLOOR_C);
 }
 
-/// The committed head (3,000 iterations on the shipped household C filter, with the cloud memory)
-/// measured IoU .458 and voxel accuracy .9758 on this set (80 objects; the head of the C filter
-/// shipped before, now `runs/shape-household-c-clouds`, .443 and .9729; the paper's head on that
-/// filter's slot state alone .412 and .9702; the head of the unbounded C filter: .387 and .9639).
+/// The committed head (3,000 iterations on the shipped household C filter, A's fine-tuned on C, with
+/// the cloud memory) measured IoU .443 and voxel accuracy .9729 on this set (80 objects; the paper's
+/// head on the slot state alone .412 and .9702; the head of the unbounded C filter before it: .387
+/// and .9639).
 const SHAPE_IOU_FLOOR_C: f64 = 0.40;
 
 #[test]
