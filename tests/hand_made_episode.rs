@@ -2,9 +2,10 @@
 //! counterpart of the hand-built baselines' test (models/tests/baselines.rs): two objects in a house of
 //! configuration A; A, a plant, moves along its table's x axis and is seen often; B, a basket, is seen
 //! twice on one table, then once on another after it jumped. The same episode in configuration C (A a
-//! cushion, which moves along x there; B a plant, C's teleporting class) checks the C weights. The clouds are real ones from the
-//! simulator (a test episode's first detection of each class, moved with the object), so that the
-//! learned models see what they were trained on; the house is that episode's.
+//! cushion, which moves along x there; B a plant, C's teleporting class) checks the C weights. The
+//! clouds are real ones from the simulator (a test episode's first detection of each class, moved
+//! with the object), so that the learned models see what they were trained on; the house is that
+//! episode's.
 //!
 //! The known answer, under the paper's matching with J = 2 (each object to the nearest of the two most
 //! confident slots, right when that slot shows its table): A on its table, B on the table it jumped to.
@@ -16,6 +17,7 @@ use obm_models::obm::estimator::LearnedEstimator;
 use obm_models::obm::train::TrainTask;
 use obm_world::episode::Split;
 use obm_world::observation::Detection;
+use obm_world::sim::dynamics::{ClassDynamics, Motion};
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 use obm_world::{ObjectClass, Observation, Point3};
 
@@ -43,12 +45,13 @@ struct HandMade {
 }
 
 fn hand_made(config: Configuration) -> HandMade {
-    // The class that moves along x, and the one that teleports, in each configuration.
-    let (mover, jumper) = match config {
-        Configuration::A => (ObjectClass::Plant, ObjectClass::Basket),
-        Configuration::C => (ObjectClass::Cushion, ObjectClass::Plant),
-        Configuration::B => unimplemented!("no hand-made episode for B"),
+    // The configuration's class that moves along x, and its class that teleports.
+    let habits = config.classes();
+    let class_where = |habit: fn(&ClassDynamics) -> bool| {
+        habits.iter().find(|d| habit(d)).map(|d| d.class).expect("every configuration has one")
     };
+    let mover = class_where(|d| d.motion == Motion::Horizontal);
+    let jumper = class_where(|d| d.teleports);
     let sim = household::generate(&HouseholdConfig::new(config), Split::Test, 1, 0);
     let house = sim.episode.house.clone().expect("a household episode has a house");
     let first = |class: ObjectClass| -> Seen {
