@@ -6,7 +6,7 @@
 //! Transformer) behind the same `SlotFilter` step; [`oracle`] the upper bound that knows identities,
 //! dynamics and classes; [`clustering`], [`strands`], [`ds_slam`] and the data-association filters of
 //! [`tracker`] the hand-built baselines of the paper's comparison, all reachable by name through
-//! [`methods`]; [`metrics`] the paper's measures; [`fetch`] plans where to look for an object and
+//! [`methods`]; [`metrics`] the paper's measures and [`known_answer`] hand-made episodes whose answer is known; [`fetch`] plans where to look for an object and
 //! [`fetch_trial`] plays them out in the simulated house; [`mesh`] turns occupancy grids into meshes and
 //! [`grasp`] plans parallel-gripper grasps on them; [`shape`] is the occupancy head that predicts each
 //! slot's 3D shape; [`nn`] holds the dense and GRU layers every network is built from.
@@ -19,6 +19,7 @@ pub mod features;
 pub mod fetch;
 pub mod fetch_trial;
 pub mod grasp;
+pub mod known_answer;
 pub mod learned;
 pub mod mesh;
 pub mod methods;

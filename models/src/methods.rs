@@ -10,10 +10,10 @@ use std::path::Path;
 use std::str::FromStr;
 
 use anyhow::{Context, Result, bail};
-use obm_world::MAX_OBJECTS_SEEN;
 use obm_world::episode::{Episode, TruthEntry};
 use obm_world::sim::HouseholdConfig;
 use obm_world::sim::household::Frame;
+use obm_world::{House, MAX_OBJECTS_SEEN};
 use serde::{Deserialize, Serialize};
 
 use crate::clustering::Clustering;
@@ -154,29 +154,42 @@ pub fn household_estimator(
     weights: &LearnedWeights,
 ) -> Result<Box<dyn Estimator + Send>> {
     let house = sim.episode.house.as_ref().context("a household episode has a house")?;
+    Ok(match method {
+        Method::Oracle => Box::new(Oracle::new(sim.episode, sim.frames, sim.config.dynamics, MAX_OBJECTS_SEEN)),
+        Method::Clustering => Box::new(Clustering::new(house, object_counts(sim.episode), MAX_OBJECTS_SEEN)),
+        _ => untraced_household_estimator(method, house, sim.config, weights)?,
+    })
+}
+
+/// Builds `method` for household observations without a simulation behind them (the hand-made
+/// episodes of [`crate::known_answer`]): every method but the oracle, which needs the objects'
+/// identities, and clustering, which needs their number at each step.
+pub fn untraced_household_estimator(
+    method: Method,
+    house: &House,
+    config: &HouseholdConfig,
+    weights: &LearnedWeights,
+) -> Result<Box<dyn Estimator + Send>> {
     let slots = MAX_OBJECTS_SEEN;
     Ok(match method {
         Method::Obm => weights.estimator(LearnedKind::Obm)?,
         Method::Lstm => weights.estimator(LearnedKind::Lstm)?,
         Method::SetTransformer => weights.estimator(LearnedKind::SetTransformer)?,
-        Method::Oracle => Box::new(Oracle::new(sim.episode, sim.frames, sim.config.dynamics, slots)),
-        Method::Clustering => Box::new(Clustering::new(house, object_counts(sim.episode), slots)),
         Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),
         Method::DsSlam => Box::new(DsSlam::new(house, DsSlamParams::default(), slots)),
-        Method::Daf => Box::new(Tracker::household(
-            Association::MaximumLikelihood,
-            house,
-            sim.config,
-            TrackerParams::default(),
-            slots,
-        )),
+        Method::Daf => {
+            Box::new(Tracker::household(Association::MaximumLikelihood, house, config, TrackerParams::default(), slots))
+        }
         Method::Jpda => Box::new(Tracker::household(
             Association::JointProbabilistic,
             house,
-            sim.config,
+            config,
             TrackerParams::default(),
             slots,
         )),
+        Method::Oracle | Method::Clustering => {
+            bail!("{method} needs the simulation behind an episode (the objects' identities or number)")
+        }
     })
 }
 

@@ -38,6 +38,9 @@ pub enum EvalTask {
     Grasp,
     /// The shape head: voxel accuracy and IoU of each true object's matched slot (unseen meshes).
     Shape,
+    /// Hand-made episodes whose answer is known (a jump, a repeat, two objects on one table, a move
+    /// seen, three tables): whether the J most confident slots hold the J objects.
+    KnownAnswer,
 }
 
 #[derive(Args, Debug)]
@@ -356,6 +359,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         EvalTask::Grasp => return super::grasp_eval::run(args),
         EvalTask::Shape => return super::shape_eval::run(args),
         EvalTask::Kitchen => return super::kitchen_eval::run(args),
+        EvalTask::KnownAnswer => return super::known_answer_eval::run(args),
     }
     let mut sim_config = HouseholdConfig::new(args.config);
     if let Some(p) = args.teleport_probability {

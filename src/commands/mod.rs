@@ -6,6 +6,7 @@ pub mod eval;
 pub mod fetch_eval;
 pub mod grasp_eval;
 pub mod kitchen_eval;
+pub mod known_answer_eval;
 pub mod load;
 pub mod replay;
 pub mod serve;

@@ -1,0 +1,91 @@
+//! `obm eval --task known-answer`: each method on the hand-made household episodes whose answer is known
+//! (`obm_models::known_answer`), in `--episodes` houses: how often its J most confident slots hold the
+//! episode's J objects, and by what margin. With `--episodes 1`, what those slots show.
+
+use anyhow::{Result, bail};
+use obm_models::known_answer::{self, Score};
+use obm_models::methods::{self, Method};
+use obm_models::obm::train::TrainTask;
+use obm_world::sim::HouseholdConfig;
+
+use super::eval::{EvalArgs, Loaded, methods_among, write_runs};
+
+/// The methods that run without a simulation behind the episode.
+const UNTRACED: [Method; 7] =
+    [Method::Strands, Method::DsSlam, Method::Daf, Method::Jpda, Method::SetTransformer, Method::Lstm, Method::Obm];
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let requested = methods_among(
+        args,
+        &UNTRACED,
+        "does not run on hand-made episodes (it needs the simulation behind an episode: identities or object counts)",
+    )?;
+    if args.episodes == 0 || args.episodes > 100_000 {
+        bail!("--episodes is the number of houses to play the episodes in: 1 to 100,000 (got {})", args.episodes);
+    }
+    let loaded = Loaded::new(args, TrainTask::Household(args.config), requested)?;
+    let config = HouseholdConfig::new(args.config);
+    let started = std::time::Instant::now();
+    let houses = known_answer::houses(args.config, args.episodes as usize)?;
+    println!(
+        "known-answer episodes, configuration {}, in {} houses (test episodes of seed 1 that show all three classes, \
+         their clouds); in the first:",
+        args.config, args.episodes
+    );
+    for e in &houses[0] {
+        println!("- {}: {}", e.name, e.story);
+    }
+    println!();
+    let mut runs = Vec::new();
+    let mut table = Vec::new();
+    for &method in &loaded.methods {
+        let memory = |e: &known_answer::KnownAnswer| {
+            methods::untraced_household_estimator(method, &e.house, &config, &loaded.nets)
+        };
+        if args.episodes == 1 {
+            for e in &houses[0] {
+                let outcome = known_answer::check(e, &mut memory(e)?);
+                let answer = if outcome.passed { "right" } else { "**wrong**" };
+                table.push(format!(
+                    "| {method} | {} | {answer} | {:+.2} | {} |",
+                    e.name,
+                    outcome.margin(),
+                    outcome.summary()
+                ));
+            }
+        }
+        let scores: Vec<Score> = known_answer::score(&houses, memory)?;
+        if args.episodes > 1 {
+            let cells: Vec<String> =
+                scores.iter().map(|s| format!("{:.3} ({:+.2})", s.share(), s.mean_margin)).collect();
+            table.push(format!("| {method} | {} |", cells.join(" | ")));
+        }
+        let mut json = serde_json::json!({
+            "model": method.name(),
+            "config": args.config.to_string(),
+            "houses": args.episodes,
+            "scores": scores,
+        });
+        if let Some(path) = loaded.weights_of(method) {
+            json["weights"] = serde_json::json!(path.display().to_string());
+        }
+        runs.push(json);
+    }
+    if args.episodes == 1 {
+        println!("| method | episode | answer | margin | the J most confident slots |");
+        println!("|---|---|---|---|---|");
+    } else {
+        let names: Vec<&str> = houses[0].iter().map(|e| e.name).collect();
+        println!("share of houses where the J most confident slots hold the J objects (mean margin):");
+        println!("| method | {} |", names.join(" | "));
+        println!("|---|{}", "---|".repeat(names.len()));
+    }
+    for line in &table {
+        println!("{line}");
+    }
+    println!("({:.1} s)", started.elapsed().as_secs_f64());
+    if let Some(path) = &args.json {
+        write_runs(path, runs)?;
+    }
+    Ok(())
+}
