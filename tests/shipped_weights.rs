@@ -46,7 +46,7 @@ fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
 
 /// Every shipped household filter must write a detection where it reads it back: the slot a detection
 /// goes to shows the detection's table at least this often right after the update. The committed
-/// weights measure .950 / .943 / .947 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
+/// weights measure .960 / .943 / .956 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
 /// (B's 15,000-iteration run in models/weights/runs/) measures about .13 (chance: .125) while its table
 /// accuracy at 25 and 50 observations still passes, so this is the check that catches it.
 const WRITTEN_FLOOR: f64 = 0.75;
@@ -56,11 +56,12 @@ fn shipped_household_a_weights_keep_their_quality() {
     assert_household_floor(Configuration::A, FLOOR_A);
 }
 
-/// Floors at 10 / 25 / 50 observations: the committed weights (15,000 iterations with the bounded slot
-/// update) measured .943 / .945 / .948 on this set (the unbounded 15,000 iterations before them: .870
+/// Floors at 10 / 25 / 50 observations: the committed weights (the bounded recipe's second run and
+/// 2,000 iterations with the association supervised) measured .943 / .969 / .989 on this set (the
+/// recipe's first run, shipped before them: .943 / .945 / .948; the unbounded 15,000 iterations: .870
 /// / .921 / .927; the 7,500-iteration weights: .771 / .835 / .888); the floors leave about 0.07 for
 /// platform differences in float rounding; chance is .125.
-const FLOOR_A: [f64; 3] = [0.87, 0.875, 0.88];
+const FLOOR_A: [f64; 3] = [0.87, 0.895, 0.915];
 
 #[test]
 fn shipped_household_b_weights_keep_their_quality() {
@@ -79,10 +80,11 @@ fn shipped_household_c_weights_keep_their_quality() {
     assert_household_floor(Configuration::C, FLOOR_C);
 }
 
-/// The committed weights (household A's bounded weights fine-tuned on C) measured .913 / .911 / .922
-/// on this set (the unbounded 15,000 iterations on C before them: .791 / .844 / .855, which fail it;
-/// the 7,500-iteration ones: .602 / .753 / .757); the same margin as A's.
-const FLOOR_C: [f64; 3] = [0.84, 0.84, 0.85];
+/// The committed weights (household A's shipped weights fine-tuned on C) measured .934 / .977 / .998
+/// on this set (the ones before them, A's first run fine-tuned the same way: .913 / .911 / .922; the
+/// unbounded 15,000 iterations on C: .791 / .844 / .855, which fail it; the 7,500-iteration ones:
+/// .602 / .753 / .757); the same margin as A's.
+const FLOOR_C: [f64; 3] = [0.865, 0.905, 0.925];
 
 /// The learned baselines' shipped household weights, on the same episodes: floors at 10 / 25 / 50
 /// observations for the LSTM and the Set Transformer of A, B and C, about .07 below what the committed
@@ -249,9 +251,10 @@ fn shipped_shape_head_a_keeps_its_quality() {
     assert_shape_floor(Configuration::A, SHAPE_IOU_FLOOR_A);
 }
 
-/// The committed head (3,000 iterations on the bounded 15,000-iteration household A filter, reading
-/// the slot state and the slot's cloud memory) measured IoU .505 and voxel accuracy .9721 on this set
-/// (75 objects; the paper's head on the slot state alone, now `runs/shape-household-a-slot-state`,
+/// The committed head (3,000 iterations on the shipped household A filter, reading the slot state and
+/// the slot's cloud memory) measured IoU .526 and voxel accuracy .9745 on this set (75 objects; the
+/// head of the filter shipped before, now `runs/shape-household-a-clouds`, .505 and .9721; the
+/// paper's head on that filter's slot state alone, now `runs/shape-household-a-slot-state`,
 /// .467 and .9686; the head of the unbounded filter before it .447 and .9690, of the 7,500-iteration
 /// one .366 and .9553).
 const SHAPE_IOU_FLOOR_A: f64 = 0.46;
@@ -275,9 +278,10 @@ fn shipped_shape_head_c_keeps_its_quality() {
 }
 
 /// The committed head (3,000 iterations on the shipped household C filter, A's fine-tuned on C, with
-/// the cloud memory) measured IoU .443 and voxel accuracy .9729 on this set (80 objects; the paper's
-/// head on the slot state alone .412 and .9702; the head of the unbounded C filter before it: .387
-/// and .9639).
+/// the cloud memory) measured IoU .456 and voxel accuracy .9745 on this set (80 objects; the head of
+/// the C filter shipped before, now `runs/shape-household-c-clouds`, .443 and .9729; the paper's head
+/// on that filter's slot state alone .412 and .9702; the head of the unbounded C filter: .387 and
+/// .9639).
 const SHAPE_IOU_FLOOR_C: f64 = 0.40;
 
 #[test]
@@ -315,7 +319,9 @@ fn shipped_shape_head_a_keeps_its_grasps() {
     assert!(rate >= GRASP_FLOOR_A, "top grasps holding: {rate} (floor {GRASP_FLOOR_A})");
 }
 
-/// Measured .52 on this set (75 objects) with the grasps ranked by agreement across the head's
-/// occupancy levels (the default), .45 ranked on the head's threshold alone (`--grasp-levels none`);
+/// Measured .53 on this set (75 objects) with the shipped filter and head, the grasps ranked by
+/// agreement across the head's occupancy levels (the default; .55 on 100 episodes). The filter and
+/// head shipped before measured .52 here (.51 on 100 episodes), .45 ranked on the head's threshold
+/// alone (`--grasp-levels none`);
 /// the floor leaves two standard errors (about .06 each on 75 objects) for a regression to cross.
 const GRASP_FLOOR_A: f64 = 0.40;
