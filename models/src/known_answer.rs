@@ -189,15 +189,7 @@ pub fn episodes(config: Configuration, house: u64) -> Result<Vec<KnownAnswer>> {
             name: "repeat",
             story: format!("{name_f} is seen four times in a row on table {t1}, then three empty looks"),
             house: house.clone(),
-            observations: vec![
-                cloud_f.seen(0, t1, f(0)),
-                cloud_f.seen(1, t1, f(1)),
-                cloud_f.seen(2, t1, f(2)),
-                cloud_f.seen(3, t1, f(3)),
-                empty(4),
-                empty(5),
-                empty(6),
-            ],
+            observations: (0..4).map(|t| cloud_f.seen(t, t1, f(t))).chain((4..7).map(empty)).collect(),
             objects: vec![expected(&name_f, t1, f(3), Some(NEAR))],
         }
     };
