@@ -157,6 +157,23 @@ fn a_commitment_or_association_loss_for_a_model_without_attention_or_of_negative
 }
 
 #[test]
+fn a_teleport_probability_trains_household_episodes_with_it_and_is_refused_elsewhere() {
+    let dir = scratch_dir();
+    let out_file = dir.path().join("w.safetensors");
+    let out = out_file.to_str().unwrap();
+    obm_refused(&["train", "--iterations", "1", "--teleport-probability", "1.5", "--out", out], "must be in [0, 1]");
+    obm_refused(
+        &["train", "--task", "clustering", "--iterations", "1", "--teleport-probability", "0.2", "--out", out],
+        "needs --task household",
+    );
+    assert!(!out_file.exists(), "nothing is written");
+    obm(&["train", "--iterations", "1", "--batch", "2", "--teleport-probability", "0.2", "--out", out]);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_file.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(meta["training"]["train_config"]["teleport_probability"], 0.2, "the checkpoint records it");
+}
+
+#[test]
 fn eval_all_writes_the_comparison_report() {
     let tmp = scratch_dir();
     let scratch = |name: &str| tmp.path().join(name);

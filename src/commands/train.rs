@@ -79,6 +79,11 @@ pub struct TrainArgs {
     /// OBM-Net only; see `TrainConfig::detection_association_weight`).
     #[arg(long, default_value_t = 0.0)]
     pub detection_association_weight: f64,
+    /// Household: the teleporting class's jump probability per dynamics step in the training
+    /// episodes (default: the simulator's 0.05; validation keeps it); see
+    /// `TrainConfig::teleport_probability`.
+    #[arg(long)]
+    pub teleport_probability: Option<f64>,
     /// Also write the training scalars as a Rerun recording (losses, gradient norm, validation).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
@@ -188,6 +193,15 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.detection_commit_weight = attention_loss_weight("commit", args.detection_commit_weight, args.model)?;
     config.detection_association_weight =
         attention_loss_weight("association", args.detection_association_weight, args.model)?;
+    if let Some(p) = args.teleport_probability {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("--teleport-probability must be in [0, 1] (got {p})");
+        }
+        if !matches!(config.task, TrainTask::Household(_)) {
+            bail!("--teleport-probability changes the household simulator's jumps: it needs --task household");
+        }
+        config.teleport_probability = Some(p);
+    }
     if let Some(until) = args.detection_place_until {
         if !(until > 0.0 && until <= 1.0) {
             bail!("--detection-place-until must be a share of the run in (0, 1], got {until}");

@@ -175,6 +175,12 @@ pub struct TrainConfig {
     /// paper; 0 (off) in every shipped recipe; OBM-Net only.
     #[serde(default)]
     pub detection_association_weight: f64,
+    /// The teleporting class's jump probability per dynamics step in the training episodes (None:
+    /// the simulator's 0.05): more jumps for a memory to learn them from. Validation and every
+    /// evaluation keep the simulator's law. Household tasks only; not in the paper; unset in every
+    /// shipped recipe.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teleport_probability: Option<f64>,
     pub seed: u64,
     pub validate_every: u64,
     pub validation_episodes: u64,
@@ -213,6 +219,7 @@ impl TrainConfig {
             detection_place_target: PlaceTarget::Attended,
             detection_commit_weight: 0.0,
             detection_association_weight: 0.0,
+            teleport_probability: None,
             seed: 0,
             validate_every: 250,
             validation_episodes: 64,
@@ -823,7 +830,10 @@ fn train_model<M: SlotFilter>(
     let producer_config = config.clone();
     let dims = config.model.dims();
     std::thread::spawn(move || {
-        let spec = producer_config.task.spec();
+        let mut spec = producer_config.task.spec();
+        if let (Some(probability), TaskSpec::Household(household)) = (producer_config.teleport_probability, &mut spec) {
+            household.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability };
+        }
         for it in start..producer_config.iterations {
             let b = producer_config.batch as u64;
             let episodes: Vec<Episode> =
