@@ -106,12 +106,12 @@ fn expected(label: &str, table: TableId, offset: [f64; 2], tolerance: Option<f64
 /// How close to where it was last seen a just-seen object's slot must be: a sixth of the 0.3 m table.
 pub const NEAR: f64 = 0.05;
 
-/// The known-answer episodes of `config` in the house of its test episode `house` of seed 1, with
+/// The known-answer episodes of `config` in the house of its test episode `house` of `seed`, with
 /// that episode's clouds: the same stories in another house and with other meshes for each `house`.
-pub fn episodes(config: Configuration, house: u64) -> Result<Vec<KnownAnswer>> {
+pub fn episodes(config: Configuration, seed: u64, house: u64) -> Result<Vec<KnownAnswer>> {
     let index = house;
     let sim_config = HouseholdConfig::new(config);
-    let sim = household::generate(&sim_config, Split::Test, 1, index);
+    let sim = household::generate(&sim_config, Split::Test, seed, index);
     let house = sim.episode.house.clone().context("a household episode has a house")?;
     let first_cloud = |class: ObjectClass| -> Result<Cloud> {
         sim.frames
@@ -278,14 +278,14 @@ pub fn check(episode: &KnownAnswer, memory: &mut dyn Estimator) -> Outcome {
     Outcome { episode: episode.name, passed, held, best_other, top }
 }
 
-/// The episodes of `config` in each of `count` houses: the first `count` test episodes of seed 1
+/// The episodes of `config` in each of `count` houses: the first `count` test episodes of `seed`
 /// that show all three classes (an episode with few objects may lack one).
-pub fn houses(config: Configuration, count: usize) -> Result<Vec<Vec<KnownAnswer>>> {
+pub fn houses(config: Configuration, seed: u64, count: usize) -> Result<Vec<Vec<KnownAnswer>>> {
     let mut found = Vec::with_capacity(count);
     let mut index = 0;
     while found.len() < count {
         anyhow::ensure!(index < 4 * count as u64 + 16, "too few test episodes of {config} show all three classes");
-        if let Ok(episodes) = episodes(config, index) {
+        if let Ok(episodes) = episodes(config, seed, index) {
             found.push(episodes);
         }
         index += 1;
@@ -366,7 +366,7 @@ mod tests {
 
     #[test]
     fn the_answer_is_read_from_the_j_most_confident_slots() {
-        let episodes = episodes(Configuration::A, 0).expect("configuration A's episodes");
+        let episodes = episodes(Configuration::A, 1, 0).expect("configuration A's episodes");
         let jump = episodes.iter().find(|e| e.name == "jump").expect("a jump episode");
         let (house, a, b) = (&jump.house, &jump.objects[0], &jump.objects[1]);
         // B's slot left on the table it jumped from.
@@ -387,7 +387,7 @@ mod tests {
     #[test]
     fn every_configuration_has_its_episodes_with_real_clouds() {
         for (config, house) in Configuration::ALL.into_iter().zip([0, 1, 17]) {
-            let episodes = episodes(config, house).expect("the episodes");
+            let episodes = episodes(config, 1, house).expect("the episodes");
             assert_eq!(episodes.len(), 5);
             for e in &episodes {
                 assert!(!e.objects.is_empty() && e.objects.len() <= 3, "{}", e.name);

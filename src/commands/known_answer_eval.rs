@@ -26,11 +26,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let loaded = Loaded::new(args, TrainTask::Household(args.config), requested)?;
     let config = HouseholdConfig::new(args.config);
     let started = std::time::Instant::now();
-    let houses = known_answer::houses(args.config, args.episodes as usize)?;
+    let houses = known_answer::houses(args.config, args.seed, args.episodes as usize)?;
     println!(
-        "known-answer episodes, configuration {}, in {} houses (test episodes of seed 1 that show all three classes, \
-         their clouds); in the first:",
-        args.config, args.episodes
+        "known-answer episodes, configuration {}, in {} houses (test episodes of seed {} that show all three \
+         classes, their clouds); in the first:",
+        args.config, args.episodes, args.seed
     );
     for e in &houses[0] {
         println!("- {}: {}", e.name, e.story);
