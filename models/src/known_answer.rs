@@ -15,7 +15,7 @@
 //! a tolerance of where it was last seen. The clouds are real ones from the simulator (a test
 //! episode's first detection of each class, moved with the object), so that learned models see what
 //! they were trained on; the house is that episode's. [`houses`] plays the same stories in many
-//! houses, and [`score`] says how often a memory gets each right.
+//! houses, [`play`] runs a memory over them and [`score`] says how often it gets each right.
 
 use anyhow::{Context, Result};
 use obm_world::episode::Split;
@@ -106,24 +106,20 @@ fn expected(label: &str, table: TableId, offset: [f64; 2], tolerance: Option<f64
 /// How close to where it was last seen a just-seen object's slot must be: a sixth of the 0.3 m table.
 pub const NEAR: f64 = 0.05;
 
-/// The known-answer episodes of `config` in the house of its test episode `house` of `seed`, with
-/// that episode's clouds: the same stories in another house and with other meshes for each `house`.
-pub fn episodes(config: Configuration, seed: u64, house: u64) -> Result<Vec<KnownAnswer>> {
-    let index = house;
+/// The known-answer episodes of `config` in the house of its test episode `index` of `seed`, with
+/// that episode's clouds: the same stories in another house and with other meshes for each `index`.
+/// None when that episode shows no object of one of the three classes, whose cloud the stories need.
+pub fn episodes(config: Configuration, seed: u64, index: u64) -> Result<Option<Vec<KnownAnswer>>> {
     let sim_config = HouseholdConfig::new(config);
     let sim = household::generate(&sim_config, Split::Test, seed, index);
     let house = sim.episode.house.clone().context("a household episode has a house")?;
-    let first_cloud = |class: ObjectClass| -> Result<Cloud> {
-        sim.frames
-            .iter()
-            .zip(&sim.episode.steps)
-            .find_map(|(frame, step)| match (&step.obs, frame.observed) {
-                (Observation::Detection { detection: d, .. }, Some(i)) if frame.objects[i].class == class => {
-                    Some(Cloud { offset: d.offset, points: d.points.clone()? })
-                }
-                _ => None,
-            })
-            .with_context(|| format!("test episode {index} of configuration {config} shows no {class}"))
+    let first_cloud = |class: ObjectClass| -> Option<Cloud> {
+        sim.frames.iter().zip(&sim.episode.steps).find_map(|(frame, step)| match (&step.obs, frame.observed) {
+            (Observation::Detection { detection: d, .. }, Some(i)) if frame.objects[i].class == class => {
+                Some(Cloud { offset: d.offset, points: d.points.clone()? })
+            }
+            _ => None,
+        })
     };
     let habits = config.classes();
     let class_where = |habit: fn(&ClassDynamics) -> bool| {
@@ -136,23 +132,22 @@ pub fn episodes(config: Configuration, seed: u64, house: u64) -> Result<Vec<Know
     );
     let names = |class: ObjectClass| format!("the {}", class.to_string().to_lowercase());
     let (name_s, name_f, name_j) = (names(sideways), names(forward), names(jumper));
-    let (cloud_s, cloud_f, cloud_j) = (first_cloud(sideways)?, first_cloud(forward)?, first_cloud(jumper)?);
+    let (Some(cloud_s), Some(cloud_f), Some(cloud_j)) =
+        (first_cloud(sideways), first_cloud(forward), first_cloud(jumper))
+    else {
+        return Ok(None);
+    };
     let ids: Vec<TableId> = house.tables.iter().map(|t| t.id).collect();
     anyhow::ensure!(ids.len() >= 7, "the known-answer episodes need a house of at least 7 tables");
     // Tables apart in the world's order, and the table a jumper on `t1` lands on.
     let (t0, t1, t2, after_t1) = (ids[0], ids[3], ids[6], ids[4]);
     let empty = |t: u64| Observation::Empty { t };
-    // Each class moves as the simulator moves it between two observations (`Motion::speed` times one
-    // step of 1/60 s): 1 cm along x, 1 cm along y, or 0.5 cm along both.
-    let step = |class: ObjectClass| {
-        let d = config.dynamics_of(class).expect("a class of the configuration");
-        let v = d.motion.speed();
-        let dt = sim_config.dynamics.seconds_per_observation();
-        [v[0] * dt, v[1] * dt]
-    };
+    // Each class moves as the simulator moves it between two observations (`Motion::speed`, scaled,
+    // times the seconds between observations): 1 cm along x, 1 cm along y, or 0.5 cm along both.
+    let seconds = sim_config.dynamics.speed_scale * sim_config.dynamics.seconds_per_observation();
     let along = |class: ObjectClass, start: [f64; 2], t: u64| {
-        let v = step(class);
-        [start[0] + v[0] * t as f64, start[1] + v[1] * t as f64]
+        let v = config.dynamics_of(class).expect("a class of the configuration").motion.speed();
+        [start[0] + v[0] * seconds * t as f64, start[1] + v[1] * seconds * t as f64]
     };
 
     let jump = {
@@ -251,7 +246,7 @@ pub fn episodes(config: Configuration, seed: u64, house: u64) -> Result<Vec<Know
             ],
         }
     };
-    Ok(vec![jump, repeat, neighbours, moved, three_tables])
+    Ok(Some(vec![jump, repeat, neighbours, moved, three_tables]))
 }
 
 /// Whether `slot` holds `object`: on its table and, where the episode asks, near where it was seen.
@@ -285,7 +280,7 @@ pub fn houses(config: Configuration, seed: u64, count: usize) -> Result<Vec<Vec<
     let mut index = 0;
     while found.len() < count {
         anyhow::ensure!(index < 4 * count as u64 + 16, "too few test episodes of {config} show all three classes");
-        if let Ok(episodes) = episodes(config, seed, index) {
+        if let Some(episodes) = episodes(config, seed, index)? {
             found.push(episodes);
         }
         index += 1;
@@ -309,18 +304,23 @@ impl Score {
     }
 }
 
-/// Each episode's score over `houses` (from [`houses`]), a fresh memory from `memory` for every run.
-pub fn score<E: Estimator>(
+/// Every episode of `houses` (from [`houses`]) played by a fresh memory from `memory`: the outcomes
+/// of each house, in the episodes' order.
+pub fn play<E: Estimator>(
     houses: &[Vec<KnownAnswer>],
     memory: impl Fn(&KnownAnswer) -> Result<E> + Sync,
-) -> Result<Vec<Score>> {
+) -> Result<Vec<Vec<Outcome>>> {
     use rayon::prelude::*;
-    let outcomes: Vec<Vec<Outcome>> = houses
+    houses
         .par_iter()
         .map(|episodes| episodes.iter().map(|e| Ok(check(e, &mut memory(e)?))).collect::<Result<Vec<_>>>())
-        .collect::<Result<_>>()?;
-    let names = houses.first().map(|h| h.iter().map(|e| e.name).collect::<Vec<_>>()).unwrap_or_default();
-    Ok(names
+        .collect()
+}
+
+/// Each episode's score over the houses [`play`] played.
+pub fn score(outcomes: &[Vec<Outcome>]) -> Vec<Score> {
+    let names = outcomes.first().map(|h| h.iter().map(|o| o.episode).collect::<Vec<_>>()).unwrap_or_default();
+    names
         .iter()
         .enumerate()
         .map(|(i, &episode)| {
@@ -332,7 +332,7 @@ pub fn score<E: Estimator>(
                 mean_margin: runs.iter().map(|o| o.margin()).sum::<f64>() / runs.len().max(1) as f64,
             }
         })
-        .collect())
+        .collect()
 }
 
 #[cfg(test)]
@@ -366,7 +366,7 @@ mod tests {
 
     #[test]
     fn the_answer_is_read_from_the_j_most_confident_slots() {
-        let episodes = episodes(Configuration::A, 1, 0).expect("configuration A's episodes");
+        let episodes = episodes(Configuration::A, 1, 0).expect("configuration A's episodes").expect("all classes");
         let jump = episodes.iter().find(|e| e.name == "jump").expect("a jump episode");
         let (house, a, b) = (&jump.house, &jump.objects[0], &jump.objects[1]);
         // B's slot left on the table it jumped from.
@@ -387,7 +387,7 @@ mod tests {
     #[test]
     fn every_configuration_has_its_episodes_with_real_clouds() {
         for (config, house) in Configuration::ALL.into_iter().zip([0, 1, 17]) {
-            let episodes = episodes(config, 1, house).expect("the episodes");
+            let episodes = episodes(config, 1, house).expect("the episodes").expect("all three classes");
             assert_eq!(episodes.len(), 5);
             for e in &episodes {
                 assert!(!e.objects.is_empty() && e.objects.len() <= 3, "{}", e.name);

@@ -170,6 +170,22 @@ pub fn untraced_household_estimator(
     config: &HouseholdConfig,
     weights: &LearnedWeights,
 ) -> Result<Box<dyn Estimator + Send>> {
+    let tracker = |association| {
+        Box::new(Tracker::household(association, house, config, TrackerParams::default(), MAX_OBJECTS_SEEN))
+    };
+    Ok(match method {
+        Method::Daf => tracker(Association::MaximumLikelihood),
+        Method::Jpda => tracker(Association::JointProbabilistic),
+        Method::Oracle | Method::Clustering => {
+            bail!("{method} needs the simulation behind an episode (the objects' identities or number)")
+        }
+        _ => from_observations(method, house, weights)?,
+    })
+}
+
+/// Builds one of the methods that need nothing but the house and the observations (and their weights
+/// when learned): OBM-Net, the LSTM, the Set Transformer, STRANDS and DS-SLAM.
+fn from_observations(method: Method, house: &House, weights: &LearnedWeights) -> Result<Box<dyn Estimator + Send>> {
     let slots = MAX_OBJECTS_SEEN;
     Ok(match method {
         Method::Obm => weights.estimator(LearnedKind::Obm)?,
@@ -177,18 +193,8 @@ pub fn untraced_household_estimator(
         Method::SetTransformer => weights.estimator(LearnedKind::SetTransformer)?,
         Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),
         Method::DsSlam => Box::new(DsSlam::new(house, DsSlamParams::default(), slots)),
-        Method::Daf => {
-            Box::new(Tracker::household(Association::MaximumLikelihood, house, config, TrackerParams::default(), slots))
-        }
-        Method::Jpda => Box::new(Tracker::household(
-            Association::JointProbabilistic,
-            house,
-            config,
-            TrackerParams::default(),
-            slots,
-        )),
-        Method::Oracle | Method::Clustering => {
-            bail!("{method} needs the simulation behind an episode (the objects' identities or number)")
+        Method::Oracle | Method::Clustering | Method::Daf | Method::Jpda => {
+            bail!("{method} needs more than the house and the observations")
         }
     })
 }
@@ -201,16 +207,11 @@ pub fn kitchen_estimator(
     weights: &LearnedWeights,
 ) -> Result<Box<dyn Estimator + Send>> {
     let house = episode.house.as_ref().context("a kitchen episode has a house")?;
-    let slots = MAX_OBJECTS_SEEN;
     Ok(match method {
-        Method::Obm => weights.estimator(LearnedKind::Obm)?,
-        Method::Lstm => weights.estimator(LearnedKind::Lstm)?,
-        Method::SetTransformer => weights.estimator(LearnedKind::SetTransformer)?,
-        Method::Clustering => Box::new(Clustering::new(house, object_counts(episode), slots)),
-        Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),
-        Method::DsSlam => Box::new(DsSlam::new(house, DsSlamParams::default(), slots)),
+        Method::Clustering => Box::new(Clustering::new(house, object_counts(episode), MAX_OBJECTS_SEEN)),
         Method::Daf | Method::Jpda | Method::Oracle => {
             bail!("{method} needs the household simulator's models and trace, which the kitchen does not have")
         }
+        _ => from_observations(method, house, weights)?,
     })
 }

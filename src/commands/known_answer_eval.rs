@@ -42,19 +42,19 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         let memory = |e: &known_answer::KnownAnswer| {
             methods::untraced_household_estimator(method, &e.house, &config, &loaded.nets)
         };
+        let outcomes = known_answer::play(&houses, memory)?;
         if args.episodes == 1 {
-            for e in &houses[0] {
-                let outcome = known_answer::check(e, &mut memory(e)?);
+            for outcome in &outcomes[0] {
                 let answer = if outcome.passed { "right" } else { "**wrong**" };
                 table.push(format!(
                     "| {method} | {} | {answer} | {:+.2} | {} |",
-                    e.name,
+                    outcome.episode,
                     outcome.margin(),
                     outcome.summary()
                 ));
             }
         }
-        let scores: Vec<Score> = known_answer::score(&houses, memory)?;
+        let scores: Vec<Score> = known_answer::score(&outcomes);
         if args.episodes > 1 {
             let cells: Vec<String> =
                 scores.iter().map(|s| format!("{:.3} ({:+.2})", s.share(), s.mean_margin)).collect();
