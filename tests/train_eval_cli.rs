@@ -507,7 +507,7 @@ fn a_warm_start_adds_the_geometric_attention_term_and_continues_the_run() {
     assert_eq!(meta_of(&base)["config"]["attend_geometry"], false);
 
     // Refused before anything is written: the term on a resumed run, a missing source, the source as
-    // --out, a model or task without it.
+    // --out, a model without it.
     let mut resumed = with(&["--iterations", "2", "--resume", "--attend-geometry"]);
     resumed.extend(["--out", b]);
     obm_refused(&resumed, "has no geometric attention term");
@@ -520,10 +520,6 @@ fn a_warm_start_adds_the_geometric_attention_term_and_continues_the_run() {
     obm_refused(
         &["train", "--model", "lstm", "--task", "household", "--attend-geometry", "--out", g],
         "adds a term to OBM-Net's attention",
-    );
-    obm_refused(
-        &["train", "--task", "clustering", "--attend-geometry", "--out", g],
-        "household and kitchen tasks only",
     );
     assert!(!geometric.exists());
     assert_eq!(meta_of(&base)["training"]["iteration"], 1);
@@ -547,4 +543,22 @@ fn a_warm_start_adds_the_geometric_attention_term_and_continues_the_run() {
         (true.into(), 3.into())
     );
     assert_eq!(meta_of(&base)["training"]["iteration"], 1, "the source is left as it was");
+
+    // The vector tasks take the term too: there it weighs the distance from a slot's point alone.
+    let tracking = tmp.path().join("tracking.safetensors");
+    let tracking_geometric = tmp.path().join("tracking-geometric.safetensors");
+    let (t, tg) = (tracking.to_str().unwrap(), tracking_geometric.to_str().unwrap());
+    let vector = ["train", "--task", "tracking", "--batch", "2", "--validate-every", "1"];
+    let with = |extra: &[&'static str]| -> Vec<&str> { vector.iter().chain(extra).copied().collect() };
+    let mut first = with(&["--iterations", "1"]);
+    first.extend(["--out", t]);
+    obm(&first);
+    let mut warm = with(&["--iterations", "2", "--attend-geometry", "--detection-association-weight", "1"]);
+    warm.extend(["--warm-start", t, "--out", tg]);
+    obm(&warm);
+    let meta = meta_of(&tracking_geometric);
+    assert_eq!(
+        (meta["config"]["attend_geometry"].clone(), meta["training"]["iteration"].clone()),
+        (true.into(), 2.into())
+    );
 }

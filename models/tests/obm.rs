@@ -3,12 +3,12 @@
 
 use candle_core::{D, DType, Device, Tensor};
 use obm_models::Estimator;
-use obm_models::features::EpisodeBatch;
+use obm_models::features::{EpisodeBatch, FeatureDims, observation_features};
 use obm_models::learned::DetectionPlace;
 use obm_models::obm::train::load_warm_start;
 use obm_models::obm::{
-    BatchTensors, EncodedStep, GEOMETRY_SCALE, ObmConfig, ObmEstimator, ObmNet, SlotFilter, build, checkpoint,
-    parameter_count, suppress,
+    BatchTensors, EncodedStep, GEOMETRY_SCALE, ObmConfig, ObmEstimator, ObmNet, SlotFilter, VECTOR_GEOMETRY_SCALE,
+    build, checkpoint, parameter_count, suppress,
 };
 use obm_models::optim::AdamW;
 use obm_world::Episode;
@@ -471,7 +471,7 @@ fn the_geometric_attention_term_reads_the_table_probability_and_offset_distance_
     let mut one_hot = vec![0f32; c.dims.tables];
     one_hot[table] = 1.0;
     let place = DetectionPlace {
-        table: Tensor::from_slice(&one_hot, (1, c.dims.tables), &device).unwrap(),
+        table: Some(Tensor::from_slice(&one_hot, (1, c.dims.tables), &device).unwrap()),
         offset: Tensor::from_slice(&offset, (1, 2), &device).unwrap(),
     };
     let features = net.geometry_features(&s, &place).unwrap().to_vec2::<f32>().unwrap();
@@ -494,6 +494,38 @@ fn the_geometric_attention_term_reads_the_table_probability_and_offset_distance_
         assert!((row[1] - distance).abs() < 1e-3, "slot {k}: {} against {distance}", row[1]);
         assert!((row[2] - distance * distance).abs() < 1e-2 * distance.max(1.0), "slot {k}");
     }
+}
+
+#[test]
+fn on_a_vector_task_the_geometric_term_reads_the_distance_from_each_slots_point() {
+    let c = ObmConfig { attend_geometry: true, dims: FeatureDims::vector(2, 3), ..ObmConfig::default() };
+    let (net, _) = build(c, 15, &Device::Cpu).unwrap();
+    let device = Device::Cpu;
+    let s = Tensor::randn(0f32, 0.5, (1, c.slots, c.slot_dim), &device).unwrap();
+    let state =
+        obm_models::obm::SlotState { s: s.clone(), n: Tensor::ones((1, c.slots), DType::F32, &device).unwrap() };
+    let point = [0.7f32, -1.2];
+    let place = DetectionPlace { table: None, offset: Tensor::from_slice(&point, (1, 2), &device).unwrap() };
+    let features = net.geometry_features(&s, &place).unwrap().to_vec2::<f32>().unwrap();
+    let empty = EncodedStep {
+        e: Tensor::zeros((1, c.hidden), DType::F32, &device).unwrap(),
+        valid: Tensor::zeros((1, 1), DType::F32, &device).unwrap(),
+        place: Some(place),
+    };
+    let (_, out) = net.step(&state, &empty, None).unwrap();
+    let points = out.offset.to_vec3::<f32>().unwrap();
+    for (k, row) in features.iter().enumerate() {
+        let distance = (points[0][k][0] - point[0]).hypot(points[0][k][1] - point[1]) / VECTOR_GEOMETRY_SCALE as f32;
+        assert_eq!(row[0], 0.0, "slot {k}: no table to fit");
+        assert!((row[1] - distance).abs() < 1e-3, "slot {k}: {} against {distance}", row[1]);
+        assert!((row[2] - distance * distance).abs() < 1e-2 * distance.max(1.0), "slot {k}");
+    }
+    // The encoder hands the term the observed point itself.
+    let observation = obm_world::Observation::Vector { t: 0, value: vec![0.7, -1.2] };
+    let encoded = net.encoder().encode_one(&observation_features(&observation, &c.dims).unwrap(), &device);
+    let place = encoded.unwrap().place.expect("a vector observation has a place");
+    assert!(place.table.is_none());
+    assert_eq!(place.offset.to_vec2::<f32>().unwrap(), vec![point.to_vec()]);
 }
 
 #[test]

@@ -127,8 +127,8 @@ pub struct TrainArgs {
     #[arg(long, conflicts_with = "bounded_update")]
     pub linear_update: bool,
     /// Add OBM-Net's geometric attention term (`ObmConfig::attend_geometry`: each slot's attention
-    /// also weighs how well its decoded table and offset explain the detection; not in the paper).
-    /// Household and kitchen tasks; a fresh run or a --warm-start.
+    /// also weighs how well its decoded table and offset, or its point on the vector tasks, explain
+    /// the detection; not in the paper). A fresh run or a --warm-start.
     #[arg(long)]
     pub attend_geometry: bool,
 }
@@ -237,12 +237,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     }
     if args.attend_geometry {
         match &mut config.model {
-            LearnedConfig::Obm(c) if !c.dims.is_vector() => c.attend_geometry = true,
-            LearnedConfig::Obm(_) => {
-                bail!(
-                    "--attend-geometry compares a slot's table and offset with a detection's: household and kitchen tasks only"
-                )
-            }
+            LearnedConfig::Obm(c) => c.attend_geometry = true,
             _ => bail!("--attend-geometry adds a term to OBM-Net's attention; the {} has none", args.model.title()),
         }
     }

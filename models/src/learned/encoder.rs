@@ -39,17 +39,17 @@ impl Mlp2 {
 pub struct EncodedStep {
     pub e: Tensor,
     pub valid: Tensor,
-    /// Where the household detections were seen, unencoded (vector tasks: `None`): OBM-Net's
-    /// geometric attention term ([`crate::obm::ObmConfig::attend_geometry`]) compares it with each
-    /// slot's decoded belief.
+    /// Where the observations were seen, unencoded: OBM-Net's geometric attention term
+    /// ([`crate::obm::ObmConfig::attend_geometry`]) compares it with each slot's decoded belief.
     pub place: Option<DetectionPlace>,
 }
 
 /// The table one-hots [B, tables] and offsets in metres [B, 2] of a batch's detections at one step
-/// (zeros for empty looks).
+/// (zeros for empty looks); for the vector tasks, no table and the observed point's first two
+/// coordinates, the ones the slots decode.
 #[derive(Debug, Clone)]
 pub struct DetectionPlace {
-    pub table: Tensor,
+    pub table: Option<Tensor>,
     pub offset: Tensor,
 }
 
@@ -109,7 +109,9 @@ impl ObservationEncoder {
     pub fn encode_one(&self, f: &ObsFeatures, device: &candle_core::Device) -> Result<EncodedStep> {
         let dims = self.dims;
         let (e, place) = if dims.is_vector() {
-            (self.encode_vectors(&Tensor::from_slice(&f.value, (1, dims.vector), device)?)?, None)
+            let value = Tensor::from_slice(&f.value, (1, dims.vector), device)?;
+            let place = DetectionPlace { table: None, offset: value.narrow(1, 0, 2)?.contiguous()? };
+            (self.encode_vectors(&value)?, Some(place))
         } else {
             let table = Tensor::from_slice(&f.table, (1, dims.tables), device)?;
             let offset = Tensor::from_slice(&f.offset, (1, 2), device)?;
@@ -117,7 +119,7 @@ impl ObservationEncoder {
             let cloud = &f.points[..clouds * dims.points * 3];
             let points = Tensor::from_slice(cloud, (clouds * dims.points, 3), device)?;
             let placement = Tensor::ones((1, clouds), candle_core::DType::F32, device)?;
-            (self.encode(&table, &offset, &points, &placement)?, Some(DetectionPlace { table, offset }))
+            (self.encode(&table, &offset, &points, &placement)?, Some(DetectionPlace { table: Some(table), offset }))
         };
         Ok(EncodedStep { e, valid: Tensor::from_slice(&[f.valid], (1, 1), device)?, place })
     }
@@ -132,19 +134,15 @@ impl ObservationEncoder {
         }
         .reshape((b, t, ()))?;
         let at_step = |x: &Tensor, i: usize| x.narrow(1, i, 1)?.squeeze(1)?.contiguous();
-        let places = if self.dims.is_vector() {
-            None
+        let (tables, offsets) = if self.dims.is_vector() {
+            (None, batch.obs_value.reshape((b, t, ()))?.narrow(2, 0, 2)?)
         } else {
-            Some((batch.obs_table.reshape((b, t, ()))?, batch.obs_offset.reshape((b, t, 2))?))
+            (Some(batch.obs_table.reshape((b, t, ()))?), batch.obs_offset.reshape((b, t, 2))?)
         };
         (0..t)
             .map(|i| {
-                let place = match &places {
-                    Some((table, offset)) => {
-                        Some(DetectionPlace { table: at_step(table, i)?, offset: at_step(offset, i)? })
-                    }
-                    None => None,
-                };
+                let table = tables.as_ref().map(|table| at_step(table, i)).transpose()?;
+                let place = Some(DetectionPlace { table, offset: at_step(&offsets, i)? });
                 Ok(EncodedStep { e: at_step(&e, i)?, valid: batch.obs_valid.narrow(1, i, 1)?.contiguous()?, place })
             })
             .collect()

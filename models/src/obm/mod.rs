@@ -65,21 +65,26 @@ pub struct ObmConfig {
     pub bounded_update: bool,
     /// Adds to each slot's attention logit a learnt linear function (`attend_geometry`, 3 -> 1) of how
     /// well the slot's decoded belief before the update explains the detection: the log-probability
-    /// it gives the detection's table (floored at -10), and the distance from its offset to the
-    /// detection's, in units of [`GEOMETRY_SCALE`], and that distance squared. Not in the paper,
-    /// whose attention must find the slot's place inside `s_k` with an MLP; this is the gate of a
-    /// classical data-association filter, handed to the learnt one, for telling apart two objects on
-    /// one table. The features are not detached: their gradient reaches the decoder too. Household
-    /// models only (vector tasks have no table); off in the shipped checkpoints (absent from their
-    /// configs): `obm train --attend-geometry`, and `--warm-start` to add it to a trained
-    /// checkpoint (from a fresh initialisation it learnt the wrong signs: docs/training.md).
+    /// it gives the detection's table (floored at -10; 0 on the vector tasks, which have no table),
+    /// and the distance from its offset to the detection's (on the vector tasks: its point to the
+    /// observed one), in units of [`ObmConfig::geometry_scale`], and that distance squared. Not in
+    /// the paper, whose attention must find the slot's place inside `s_k` with an MLP; this is the
+    /// gate of a classical data-association filter, handed to the learnt one, for telling apart two
+    /// objects on one table (or two tracks near each other). The features are not detached: their
+    /// gradient reaches the decoder too. Off in the shipped checkpoints (absent from their configs):
+    /// `obm train --attend-geometry`, and `--warm-start` to add it to a trained checkpoint (from a
+    /// fresh initialisation it learnt the wrong signs: docs/training.md).
     #[serde(default)]
     pub attend_geometry: bool,
 }
 
-/// The unit of the offset distance in the geometric attention term (metres): about two steps of an
-/// object's drift, so that the learnt weights are of order one.
+/// The unit of the offset distance in the household geometric attention term (metres): about two
+/// steps of an object's drift, so that the learnt weights are of order one.
 pub const GEOMETRY_SCALE: f64 = 0.02;
+
+/// The unit of the distance in the vector tasks' geometric attention term: the tracking task's
+/// observation noise (sigma 0.2, also the normal clusters' spread).
+pub const VECTOR_GEOMETRY_SCALE: f64 = 0.2;
 
 impl Default for ObmConfig {
     fn default() -> Self {
@@ -95,6 +100,14 @@ impl Default for ObmConfig {
             bounded_update: false,
             attend_geometry: false,
         }
+    }
+}
+
+impl ObmConfig {
+    /// The unit of the geometric attention term's distance: [`GEOMETRY_SCALE`] on tables,
+    /// [`VECTOR_GEOMETRY_SCALE`] on the vector tasks.
+    pub fn geometry_scale(&self) -> f64 {
+        if self.dims.is_vector() { VECTOR_GEOMETRY_SCALE } else { GEOMETRY_SCALE }
     }
 }
 
@@ -131,7 +144,7 @@ impl SlotFilter for ObmNet {
         Ok(ObmNet {
             encoder: ObservationEncoder::new(c.dims, c.point_hidden, c.hidden, &vb)?,
             attend: Mlp2::new(slot_in, c.slot_dim, 1, false, vb.pp("attend"))?,
-            attend_geometry: if c.attend_geometry && !c.dims.is_vector() {
+            attend_geometry: if c.attend_geometry {
                 Some(Dense::new(GEOMETRY_FEATURES, 1, vb.pp("attend_geometry"))?)
             } else {
                 None
@@ -240,17 +253,23 @@ pub const GEOMETRY_FEATURES: usize = 3;
 
 impl ObmNet {
     /// How well each slot's decoded belief explains the detection at `place`, [B * K, 3]: the log
-    /// probability of the detection's table (floored at -10), the offset distance in units of
-    /// [`GEOMETRY_SCALE`], and its square. `s` [B, K, D] is the memory before the update.
+    /// probability of the detection's table (floored at -10; 0 without tables), the offset distance
+    /// in units of [`ObmConfig::geometry_scale`], and its square. `s` [B, K, D] is the memory before
+    /// the update.
     pub fn geometry_features(&self, s: &Tensor, place: &DetectionPlace) -> Result<Tensor> {
         let (b, k, d) = s.dims3()?;
         let y = self.decoder.forward(&s.reshape((b * k, d))?)?;
         let (table_logits, offset, _) = split_slot_outputs(&y, b, k, self.config.dims)?;
-        let log_p = candle_nn::ops::log_softmax(&table_logits, D::Minus1)?;
-        let table_fit = log_p.broadcast_mul(&place.table.unsqueeze(1)?)?.sum(D::Minus1)?.clamp(-10.0, 0.0)?;
+        let table_fit = match &place.table {
+            Some(table) => {
+                let log_p = candle_nn::ops::log_softmax(&table_logits, D::Minus1)?;
+                log_p.broadcast_mul(&table.unsqueeze(1)?)?.sum(D::Minus1)?.clamp(-10.0, 0.0)?
+            }
+            None => Tensor::zeros((b, k), s.dtype(), s.device())?,
+        };
         let squared = offset.broadcast_sub(&place.offset.unsqueeze(1)?)?.sqr()?.sum(D::Minus1)?;
         // The epsilon keeps the gradient of the square root finite where a slot sits on the detection.
-        let distance = (squared.affine(1.0, 1e-8)?.sqrt()? / GEOMETRY_SCALE)?;
+        let distance = (squared.affine(1.0, 1e-8)?.sqrt()? / self.config.geometry_scale())?;
         let features = Tensor::stack(&[table_fit, distance.clone(), distance.sqr()?], 2)?;
         features.reshape((b * k, GEOMETRY_FEATURES))
     }
