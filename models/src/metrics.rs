@@ -5,6 +5,13 @@
 //! J being the number of true objects (the supplement evaluates the most confident slots). Table
 //! accuracy is the share of objects whose matched slot's most likely table is right; position error
 //! is the Euclidean offset error of the match, or 0.15 (half a table) when the table is wrong.
+//!
+//! The paper calls the position error "the mean absolute error between y_i^o and m_k^o", where its
+//! matching writes the norm `||y_i^o - m_k^o||`. Read literally, a mean absolute error of a 2D offset
+//! averages the two coordinates' absolute errors, which is 0.5-0.71 of the Euclidean distance (0.5
+//! for an error along one axis, 0.71 along the diagonal). Which one the paper's figures (and the
+//! issue's bars drawn from them) are is not said; the Euclidean one is the headline here, and the
+//! per-axis reading is reported beside it ([`Tally::position_error_per_axis`]).
 
 use obm_world::episode::{Episode, TruthEntry};
 use serde::{Deserialize, Serialize};
@@ -24,6 +31,9 @@ pub struct ObjectScore {
     pub slot: usize,
     pub correct_table: bool,
     pub position_error: f64,
+    /// The per-axis reading of the position error: `(|dx| + |dy|) / 2`, or the same 0.15 on a
+    /// wrong table (see the module's docs).
+    pub position_error_per_axis: f64,
 }
 
 /// The `n` most confident slots, most confident first: the slots every measure here evaluates.
@@ -44,6 +54,11 @@ fn match_cost(h: &Hypothesis, table: u32, offset: [f64; 2]) -> f64 {
 /// The distance between two offsets on a table.
 fn offset_distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The mean of the two coordinates' absolute differences.
+fn per_axis_error(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).abs() + (a[1] - b[1]).abs()) / 2.0
 }
 
 /// One true object of a scene: its id, table and offset.
@@ -84,9 +99,18 @@ impl<'a> Scene<'a> {
                 let cost = |h: &&Hypothesis| match_cost(h, o.table, o.offset);
                 let best = self.used.iter().min_by(|a, b| cost(a).total_cmp(&cost(b)))?;
                 let correct_table = best.table() == o.table;
-                let position_error =
-                    if correct_table { offset_distance(best.offset, o.offset) } else { WRONG_TABLE_PENALTY };
-                Some(ObjectScore { object: o.object, slot: best.slot, correct_table, position_error })
+                let (position_error, position_error_per_axis) = if correct_table {
+                    (offset_distance(best.offset, o.offset), per_axis_error(best.offset, o.offset))
+                } else {
+                    (WRONG_TABLE_PENALTY, WRONG_TABLE_PENALTY)
+                };
+                Some(ObjectScore {
+                    object: o.object,
+                    slot: best.slot,
+                    correct_table,
+                    position_error,
+                    position_error_per_axis,
+                })
             })
             .collect()
     }
@@ -216,6 +240,9 @@ pub struct Tally {
     pub objects: usize,
     pub correct: usize,
     pub position_error_sum: f64,
+    /// The sum of [`ObjectScore::position_error_per_axis`] (absent in reports written before it).
+    #[serde(default)]
+    pub position_error_per_axis_sum: f64,
     /// Scenes (episode steps) whose GOSPA is summed.
     #[serde(default)]
     pub scenes: usize,
@@ -254,6 +281,7 @@ impl Tally {
             self.objects += 1;
             self.correct += usize::from(s.correct_table);
             self.position_error_sum += s.position_error;
+            self.position_error_per_axis_sum += s.position_error_per_axis;
         }
     }
 
@@ -261,6 +289,7 @@ impl Tally {
         self.objects += other.objects;
         self.correct += other.correct;
         self.position_error_sum += other.position_error_sum;
+        self.position_error_per_axis_sum += other.position_error_per_axis_sum;
         self.scenes += other.scenes;
         self.gospa_sum += other.gospa_sum;
         self.one_to_one_correct += other.one_to_one_correct;
@@ -320,6 +349,11 @@ impl Tally {
 
     pub fn position_error(&self) -> f64 {
         self.position_error_sum / self.objects.max(1) as f64
+    }
+
+    /// The per-axis reading of the paper's "mean absolute error" (see the module's docs).
+    pub fn position_error_per_axis(&self) -> f64 {
+        self.position_error_per_axis_sum / self.objects.max(1) as f64
     }
 }
 
@@ -487,6 +521,7 @@ impl HouseholdReport {
             "idle_slot_share": by_step(&|t| t.idle_slot_share()),
             "idle_beside_matched_share": by_step(&|t| t.idle_beside_matched_share()),
             "position_error": by_step(&|t| t.position_error()),
+            "position_error_per_axis": by_step(&|t| t.position_error_per_axis()),
             "shared_slot_share": by_step(&|t| t.shared_slot_share()),
             "shared_slot_position_error": by_step(&|t| t.shared_slot_position_error()),
             "standard_error": {
@@ -1035,6 +1070,27 @@ mod tests {
         let idle = idle_slots(&twins, &apart);
         assert_eq!(idle, IdleSlots { used: 2, idle: 1, beside_matched: 1 });
         assert_eq!(idle_slot_ids(&twins, &apart), vec![1], "the less confident twin");
+    }
+
+    #[test]
+    fn the_per_axis_position_error_averages_the_coordinates_absolute_errors() {
+        // 3 cm and 4 cm off: 5 cm Euclidean, 3.5 cm per axis; a wrong table costs 0.15 either way.
+        let hs = vec![hyp(0, 0.6, 2, [0.03, -0.04]), hyp(1, 0.4, 5, [0.0, 0.0])];
+        let t = vec![truth(3, 2, [0.0, 0.0]), truth(9, 6, [0.0, 0.0])];
+        let s = score(&hs, &t);
+        assert!((s[0].position_error - 0.05).abs() < 1e-12);
+        assert!((s[0].position_error_per_axis - 0.035).abs() < 1e-12);
+        assert_eq!((s[1].position_error, s[1].position_error_per_axis), (WRONG_TABLE_PENALTY, WRONG_TABLE_PENALTY));
+        let mut tally = Tally::default();
+        tally.add(&s);
+        assert!((tally.position_error() - 0.1).abs() < 1e-12);
+        assert!((tally.position_error_per_axis() - 0.0925).abs() < 1e-12);
+        let json = {
+            let mut r = HouseholdReport::new();
+            r.add(10, &hs, &t, |_| 0);
+            r.to_json()
+        };
+        assert!((json["position_error_per_axis"]["10"].as_f64().unwrap() - 0.0925).abs() < 1e-12);
     }
 
     #[test]

@@ -41,6 +41,10 @@ pub struct MethodResult {
     pub shared_slot_share: BTreeMap<String, f64>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub shared_slot_position_error: BTreeMap<String, f64>,
+    /// The per-axis reading of the paper's position error (`metrics::Tally::position_error_per_axis`);
+    /// absent in reports written before it.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub position_error_per_axis: BTreeMap<String, f64>,
     /// Standard errors over episodes of table accuracy and position error
     /// ([`crate::metrics::EpisodeMean`]); absent in reports written before them.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -63,6 +67,7 @@ impl MethodResult {
             method: method.to_string(),
             table_accuracy: by_step(&|t| t.table_accuracy()),
             position_error: by_step(&|t| t.position_error()),
+            position_error_per_axis: by_step(&|t| t.position_error_per_axis()),
             gospa: by_step(&|t| t.gospa()),
             table_accuracy_one_to_one: by_step(&|t| t.table_accuracy_one_to_one()),
             idle_slot_share: by_step(&|t| t.idle_slot_share()),
@@ -240,6 +245,27 @@ impl HouseholdComparison {
                 three(&m.position_error_standard_error)
             ));
         }
+        if self.methods.iter().any(|m| !m.position_error_per_axis.is_empty()) {
+            out.push_str(&format!(
+                "\nThe position error read per axis: the paper calls it \"the mean absolute error\" of the \
+                 offsets, which for two coordinates may be the mean of their absolute errors, (|dx| + |dy|) / 2, \
+                 rather than the Euclidean distance of the tables above (0.15 on a wrong table either way; \
+                 models/src/metrics.rs):\n\n\
+                 | method | Euclidean {head} | per axis {head} | paper {head} |\n\
+                 |---|---|---|---|\n"
+            ));
+            for m in &self.methods {
+                let paper = paper_row(&m.method, &self.config)
+                    .map_or("-".into(), |(_, e)| e.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" "));
+                out.push_str(&format!(
+                    "| {} | {} | {} | {} |\n",
+                    m.method,
+                    three(&m.position_error),
+                    three(&m.position_error_per_axis),
+                    paper
+                ));
+            }
+        }
         out.push_str(&format!(
             "\nTable accuracy with the same cost matched one-to-one (each of the J most confident slots \
              stands for one object at most; Hungarian assignment), beside the paper's many-to-one; and the \
@@ -333,5 +359,7 @@ mod tests {
             "the one-to-one table: {md}"
         );
         assert!(md.contains("c = 0.15"), "{md}");
+        // The right object is 1 cm off along one axis: 0.005 per axis, so (0.005 + 0.15) / 2 = 0.0775.
+        assert!(md.contains("| daf | 0.080 0.080 0.080 | 0.077 0.077 0.077 | 0.022 0.043 0.081 |"), "{md}");
     }
 }
