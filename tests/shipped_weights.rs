@@ -294,10 +294,11 @@ fn shipped_tracking_weights_keep_their_quality() {
     assert!(mse_40 <= TRACKING_MSE_FLOOR[1], "matched MSE after 40 observations {mse_40} rose above the floor");
 }
 
-/// Matched MSE after 20 and 40 observations on the 200 fixed episodes: measured .195 / .348 when
-/// committed (the 64-wide weights of 12,000 iterations), about 12% below; the 6,000-iteration
-/// weights before them scored .346 / .466 here and fail it.
-const TRACKING_MSE_FLOOR: [f64; 2] = [0.22, 0.39];
+/// Matched MSE after 20 and 40 observations on the 200 fixed episodes: measured .153 / .122 when
+/// committed (24,000 iterations, the last 12,000 with the geometric attention term and the
+/// association supervised), about 12% below; the 12,000-iteration weights before them
+/// (`runs/tracking-64-long`) scored .195 / .348 here and fail it.
+const TRACKING_MSE_FLOOR: [f64; 2] = [0.17, 0.14];
 
 /// The grasp pipeline on the shipped household A filter and its shape head (`obm eval --task grasp`),
 /// 8 fixed test episodes: the share of true objects whose top-ranked grasp, planned on the matched
