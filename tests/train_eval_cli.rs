@@ -496,6 +496,11 @@ fn a_warm_start_adds_the_geometric_attention_term_and_continues_the_run() {
     let meta_of = |weights: &std::path::Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap()).unwrap()
     };
+    // Whether a checkpoint has the term, and the iteration it reached.
+    let term_and_iteration = |weights: &std::path::Path| {
+        let meta = meta_of(weights);
+        (meta["config"]["attend_geometry"].as_bool().unwrap(), meta["training"]["iteration"].as_u64().unwrap())
+    };
     let base = tmp.path().join("base.safetensors");
     let geometric = tmp.path().join("geometric.safetensors");
     let (b, g) = (base.to_str().unwrap(), geometric.to_str().unwrap());
@@ -529,19 +534,11 @@ fn a_warm_start_adds_the_geometric_attention_term_and_continues_the_run() {
     let mut warm = with(&["--iterations", "2", "--attend-geometry"]);
     warm.extend(["--warm-start", b, "--out", g]);
     obm(&warm);
-    let meta = meta_of(&geometric);
-    assert_eq!(
-        (meta["config"]["attend_geometry"].clone(), meta["training"]["iteration"].clone()),
-        (true.into(), 2.into())
-    );
+    assert_eq!(term_and_iteration(&geometric), (true, 2));
     let mut again = with(&["--iterations", "3", "--resume"]);
     again.extend(["--out", g]);
     obm(&again);
-    let meta = meta_of(&geometric);
-    assert_eq!(
-        (meta["config"]["attend_geometry"].clone(), meta["training"]["iteration"].clone()),
-        (true.into(), 3.into())
-    );
+    assert_eq!(term_and_iteration(&geometric), (true, 3));
     assert_eq!(meta_of(&base)["training"]["iteration"], 1, "the source is left as it was");
 
     // The vector tasks take the term too: there it weighs the distance from a slot's point alone.
@@ -556,9 +553,5 @@ fn a_warm_start_adds_the_geometric_attention_term_and_continues_the_run() {
     let mut warm = with(&["--iterations", "2", "--attend-geometry", "--detection-association-weight", "1"]);
     warm.extend(["--warm-start", t, "--out", tg]);
     obm(&warm);
-    let meta = meta_of(&tracking_geometric);
-    assert_eq!(
-        (meta["config"]["attend_geometry"].clone(), meta["training"]["iteration"].clone()),
-        (true.into(), 2.into())
-    );
+    assert_eq!(term_and_iteration(&tracking_geometric), (true, 2));
 }

@@ -459,14 +459,32 @@ fn a_checkpoint_with_an_architecture_field_this_build_does_not_know_is_refused()
     assert!(err.contains("gated_transition") && err.contains("newer obm"), "{err}");
 }
 
-#[test]
-fn the_geometric_attention_term_reads_the_table_probability_and_offset_distance_of_each_slot() {
-    let c = geometry_config();
-    let (net, _) = build(c, 13, &Device::Cpu).unwrap();
+/// A random memory of a network built from `seed`: its geometric features for `place`, and the same
+/// memory decoded (an empty look writes nothing, so its outputs decode the memory the features read).
+fn geometry_features_and_decoded_memory(
+    c: ObmConfig,
+    seed: u64,
+    place: DetectionPlace,
+) -> (ObmNet, Vec<Vec<f32>>, obm_models::obm::StepOutput) {
     let device = Device::Cpu;
+    let (net, _) = build(c, seed, &device).unwrap();
     let s = Tensor::randn(0f32, 0.5, (1, c.slots, c.slot_dim), &device).unwrap();
     let state =
         obm_models::obm::SlotState { s: s.clone(), n: Tensor::ones((1, c.slots), DType::F32, &device).unwrap() };
+    let features = net.geometry_features(&s, &place).unwrap().to_vec2::<f32>().unwrap();
+    let empty = EncodedStep {
+        e: Tensor::zeros((1, c.hidden), DType::F32, &device).unwrap(),
+        valid: Tensor::zeros((1, 1), DType::F32, &device).unwrap(),
+        place: Some(place),
+    };
+    let (_, out) = net.step(&state, &empty, None).unwrap();
+    (net, features, out)
+}
+
+#[test]
+fn the_geometric_attention_term_reads_the_table_probability_and_offset_distance_of_each_slot() {
+    let c = geometry_config();
+    let device = Device::Cpu;
     let (table, offset) = (5usize, [0.04f32, -0.03]);
     let mut one_hot = vec![0f32; c.dims.tables];
     one_hot[table] = 1.0;
@@ -474,14 +492,7 @@ fn the_geometric_attention_term_reads_the_table_probability_and_offset_distance_
         table: Some(Tensor::from_slice(&one_hot, (1, c.dims.tables), &device).unwrap()),
         offset: Tensor::from_slice(&offset, (1, 2), &device).unwrap(),
     };
-    let features = net.geometry_features(&s, &place).unwrap().to_vec2::<f32>().unwrap();
-    // An empty look writes nothing, so its outputs decode the memory the features read.
-    let empty = EncodedStep {
-        e: Tensor::zeros((1, c.hidden), DType::F32, &device).unwrap(),
-        valid: Tensor::zeros((1, 1), DType::F32, &device).unwrap(),
-        place: Some(place),
-    };
-    let (_, out) = net.step(&state, &empty, None).unwrap();
+    let (_, features, out) = geometry_features_and_decoded_memory(c, 13, place);
     let logits = out.table_logits.to_vec3::<f32>().unwrap();
     let offsets = out.offset.to_vec3::<f32>().unwrap();
     assert_eq!(features.len(), c.slots);
@@ -499,20 +510,10 @@ fn the_geometric_attention_term_reads_the_table_probability_and_offset_distance_
 #[test]
 fn on_a_vector_task_the_geometric_term_reads_the_distance_from_each_slots_point() {
     let c = ObmConfig { attend_geometry: true, dims: FeatureDims::vector(2, 3), ..ObmConfig::default() };
-    let (net, _) = build(c, 15, &Device::Cpu).unwrap();
     let device = Device::Cpu;
-    let s = Tensor::randn(0f32, 0.5, (1, c.slots, c.slot_dim), &device).unwrap();
-    let state =
-        obm_models::obm::SlotState { s: s.clone(), n: Tensor::ones((1, c.slots), DType::F32, &device).unwrap() };
     let point = [0.7f32, -1.2];
     let place = DetectionPlace { table: None, offset: Tensor::from_slice(&point, (1, 2), &device).unwrap() };
-    let features = net.geometry_features(&s, &place).unwrap().to_vec2::<f32>().unwrap();
-    let empty = EncodedStep {
-        e: Tensor::zeros((1, c.hidden), DType::F32, &device).unwrap(),
-        valid: Tensor::zeros((1, 1), DType::F32, &device).unwrap(),
-        place: Some(place),
-    };
-    let (_, out) = net.step(&state, &empty, None).unwrap();
+    let (net, features, out) = geometry_features_and_decoded_memory(c, 15, place);
     let points = out.offset.to_vec3::<f32>().unwrap();
     for (k, row) in features.iter().enumerate() {
         let distance = (points[0][k][0] - point[0]).hypot(points[0][k][1] - point[1]) / VECTOR_GEOMETRY_SCALE as f32;
