@@ -211,14 +211,13 @@ impl HouseholdComparison {
         let three = |map: &BTreeMap<String, f64>| {
             steps.iter().map(|s| map.get(s).map_or("-".into(), |v| format!("{v:.3}"))).collect::<Vec<_>>().join(" ")
         };
+        // The paper's table accuracy and position error of a method, as printed figures ("-": none).
+        let paper = |method: &str| {
+            let printed = |v: &[f64]| v.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" ");
+            paper_row(method, &self.config).map_or(("-".into(), "-".into()), |(a, e)| (printed(&a), printed(&e)))
+        };
         for m in &self.methods {
-            let (paper_acc, paper_err) = match paper_row(&m.method, &self.config) {
-                Some((a, e)) => (
-                    a.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" "),
-                    e.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" "),
-                ),
-                None => ("-".into(), "-".into()),
-            };
+            let (paper_acc, paper_err) = paper(&m.method);
             out.push_str(&format!(
                 "| {} | {} | {} | {} | {} | {} | {:.1} s |\n",
                 m.method,
@@ -255,14 +254,12 @@ impl HouseholdComparison {
                  |---|---|---|---|\n"
             ));
             for m in &self.methods {
-                let paper = paper_row(&m.method, &self.config)
-                    .map_or("-".into(), |(_, e)| e.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" "));
                 out.push_str(&format!(
                     "| {} | {} | {} | {} |\n",
                     m.method,
                     three(&m.position_error),
                     three(&m.position_error_per_axis),
-                    paper
+                    paper(&m.method).1
                 ));
             }
         }

@@ -363,10 +363,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     }
     let mut sim_config = HouseholdConfig::new(args.config);
     if let Some(p) = args.teleport_probability {
-        if !(0.0..=1.0).contains(&p) {
-            bail!("--teleport-probability must be in [0, 1] (got {p})");
-        }
-        sim_config.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability: p };
+        sim_config.dynamics.teleport = obm_world::sim::TeleportSchedule::random(p).map_err(anyhow::Error::msg)?;
     }
     let methods: Vec<Method> = if args.model.is_empty() {
         vec![Method::Obm]

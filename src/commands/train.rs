@@ -194,9 +194,7 @@ fn config_of(args: &TrainArgs) -> Result<TrainConfig> {
     config.detection_association_weight =
         attention_loss_weight("association", args.detection_association_weight, args.model)?;
     if let Some(p) = args.teleport_probability {
-        if !(0.0..=1.0).contains(&p) {
-            bail!("--teleport-probability must be in [0, 1] (got {p})");
-        }
+        obm_world::sim::TeleportSchedule::random(p).map_err(anyhow::Error::msg)?;
         if !matches!(config.task, TrainTask::Household(_)) {
             bail!("--teleport-probability changes the household simulator's jumps: it needs --task household");
         }

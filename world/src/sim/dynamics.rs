@@ -126,6 +126,18 @@ pub enum TeleportSchedule {
     Never,
 }
 
+impl TeleportSchedule {
+    /// [`TeleportSchedule::Random`] with `probability`, refused outside [0, 1] (the check of every
+    /// `--teleport-probability` flag).
+    pub fn random(probability: f64) -> Result<Self, String> {
+        if (0.0..=1.0).contains(&probability) {
+            Ok(TeleportSchedule::Random { probability })
+        } else {
+            Err(format!("--teleport-probability must be in [0, 1] (got {probability})"))
+        }
+    }
+}
+
 /// The knobs of the class dynamics; the defaults are the paper's velocities and our documented choices.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DynamicsParams {
@@ -326,5 +338,20 @@ impl World {
     /// The objects currently on a table, by index.
     pub fn objects_on(&self, table: TableId) -> Vec<usize> {
         (0..self.objects.len()).filter(|&i| self.objects[i].state.table == table).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_random_teleport_schedule_takes_a_probability_and_refuses_anything_else() {
+        assert_eq!(TeleportSchedule::random(0.2), Ok(TeleportSchedule::Random { probability: 0.2 }));
+        assert_eq!(TeleportSchedule::random(1.0), Ok(TeleportSchedule::Random { probability: 1.0 }));
+        for bad in [-0.1, 1.5, f64::NAN] {
+            let err = TeleportSchedule::random(bad).unwrap_err();
+            assert!(err.contains("must be in [0, 1]"), "{err}");
+        }
     }
 }
