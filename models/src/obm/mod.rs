@@ -204,7 +204,10 @@ impl SlotFilter for ObmNet {
         let x = Tensor::cat(&[state.s.clone(), inv_n, e], 2)?.reshape((b * k, d + 1 + h))?;
 
         let mut logits = self.attend.forward(&x)?.reshape((b, k))?;
-        if let (Some(geometry), Some(place)) = (&self.attend_geometry, &obs.place) {
+        if let Some(geometry) = &self.attend_geometry {
+            let place = obs.place.as_ref().ok_or_else(|| {
+                candle_core::Error::Msg("the geometric attention term needs the observation's place".into())
+            })?;
             logits = (logits + geometry.forward(&self.geometry_features(&state.s, place)?)?.reshape((b, k))?)?;
         }
         if let Some(g) = gumbel {
