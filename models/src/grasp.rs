@@ -81,6 +81,31 @@ impl Solid for MeshSolid {
     }
 }
 
+/// A simulated object's true shape turned by `yaw` about z, the table-aligned frame reconstructions
+/// are in: what grasps planned on a reconstruction are checked on.
+pub struct TurnedShape<'a> {
+    pub shape: &'a obm_world::sim::shapes::ShapeInstance,
+    pub yaw: f32,
+}
+
+impl TurnedShape<'_> {
+    /// A point or direction of the reconstruction's frame in the shape's own frame: turned by -yaw.
+    fn back(&self, v: [f32; 3]) -> Vector {
+        let (s, c) = self.yaw.sin_cos();
+        Vector::new(c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
+    }
+}
+
+impl Solid for TurnedShape<'_> {
+    fn cast(&self, o: [f32; 3], d: [f32; 3], max: f32) -> Option<f32> {
+        self.shape.cast_local_ray(self.back(o), self.back(d), max)
+    }
+
+    fn contains(&self, p: [f32; 3]) -> bool {
+        self.shape.contains_local_point(self.back(p))
+    }
+}
+
 /// Candidate contacts examined on one mesh at most (a stride of its triangles beyond that).
 pub const MAX_CANDIDATES: usize = 300;
 

@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{self, GraspFailure, Gripper, Solid};
+use obm_models::grasp::{self, GraspFailure, Gripper, Solid, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::mesh;
 use obm_models::obm::train::TrainTask;
@@ -25,9 +25,8 @@ use obm_models::shape::{self, FilterFn};
 use obm_world::ObjectClass;
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::occupancy::GRID_RESOLUTION;
-use obm_world::sim::shapes::{ShapeInstance, ShapeLibrary};
+use obm_world::sim::shapes::ShapeLibrary;
 use obm_world::sim::{HouseholdConfig, TaskSpec};
-use parry3d::math::Vector;
 
 use super::eval::EvalArgs;
 
@@ -84,31 +83,6 @@ fn grasp_mesh(grid: &[f32], resolution: usize, level: f32) -> mesh::Mesh {
     mesh::extract(&mesh::close(grid, resolution), resolution, level)
 }
 
-/// A test mesh turned by `yaw` about z (the frame the reconstruction is in), as the truth grasps are
-/// checked on.
-struct TrueShape<'a> {
-    shape: &'a ShapeInstance,
-    yaw: f32,
-}
-
-impl TrueShape<'_> {
-    /// A point or direction of the reconstruction's frame in the mesh's own frame: turned by -yaw.
-    fn back(&self, v: [f32; 3]) -> Vector {
-        let (s, c) = self.yaw.sin_cos();
-        Vector::new(c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
-    }
-}
-
-impl Solid for TrueShape<'_> {
-    fn cast(&self, o: [f32; 3], d: [f32; 3], max: f32) -> Option<f32> {
-        self.shape.cast_local_ray(self.back(o), self.back(d), max)
-    }
-
-    fn contains(&self, p: [f32; 3]) -> bool {
-        self.shape.contains_local_point(self.back(p))
-    }
-}
-
 /// The top grasps of a learned model's reconstructions of every true object after the episodes.
 struct Reconstructed<'a> {
     head: &'a Path,
@@ -136,7 +110,7 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
                 .iter()
                 .filter_map(|&level| grasp::MeshSolid::new(&mesh::extract(&closed, GRID_RESOLUTION, level)))
                 .collect();
-            let truth = TrueShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
+            let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();
             let held = tally.add(&reconstruction, &others, &self.gripper, &truth);
             if m.slot_class == Some(m.class) {
@@ -254,7 +228,7 @@ fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
             let reconstruction = grasp_mesh(&cells, grid.resolution, 0.5);
-            tally.add(&reconstruction, &[], gripper, &TrueShape { shape, yaw: 0.0 });
+            tally.add(&reconstruction, &[], gripper, &TurnedShape { shape, yaw: 0.0 });
         }
     }
     tallies

@@ -1,0 +1,160 @@
+//! Why top grasps planned on OBM-Net's reconstructions fail on the true shapes, class by class: for each
+//! failed top grasp, the smallest change that makes it hold on the truth (the centre moved up or down,
+//! the axis turned about z, or both), so the planner's error shows as height, heading or neither.
+//! `cargo run --release -p obm-models --example grasp_failures -- [EPISODES] [SEED] [CONFIG] [PLAN_LEVEL]
+//! [HEAD]` (default 50 episodes of seed 2, configuration A, planned on the head's threshold, the shipped
+//! filter and head).
+
+use std::collections::BTreeMap;
+
+use obm_models::grasp::{self, Grasp, Gripper, MeshSolid, TurnedShape};
+use obm_models::learned::{LearnedKind, SlotFilter};
+use obm_models::mesh;
+use obm_models::obm::train::TrainTask;
+use obm_models::shape::eval::predict_matched;
+use obm_models::shape::{self, FilterFn};
+use obm_world::episode::{Episode, Split};
+use obm_world::sim::occupancy::GRID_RESOLUTION;
+use obm_world::sim::shapes::ShapeLibrary;
+use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec};
+
+/// The grasp with its centre raised by `dz` and its axis turned by `turn` about z.
+fn moved(g: &Grasp, dz: f32, turn: f32) -> Grasp {
+    let (s, c) = turn.sin_cos();
+    let a = g.axis;
+    Grasp {
+        center: [g.center[0], g.center[1], g.center[2] + dz],
+        axis: [c * a[0] - s * a[1], s * a[0] + c * a[1], a[2]],
+        ..*g
+    }
+}
+
+#[derive(Default)]
+struct Tally {
+    objects: usize,
+    held: usize,
+    /// Failed top grasps by the smallest fix found: "height", "heading", "both", "none".
+    fixes: BTreeMap<&'static str, usize>,
+    /// Failed grasps' |axis z| above 0.2 (not closing sideways).
+    tilted: usize,
+    /// The smallest height change that fixes a failed grasp (mm) -> count.
+    dz_fix: BTreeMap<i32, usize>,
+    /// (reconstruction's top - true top) in mm, over the failures fixed by height, and over all.
+    top_error_fixed: Vec<f32>,
+    top_error_all: Vec<f32>,
+    /// Grasp centre height over the true height, over the failures fixed by height.
+    relative_height: Vec<f32>,
+    /// (true height in cm, reconstruction's top in cm, the slot's class right).
+    heights: Vec<(f32, f32, bool)>,
+}
+
+struct Job<'a> {
+    episodes: &'a [Episode],
+    head: std::path::PathBuf,
+    /// The occupancy level planned on (default: the head's threshold).
+    plan_level: Option<f32>,
+}
+
+impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
+    fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<BTreeMap<String, Tally>> {
+        let head = shape::load_for(&self.head, M::KIND, net.slot_feature_dim())?;
+        let threshold = self.plan_level.unwrap_or(head.config().threshold);
+        let lib = ShapeLibrary::standard();
+        let gripper = Gripper::default();
+        let levels = [0.15f32, 0.25, 0.5, 0.7];
+        let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
+        predict_matched(net, &head, self.episodes, &[50], &candle_core::Device::Cpu, |m, grid| {
+            let closed = mesh::close(grid, GRID_RESOLUTION);
+            let reconstruction = mesh::extract(&closed, GRID_RESOLUTION, threshold);
+            let others: Vec<MeshSolid> =
+                levels.iter().filter_map(|&l| MeshSolid::new(&mesh::extract(&closed, GRID_RESOLUTION, l))).collect();
+            let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
+            let tally = tallies.entry(m.class.to_string()).or_default();
+            tally.objects += 1;
+            let recon_top = reconstruction.vertices.iter().map(|v| v[2]).fold(0f32, f32::max);
+            let true_top = lib.get(m.mesh).height;
+            tally.top_error_all.push((recon_top - true_top) * 1000.0);
+            tally.heights.push((true_top * 100.0, recon_top * 100.0, m.slot_class == Some(m.class)));
+            let ranked = grasp::rank_by_agreement(grasp::plan(&reconstruction, &gripper), &gripper, &others);
+            let Some(best) = ranked.first() else { return };
+            if grasp::check(best, &gripper, &truth).is_ok() {
+                tally.held += 1;
+                return;
+            }
+            tally.tilted += usize::from(best.axis[2].abs() > 0.2);
+            let holds = |dzs: &[f32], turns: &[f32]| {
+                dzs.iter().any(|&dz| turns.iter().any(|&t| grasp::check(&moved(best, dz, t), &gripper, &truth).is_ok()))
+            };
+            let dzs: Vec<f32> = (-4..=4).map(|i| i as f32 * 0.0025).collect();
+            let turns: Vec<f32> = (-6..=6).map(|i| (i as f32 * 5.0).to_radians()).collect();
+            let mut by_size = dzs.clone();
+            by_size.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+            if let Some(dz) = by_size.iter().find(|&&dz| grasp::check(&moved(best, dz, 0.0), &gripper, &truth).is_ok())
+            {
+                *tally.dz_fix.entry((dz * 1000.0).round() as i32).or_default() += 1;
+                tally.top_error_fixed.push((recon_top - true_top) * 1000.0);
+                tally.relative_height.push(best.center[2] / true_top);
+            }
+            let fix = if holds(&dzs, &[0.0]) {
+                "height (within 1 cm)"
+            } else if holds(&[0.0], &turns) {
+                "heading (within 30 degrees)"
+            } else if holds(&dzs, &turns) {
+                "both"
+            } else {
+                "neither"
+            };
+            *tally.fixes.entry(fix).or_default() += 1;
+        })?;
+        Ok(tallies)
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(50);
+    let seed: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(2);
+    let config: Configuration =
+        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let plan_level: Option<f32> = args.next().map(|a| a.parse()).transpose()?;
+    let task = TrainTask::Household(config);
+    let filter = task.shipped_weights_of(LearnedKind::Obm);
+    let head = args.next().map(std::path::PathBuf::from).unwrap_or_else(|| shape::head_beside(&filter));
+    let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, seed, 0..episodes);
+    let tallies = shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head, plan_level })?;
+    for (class, t) in &tallies {
+        let failed = t.objects - t.held;
+        println!(
+            "{class}: {} objects, top grasp holds {:.2}; of {failed} failures, tilted axis {}",
+            t.objects,
+            t.held as f64 / t.objects.max(1) as f64,
+            t.tilted
+        );
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+        println!(
+            "  recon top - true top: all {:.1} mm, failures fixed by height {:.1} mm; their centre at {:.2} of the true height",
+            mean(&t.top_error_all),
+            mean(&t.top_error_fixed),
+            mean(&t.relative_height)
+        );
+        for (lo, hi) in [(0.0, 3.0), (3.0, 4.0), (4.0, 6.0), (6.0, 20.0)] {
+            for right in [true, false] {
+                let bin: Vec<&(f32, f32, bool)> =
+                    t.heights.iter().filter(|h| h.0 >= lo && h.0 < hi && h.2 == right).collect();
+                if !bin.is_empty() {
+                    let mean_top = bin.iter().map(|h| h.1).sum::<f32>() / bin.len() as f32;
+                    let mean_true = bin.iter().map(|h| h.0).sum::<f32>() / bin.len() as f32;
+                    println!(
+                        "  true height {lo}-{hi} cm, class right {right}: {} objects, true {mean_true:.1} cm, reconstructed {mean_top:.1} cm",
+                        bin.len()
+                    );
+                }
+            }
+        }
+        println!("  smallest height fix (mm -> count): {:?}", t.dz_fix);
+        for (fix, n) in &t.fixes {
+            println!("  fixed by {fix}: {n}");
+        }
+    }
+    Ok(())
+}
