@@ -294,12 +294,13 @@ fn shipped_tracking_weights_keep_their_quality() {
     assert!(mse_40 <= TRACKING_MSE_FLOOR[1], "matched MSE after 40 observations {mse_40} rose above the floor");
 }
 
-/// Matched MSE after 20 and 40 observations on the 200 fixed episodes: measured .137 / .144 when
-/// committed (28,000 iterations, the last 16,000 with the geometric attention term and the
-/// association supervised), about 12% below; the same run at 24,000 (`runs/tracking-geometry-assoc1`)
-/// scored .153 / .122 here, and the 12,000-iteration weights before the term
-/// (`runs/tracking-64-long`) .195 / .348, which fail it.
-const TRACKING_MSE_FLOOR: [f64; 2] = [0.155, 0.16];
+/// Matched MSE after 20 and 40 observations on the 200 fixed episodes: measured .121 / .156 when
+/// committed (32,000 iterations, the last 20,000 with the geometric attention term and the
+/// association supervised); the floor after 20 is about 12% above, the one after 40 is kept where the
+/// weights before set it. The same run at 28,000 (`runs/tracking-geometry-28k`) scored .137 / .144
+/// here, at 24,000 (`runs/tracking-geometry-assoc1`) .153 / .122, and the 12,000-iteration weights
+/// before the term (`runs/tracking-64-long`) .195 / .348: all three fail it.
+const TRACKING_MSE_FLOOR: [f64; 2] = [0.136, 0.16];
 
 /// The grasp pipeline on the shipped household A filter and its shape head (`obm eval --task grasp`),
 /// 8 fixed test episodes: the share of true objects whose top-ranked grasp, planned on the matched
