@@ -7,9 +7,8 @@
 
 use std::collections::BTreeMap;
 
-use obm_models::grasp::{self, Grasp, Gripper, MeshSolid, TurnedShape};
+use obm_models::grasp::{self, Grasp, Gripper, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::mesh;
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
 use obm_models::shape::{self, FilterFn};
@@ -33,7 +32,7 @@ fn moved(g: &Grasp, dz: f32, turn: f32) -> Grasp {
 struct Tally {
     objects: usize,
     held: usize,
-    /// Failed top grasps by the smallest fix found: "height", "heading", "both", "none".
+    /// Failed top grasps by the smallest fix found: height, heading, both or neither.
     fixes: BTreeMap<&'static str, usize>,
     /// Failed grasps' |axis z| above 0.2 (not closing sideways).
     tilted: usize,
@@ -61,21 +60,17 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
         let threshold = self.plan_level.unwrap_or(head.config().threshold);
         let lib = ShapeLibrary::standard();
         let gripper = Gripper::default();
-        let levels = [0.15f32, 0.25, 0.5, 0.7];
         let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
         predict_matched(net, &head, self.episodes, &[50], &candle_core::Device::Cpu, |m, grid| {
-            let closed = mesh::close(grid, GRID_RESOLUTION);
-            let reconstruction = mesh::extract(&closed, GRID_RESOLUTION, threshold);
-            let others: Vec<MeshSolid> =
-                levels.iter().filter_map(|&l| MeshSolid::new(&mesh::extract(&closed, GRID_RESOLUTION, l))).collect();
-            let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
+            let (reconstruction, ranked) =
+                grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, &grasp::AGREEMENT_LEVELS, &gripper);
+            let shape = lib.get(m.mesh);
+            let truth = TurnedShape { shape, yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();
             tally.objects += 1;
             let recon_top = reconstruction.vertices.iter().map(|v| v[2]).fold(0f32, f32::max);
-            let true_top = lib.get(m.mesh).height;
-            tally.top_error_all.push((recon_top - true_top) * 1000.0);
-            tally.heights.push((true_top * 100.0, recon_top * 100.0, m.slot_class == Some(m.class)));
-            let ranked = grasp::rank_by_agreement(grasp::plan(&reconstruction, &gripper), &gripper, &others);
+            tally.top_error_all.push((recon_top - shape.height) * 1000.0);
+            tally.heights.push((shape.height * 100.0, recon_top * 100.0, m.slot_class == Some(m.class)));
             let Some(best) = ranked.first() else { return };
             if grasp::check(best, &gripper, &truth).is_ok() {
                 tally.held += 1;
@@ -87,15 +82,16 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
             };
             let dzs: Vec<f32> = (-4..=4).map(|i| i as f32 * 0.0025).collect();
             let turns: Vec<f32> = (-6..=6).map(|i| (i as f32 * 5.0).to_radians()).collect();
+            // The smallest height change that makes it hold, if any does.
             let mut by_size = dzs.clone();
             by_size.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
-            if let Some(dz) = by_size.iter().find(|&&dz| grasp::check(&moved(best, dz, 0.0), &gripper, &truth).is_ok())
-            {
+            let height_fix = by_size.into_iter().find(|&dz| holds(&[dz], &[0.0]));
+            if let Some(dz) = height_fix {
                 *tally.dz_fix.entry((dz * 1000.0).round() as i32).or_default() += 1;
-                tally.top_error_fixed.push((recon_top - true_top) * 1000.0);
-                tally.relative_height.push(best.center[2] / true_top);
+                tally.top_error_fixed.push((recon_top - shape.height) * 1000.0);
+                tally.relative_height.push(best.center[2] / shape.height);
             }
-            let fix = if holds(&dzs, &[0.0]) {
+            let fix = if height_fix.is_some() {
                 "height (within 1 cm)"
             } else if holds(&[0.0], &turns) {
                 "heading (within 30 degrees)"
@@ -142,8 +138,8 @@ fn main() -> anyhow::Result<()> {
                 let bin: Vec<&(f32, f32, bool)> =
                     t.heights.iter().filter(|h| h.0 >= lo && h.0 < hi && h.2 == right).collect();
                 if !bin.is_empty() {
-                    let mean_top = bin.iter().map(|h| h.1).sum::<f32>() / bin.len() as f32;
-                    let mean_true = bin.iter().map(|h| h.0).sum::<f32>() / bin.len() as f32;
+                    let mean_top = mean(&bin.iter().map(|h| h.1).collect::<Vec<_>>());
+                    let mean_true = mean(&bin.iter().map(|h| h.0).collect::<Vec<_>>());
                     println!(
                         "  true height {lo}-{hi} cm, class right {right}: {} objects, true {mean_true:.1} cm, reconstructed {mean_top:.1} cm",
                         bin.len()

@@ -233,6 +233,29 @@ pub fn rank_by_agreement(grasps: Vec<Grasp>, gripper: &Gripper, others: &[MeshSo
     agreed.into_iter().map(|(_, g)| g).collect()
 }
 
+/// The occupancy levels besides the head's threshold that `obm eval --task grasp` ranks a predicted
+/// grid's grasps by agreement on, by default (chosen on seed 2: docs/RESULTS.md, Grasps).
+pub const AGREEMENT_LEVELS: [f32; 4] = [0.15, 0.25, 0.5, 0.7];
+
+/// Grasps on an occupancy grid (`resolution`^3 probabilities or 0/1), best first, with the mesh they
+/// were planned on: the grid closed by a voxel (thin walls sample porous, [`crate::mesh::close`]),
+/// planned on its isosurface at `threshold`, then ranked by agreement with its isosurfaces at
+/// `levels` ([`rank_by_agreement`]; with none, the planning order).
+pub fn plan_on_grid(
+    grid: &[f32],
+    resolution: usize,
+    threshold: f32,
+    levels: &[f32],
+    gripper: &Gripper,
+) -> (Mesh, Vec<Grasp>) {
+    let closed = crate::mesh::close(grid, resolution);
+    let planned_on = crate::mesh::extract(&closed, resolution, threshold);
+    let others: Vec<MeshSolid> =
+        levels.iter().filter_map(|&level| MeshSolid::new(&crate::mesh::extract(&closed, resolution, level))).collect();
+    let ranked = rank_by_agreement(plan(&planned_on, gripper), gripper, &others);
+    (planned_on, ranked)
+}
+
 /// How far from the centre each finger's pad starts before closing: the planned contact plus the
 /// gripper's clearance, within its opening.
 fn start_distance(grasp: &Grasp, gripper: &Gripper) -> f32 {

@@ -71,7 +71,7 @@ pub struct EvalArgs {
     /// Grasp task, learned models: also draw the head's grid at these occupancy levels and rank the
     /// planned grasps by how many of them each holds on (`grasp::rank_by_agreement`); `none` plans on
     /// the head's threshold alone (docs/RESULTS.md, Grasps).
-    #[arg(long, default_value = "0.15,0.25,0.5,0.7")]
+    #[arg(long, default_value_t = GraspLevels(obm_models::grasp::AGREEMENT_LEVELS.to_vec()))]
     pub grasp_levels: GraspLevels,
     /// Test episodes (the fetch task asks one query after each).
     #[arg(long, default_value_t = 1000)]
@@ -94,6 +94,17 @@ pub struct EvalArgs {
 /// Occupancy levels strictly between 0 and 1, comma-separated, or `none`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraspLevels(pub Vec<f32>);
+
+/// As parsed: the levels comma-separated, or `none` (the default shown by `--help`).
+impl std::fmt::Display for GraspLevels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_empty() {
+            return f.write_str("none");
+        }
+        let levels: Vec<String> = self.0.iter().map(f32::to_string).collect();
+        f.write_str(&levels.join(","))
+    }
+}
 
 impl std::str::FromStr for GraspLevels {
     type Err = String;

@@ -15,9 +15,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{self, GraspFailure, Gripper, Solid, TurnedShape};
+use obm_models::grasp::{self, Grasp, GraspFailure, Gripper, Solid, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::mesh;
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
 use obm_models::shape::target::{class_template, turn};
@@ -47,19 +46,10 @@ struct ClassTally {
 }
 
 impl ClassTally {
-    /// Plans on `reconstruction` and checks the top-ranked grasp on `truth` (in the reconstruction's
-    /// frame); with `others` (the grid's isosurfaces at other levels) the grasps are ranked by agreement
-    /// first. Returns whether the top grasp held.
-    fn add(
-        &mut self,
-        reconstruction: &mesh::Mesh,
-        others: &[grasp::MeshSolid],
-        gripper: &Gripper,
-        truth: &impl Solid,
-    ) -> bool {
+    /// Checks the top of `ranked` (grasps planned on a reconstruction, best first) on `truth` (in the
+    /// reconstruction's frame). Returns whether it held.
+    fn add(&mut self, ranked: Vec<Grasp>, gripper: &Gripper, truth: &impl Solid) -> bool {
         self.meshes += 1;
-        // With no other levels the ranking is the planning order.
-        let ranked = grasp::rank_by_agreement(grasp::plan(reconstruction, gripper), gripper, others);
         let Some(best) = ranked.into_iter().next() else {
             self.no_grasp += 1;
             return false;
@@ -75,12 +65,6 @@ impl ClassTally {
             }
         }
     }
-}
-
-/// The mesh grasps are planned on: the grid closed by a voxel (its thin walls are porous, see
-/// [`mesh::close`]), then its isosurface at `level`.
-fn grasp_mesh(grid: &[f32], resolution: usize, level: f32) -> mesh::Mesh {
-    mesh::extract(&mesh::close(grid, resolution), resolution, level)
 }
 
 /// The top grasps of a learned model's reconstructions of every true object after the episodes.
@@ -102,24 +86,18 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let mut templates = BTreeMap::new();
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
-            // Closed once, read at the head's threshold and at every other level.
-            let closed = mesh::close(grid, GRID_RESOLUTION);
-            let reconstruction = mesh::extract(&closed, GRID_RESOLUTION, threshold);
-            let others: Vec<grasp::MeshSolid> = self
-                .levels
-                .iter()
-                .filter_map(|&level| grasp::MeshSolid::new(&mesh::extract(&closed, GRID_RESOLUTION, level)))
-                .collect();
+            let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, self.levels, &self.gripper);
             let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();
-            let held = tally.add(&reconstruction, &others, &self.gripper, &truth);
+            let held = tally.add(ranked, &self.gripper, &truth);
             if m.slot_class == Some(m.class) {
                 tally.slot_class_right += 1;
                 tally.held_where_the_slot_class_is_right += usize::from(held);
             }
             let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
-            let posed = grasp_mesh(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, 0.5);
-            let top = grasp::plan(&posed, &self.gripper).into_iter().next();
+            let (_, on_template) =
+                grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, 0.5, &[], &self.gripper);
+            let top = on_template.into_iter().next();
             tally.held_on_the_class_template +=
                 usize::from(top.is_some_and(|g| grasp::check(&g, &self.gripper, &truth).is_ok()));
         })?;
@@ -227,8 +205,8 @@ fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
         for shape in lib.split(class, true) {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let reconstruction = grasp_mesh(&cells, grid.resolution, 0.5);
-            tally.add(&reconstruction, &[], gripper, &TurnedShape { shape, yaw: 0.0 });
+            let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, 0.5, &[], gripper);
+            tally.add(ranked, gripper, &TurnedShape { shape, yaw: 0.0 });
         }
     }
     tallies
