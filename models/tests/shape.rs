@@ -5,7 +5,7 @@ use candle_core::{Device, Tensor};
 use obm_models::features::FeatureDims;
 use obm_models::learned::{LearnedKind, SlotFilter, build as build_filter};
 use obm_models::obm::{ObmConfig, ObmNet, checkpoint};
-use obm_models::shape::eval::{evaluate_shapes, grid_scores, slot_matches};
+use obm_models::shape::eval::{Pairing, evaluate_shapes, grid_scores, slot_matches};
 use obm_models::shape::target::{CELLS, aligned_occupancy};
 use obm_models::shape::train::{ShapeTrainConfig, train_shape_head};
 use obm_models::shape::{self, ShapeHeadConfig};
@@ -128,7 +128,7 @@ fn grid_scores_count_voxels_and_overlap() {
 fn every_seen_object_gets_a_slot_and_a_feature_of_the_filters_width() {
     let (net, _) = small_filter();
     let episodes = short_episodes(2, 12, Split::Test);
-    let matches = slot_matches(&net, &episodes, |t| t == 12, false, &Device::Cpu).unwrap();
+    let matches = slot_matches(&net, &episodes, |t| t == 12, false, Pairing::Matched, &Device::Cpu).unwrap();
     let seen: usize = episodes.iter().map(|e| e.steps[11].truth.len()).sum();
     assert_eq!(matches.len(), seen);
     assert!(matches.iter().all(|m| m.feature.len() == net.slot_feature_dim() && m.slot < 10 && m.observations == 12));
@@ -146,7 +146,7 @@ fn the_batched_cloud_memory_is_the_one_the_estimator_keeps() {
     use obm_models::shape::clouds::CLOUD_WIDTH;
     let (net, _) = small_filter();
     let episodes = short_episodes(2, 12, Split::Test);
-    let matches = slot_matches(&net, &episodes, |t| t == 12, true, &Device::Cpu).unwrap();
+    let matches = slot_matches(&net, &episodes, |t| t == 12, true, Pairing::Matched, &Device::Cpu).unwrap();
     let f = net.slot_feature_dim();
     assert!(matches.iter().all(|m| m.feature.len() == f + CLOUD_WIDTH));
     let mut gathered = 0.0;
@@ -164,6 +164,43 @@ fn the_batched_cloud_memory_is_the_one_the_estimator_keeps() {
         }
     }
     assert!(gathered > 0.0, "the matched slots have seen some cloud");
+}
+
+/// A holding pair's slot is, by the single-session estimator, the one the object's last detection went
+/// to (its most attended slot), with no other object's detection written there since.
+#[test]
+fn a_holding_pair_is_the_slot_an_objects_last_detection_went_to_and_no_other_since() {
+    use obm_models::estimator::Estimator;
+    use obm_models::obm::estimator::ObmEstimator;
+    let (net, _) = small_filter();
+    let episodes = short_episodes(3, 12, Split::Test);
+    let holding = slot_matches(&net, &episodes, |t| t == 12, false, Pairing::Holding, &Device::Cpu).unwrap();
+    let mut expected = Vec::new();
+    for (e, episode) in episodes.iter().enumerate() {
+        let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
+        let (mut own, mut writer) = (std::collections::HashMap::new(), std::collections::HashMap::new());
+        for step in &episode.steps {
+            let out = est.observe(&step.obs);
+            if let Some(object) = step.observed {
+                let slot = (0..out.attention.len())
+                    .fold(0, |best, k| if out.attention[k] > out.attention[best] { k } else { best });
+                own.insert(object, slot);
+                writer.insert(slot, object);
+            }
+        }
+        for (&object, &slot) in &own {
+            if writer[&slot] == object {
+                expected.push((e, object, slot));
+            }
+        }
+    }
+    let mut got: Vec<_> = holding.iter().map(|m| (m.episode, m.object, m.slot)).collect();
+    got.sort_unstable();
+    expected.sort_unstable();
+    assert!(!expected.is_empty());
+    assert_eq!(got, expected);
+    let matched = slot_matches(&net, &episodes, |t| t == 12, false, Pairing::Matched, &Device::Cpu).unwrap();
+    assert!(holding.len() <= matched.len(), "holding pairs only objects whose slot is still theirs");
 }
 
 #[test]
@@ -197,7 +234,9 @@ fn a_cloud_head_refuses_filters_without_slot_attention_and_slots_without_clouds(
     };
     let (net, _) = build_filter::<obm_models::learned::LstmNet>(lstm, 3, &Device::Cpu).unwrap();
     let episodes = short_episodes(1, 6, Split::Test);
-    let error = slot_matches(&net, &episodes, |t| t == 6, true, &Device::Cpu).unwrap_err();
+    let error = slot_matches(&net, &episodes, |t| t == 6, true, Pairing::Matched, &Device::Cpu).unwrap_err();
+    assert!(format!("{error:#}").contains("no slot attention"), "{error:#}");
+    let error = slot_matches(&net, &episodes, |t| t == 6, false, Pairing::Holding, &Device::Cpu).unwrap_err();
     assert!(format!("{error:#}").contains("no slot attention"), "{error:#}");
 
     let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 4).with_clouds(true);

@@ -7,7 +7,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
-use obm_models::shape::eval::ShapeReport;
+use obm_models::shape::eval::{Pairing, ShapeReport};
 use obm_models::shape::train::{ShapeTrainConfig, train_shape_head};
 use obm_models::shape::{self, FilterFn, ShapeHead};
 use obm_world::sim::Configuration;
@@ -38,6 +38,12 @@ pub struct TrainShapeArgs {
     /// gave the slot (OBM-Net only; an addition to the paper, see `obm_models::shape::clouds`).
     #[arg(long)]
     pub clouds: bool,
+    /// Which slot each training object is paired with: `matched` (the slot the household metrics match
+    /// to it, what the shape metrics score) or `holding` (the slot its last detection went to, while no
+    /// other object's has gone there since: the head learns to draw what a slot holds; OBM-Net only).
+    /// Validation scores the matched slot either way.
+    #[arg(long, default_value_t = Pairing::Matched)]
+    pub pairing: Pairing,
     /// The head's checkpoint (default: models/weights/shape-<filter weights>.safetensors).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -85,6 +91,12 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
             args.model.title()
         );
     }
+    if args.pairing == Pairing::Holding && !args.model.has_slot_attention() {
+        bail!(
+            "--pairing holding needs slot attention to see which slot holds an object, which only OBM-Net has (not the {})",
+            args.model.title()
+        );
+    }
     let filter_weights = args.filter_weights.clone().unwrap_or_else(|| task.shipped_weights_of(args.model));
     if !filter_weights.exists() {
         bail!("no {} weights at {}: train the filter first (obm train)", args.model.title(), filter_weights.display());
@@ -106,6 +118,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
         lr: args.lr,
         seed: args.seed,
         clouds: args.clouds,
+        pairing: args.pairing,
         validation_episodes: args.validation_episodes,
         validate_every: args.validate_every.max(1),
         ..ShapeTrainConfig::default()

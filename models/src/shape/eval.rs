@@ -41,14 +41,56 @@ pub struct SlotMatch {
     pub feature: Vec<f32>,
 }
 
-/// Runs `net` over `episodes` (in batches, as validation does) and matches every true object to a slot
-/// after each observation count `at` accepts. With `clouds`, each match's feature is followed by its
-/// slot's cloud memory ([`CloudMemory`], which needs the filter's slot attention).
+/// Which slot each true object is paired with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pairing {
+    /// The slot the household matching gives it: what the shape metrics score.
+    #[default]
+    Matched,
+    /// The slot that holds it: the most attended slot of its last detection, as long as no other
+    /// object's detection has gone there since; objects without such a slot are left out. Training
+    /// pairs for a head that should draw what a slot holds: a matched slot holds another object
+    /// about a quarter of the time (docs/RESULTS.md, Shapes), and a head trained on those pairs hedges
+    /// towards the other classes' shapes. Needs slot attention (OBM-Net).
+    Holding,
+}
+
+impl Pairing {
+    pub fn name(self) -> &'static str {
+        match self {
+            Pairing::Matched => "matched",
+            Pairing::Holding => "holding",
+        }
+    }
+}
+
+impl std::fmt::Display for Pairing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Pairing {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        [Pairing::Matched, Pairing::Holding]
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown pairing {s:?} (known: matched, holding)"))
+    }
+}
+
+/// Runs `net` over `episodes` (in batches, as validation does) and pairs every true object with a slot
+/// after each observation count `at` accepts, by `pairing`. With `clouds`, each match's feature is
+/// followed by its slot's cloud memory ([`CloudMemory`], which needs the filter's slot attention).
 pub fn slot_matches<M: SlotFilter>(
     net: &M,
     episodes: &[Episode],
     at: impl Fn(usize) -> bool,
     clouds: bool,
+    pairing: Pairing,
     device: &Device,
 ) -> anyhow::Result<Vec<SlotMatch>> {
     let mut matches = Vec::new();
@@ -56,13 +98,21 @@ pub fn slot_matches<M: SlotFilter>(
         let batch = EpisodeBatch::from_episodes(chunk, &net.dims())?;
         let tensors = BatchTensors::new(&batch, device)?;
         let outputs = net.unroll(&tensors, |_| None)?;
-        // With clouds: each step's update weights, read once for the whole batch.
-        let weights = if clouds { Some(update_weights::<M>(&outputs)?) } else { None };
+        // Each step's update weights, read once for the whole batch, when the clouds or the pairing need them.
+        let weights = if clouds || pairing == Pairing::Holding { Some(update_weights::<M>(&outputs)?) } else { None };
         for (b, episode) in chunk.iter().enumerate() {
             let mut memory = CloudMemory::new(net.slots());
+            // Holding: each object's slot, and each slot's last object.
+            let (mut written_to, mut last_writer) = (HashMap::new(), HashMap::new());
             for (t, (out, step)) in outputs.iter().zip(&episode.steps).enumerate() {
                 if let Some(weights) = &weights {
-                    memory.update(&step.obs, &weights[t].attention[b], weights[t].relevance[b]);
+                    if clouds {
+                        memory.update(&step.obs, &weights[t].attention[b], weights[t].relevance[b]);
+                    }
+                    if let (Some(object), Some(slot)) = (step.observed, argmax(&weights[t].attention[b])) {
+                        written_to.insert(object, slot);
+                        last_writer.insert(slot, object);
+                    }
                 }
                 let observations = t + 1;
                 if !at(observations) || step.truth.is_empty() {
@@ -71,23 +121,34 @@ pub fn slot_matches<M: SlotFilter>(
                 let hypotheses = step_of(out, b)?.hypotheses;
                 let features = out.slot_features.get(b)?.to_vec2::<f32>()?;
                 let objects = step.truth.iter().filter_map(|e| match e {
-                    TruthEntry::Object { class, mesh, yaw, .. } => Some((*class, *mesh, *yaw)),
+                    TruthEntry::Object { object, class, mesh, yaw, .. } => Some((*object, *class, *mesh, *yaw)),
                     TruthEntry::Vector { .. } => None,
                 });
-                for (s, (class, mesh, yaw)) in score(&hypotheses, &step.truth).into_iter().zip(objects) {
-                    let mut feature = features[s.slot].clone();
+                let pairs: Vec<_> = match pairing {
+                    Pairing::Matched => {
+                        score(&hypotheses, &step.truth).into_iter().zip(objects).map(|(s, o)| (s.slot, o)).collect()
+                    }
+                    Pairing::Holding => objects
+                        .filter_map(|o| {
+                            let slot = *written_to.get(&o.0)?;
+                            (last_writer.get(&slot) == Some(&o.0)).then_some((slot, o))
+                        })
+                        .collect(),
+                };
+                for (slot, (object, class, mesh, yaw)) in pairs {
+                    let mut feature = features[slot].clone();
                     if clouds {
-                        feature.extend_from_slice(&memory.slots()[s.slot]);
+                        feature.extend_from_slice(&memory.slots()[slot]);
                     }
                     matches.push(SlotMatch {
                         episode: c * 64 + b,
                         observations,
-                        object: s.object,
+                        object,
                         class,
                         mesh,
                         yaw,
-                        slot: s.slot,
-                        slot_class: hypotheses[s.slot].class(),
+                        slot,
+                        slot_class: hypotheses[slot].class(),
                         feature,
                     });
                 }
@@ -95,6 +156,11 @@ pub fn slot_matches<M: SlotFilter>(
         }
     }
     Ok(matches)
+}
+
+/// The index of the largest weight (the first of equals); `None` when there are none.
+fn argmax(weights: &[f64]) -> Option<usize> {
+    weights.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0))).map(|(i, _)| i)
 }
 
 /// One step's weights of the gated update for a batch, what the cloud memory is gathered with (as
@@ -362,7 +428,7 @@ pub fn predict_matched<M: SlotFilter>(
     mut visit: impl FnMut(&SlotMatch, &[f32]),
 ) -> anyhow::Result<()> {
     for chunk in episodes.chunks(64) {
-        let matches = slot_matches(net, chunk, |t| steps.contains(&t), head.config().clouds, device)?;
+        let matches = slot_matches(net, chunk, |t| steps.contains(&t), head.config().clouds, Pairing::Matched, device)?;
         // One grid per distinct (episode, step, slot): several objects may share a slot.
         let mut keys: Vec<(usize, usize, usize)> =
             matches.iter().map(|m| (m.episode, m.observations, m.slot)).collect();

@@ -9,7 +9,9 @@
 //! matches every true object to a slot every few observations, as the metrics do; the head then takes
 //! gradient steps on random pairs of that pool, each with a sample of voxels: three quarters uniform over
 //! the grid, one quarter among the occupied voxels (so thin shapes are not drowned by empty space),
-//! importance-weighted back to uniform. Loss: binary cross-entropy on the occupancy logits.
+//! importance-weighted back to uniform. Loss: binary cross-entropy on the occupancy logits. With
+//! [`Pairing::Holding`] each object is paired with the slot holding its detections rather than the slot
+//! the metrics match to it (see there why).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -24,7 +26,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::eval::{
-    ShapeReport, SlotMatch, THRESHOLD_CANDIDATES, best_threshold, evaluate_shapes, feature_tensor, slot_matches,
+    Pairing, ShapeReport, SlotMatch, THRESHOLD_CANDIDATES, best_threshold, evaluate_shapes, feature_tensor,
+    slot_matches,
 };
 use super::target::{CELLS, aligned_occupancy};
 use super::{ShapeHead, ShapeHeadConfig, build, meta, voxel_centre};
@@ -53,6 +56,10 @@ pub struct ShapeTrainConfig {
     /// Whether the head also reads the slots' cloud memory ([`super::clouds`]; OBM-Net only).
     #[serde(default)]
     pub clouds: bool,
+    /// Which slot each training object is paired with ([`Pairing`]); validation always scores the
+    /// matched slot, as the shape metrics do.
+    #[serde(default)]
+    pub pairing: Pairing,
     pub validate_every: u64,
     pub validation_episodes: u64,
     pub checkpoint_every: u64,
@@ -72,6 +79,7 @@ impl Default for ShapeTrainConfig {
             weight_decay: 1e-4,
             seed: 0,
             clouds: false,
+            pairing: Pairing::Matched,
             validate_every: 500,
             validation_episodes: 64,
             checkpoint_every: 100,
@@ -177,7 +185,7 @@ pub fn train_shape_head<M: SlotFilter>(
             let episodes: Vec<_> =
                 (round * n..(round + 1) * n).map(|i| spec.generate(Split::Train, config.seed, i)).collect();
             let every = config.match_every.max(1);
-            pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, config.clouds, &device)?;
+            pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, config.clouds, config.pairing, &device)?;
             truths.clear();
         }
         anyhow::ensure!(!pool.is_empty(), "the training episodes have no objects to learn shapes from");
