@@ -265,8 +265,10 @@ fn shipped_shape_head_b_keeps_its_quality() {
 }
 
 /// The committed head (3,000 iterations on the shipped household B filter, 9,000 bounded iterations,
-/// with the cloud memory) measured IoU .339 and voxel accuracy .9768 on this set (76 objects; the
-/// paper's head on the slot state alone .334 and .9787; the head of the filter's first
+/// with the cloud memory, paired with the slots that hold the objects) measured IoU .349 and voxel
+/// accuracy .9760 on this set (76 objects; the head before it, paired with the matched slots, now
+/// `runs/shape-household-b-clouds`, .339 and .9768; the paper's head on the slot state alone .334 and
+/// .9787; the head of the filter's first
 /// 4,500 iterations: .284 and .9776; of the unbounded 20,000-iteration filter: .250 and .9638). B's
 /// slots often lack their object's class, so its heads blend the classes' shapes (docs/RESULTS.md,
 /// Shapes).
@@ -302,15 +304,14 @@ fn shipped_tracking_weights_keep_their_quality() {
 /// before the term (`runs/tracking-64-long`) .195 / .348: all three fail it.
 const TRACKING_MSE_FLOOR: [f64; 2] = [0.136, 0.16];
 
-/// The grasp pipeline on the shipped household A filter and its shape head (`obm eval --task grasp`),
-/// 8 fixed test episodes: the share of true objects whose top-ranked grasp, planned on the matched
-/// slot's reconstruction, holds on the true mesh.
-#[test]
-fn shipped_shape_head_a_keeps_its_grasps() {
+/// The grasp pipeline on the shipped household filter of `config` and its shape head (`obm eval --task
+/// grasp`), 8 fixed test episodes: the share of true objects whose top-ranked grasp, planned on the
+/// matched slot's reconstruction, holds on the true mesh, checked against a floor.
+fn assert_grasp_floor(config: &str, floor: f64) {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("grasp.json");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_obm"))
-        .args(["eval", "--task", "grasp", "--config", "A", "--model", "obm", "--episodes", "8", "--seed", "1"])
+        .args(["eval", "--task", "grasp", "--config", config, "--model", "obm", "--episodes", "8", "--seed", "1"])
         .arg("--json")
         .arg(&json)
         .output()
@@ -318,8 +319,16 @@ fn shipped_shape_head_a_keeps_its_grasps() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rate = report["success_rate"].as_f64().unwrap();
-    println!("grasps on the shipped A reconstructions, 8 test episodes: {rate:.3} of {} objects", report["meshes"]);
-    assert!(rate >= GRASP_FLOOR_A, "top grasps holding: {rate} (floor {GRASP_FLOOR_A})");
+    println!(
+        "grasps on the shipped {config} reconstructions, 8 test episodes: {rate:.3} of {} objects",
+        report["meshes"]
+    );
+    assert!(rate >= floor, "top grasps holding: {rate} (floor {floor})");
+}
+
+#[test]
+fn shipped_shape_head_a_keeps_its_grasps() {
+    assert_grasp_floor("A", GRASP_FLOOR_A);
 }
 
 /// Measured .53 on this set (75 objects) with the shipped filter and head, the grasps ranked by
@@ -328,3 +337,14 @@ fn shipped_shape_head_a_keeps_its_grasps() {
 /// alone (`--grasp-levels none`);
 /// the floor leaves two standard errors (about .06 each on 75 objects) for a regression to cross.
 const GRASP_FLOOR_A: f64 = 0.40;
+
+#[test]
+fn shipped_shape_head_b_keeps_its_grasps() {
+    assert_grasp_floor("B", GRASP_FLOOR_B);
+}
+
+/// Measured .55 on this set (76 objects) with the shipped head, trained on the slots that hold the
+/// objects (`--pairing holding`; .48 on 100 episodes); the head before it, trained on the matched
+/// slots (`runs/shape-household-b-clouds`), measured .39 here (.38 on 100 episodes) and fails the
+/// floor, which is two standard errors (about .057 each) below the shipped head's figure.
+const GRASP_FLOOR_B: f64 = 0.43;
