@@ -44,6 +44,11 @@ pub struct TrainShapeArgs {
     /// Validation scores the matched slot either way.
     #[arg(long, default_value_t = Pairing::Matched)]
     pub pairing: Pairing,
+    /// Let the training episodes also show the extra training meshes (90 more per class beside the
+    /// standard ten, from the same shape families; validation and tests stay on the unseen test meshes).
+    /// Not in the paper, whose head sees the task's training meshes only.
+    #[arg(long)]
+    pub extra_meshes: bool,
     /// The head's checkpoint (default: models/weights/shape-<filter weights>.safetensors).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -119,6 +124,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
         seed: args.seed,
         clouds: args.clouds,
         pairing: args.pairing,
+        extra_meshes: args.extra_meshes,
         validation_episodes: args.validation_episodes,
         validate_every: args.validate_every.max(1),
         ..ShapeTrainConfig::default()

@@ -77,6 +77,48 @@ fn train_and_test_meshes_are_disjoint() {
     }
 }
 
+/// The extra training meshes: new instances of each class (not copies of the standard twenty, which
+/// building them leaves as they were), shown only by training episodes that ask for them.
+#[test]
+fn extra_training_meshes_are_new_training_instances_and_only_where_asked() {
+    use obm_world::sim::shapes::{EXTRA_TRAIN_INSTANCES, INSTANCES_PER_CLASS};
+    let lib = ShapeLibrary::standard();
+    let rebuilt = ShapeLibrary::build(obm_world::sim::shapes::LIBRARY_SEED);
+    for class in [ObjectClass::Cushion, ObjectClass::Basket] {
+        let extra = lib.extra_training(class);
+        assert_eq!(extra.len(), EXTRA_TRAIN_INSTANCES as usize);
+        for (i, e) in extra.iter().enumerate() {
+            assert_eq!((e.id.class, e.id.index), (class, INSTANCES_PER_CLASS + i as u32));
+            assert!(!e.is_test());
+            assert_eq!(lib.get(e.id).surface.vertices, e.surface.vertices);
+            assert!(
+                lib.split(class, false)
+                    .iter()
+                    .chain(lib.split(class, true))
+                    .all(|s| s.surface.vertices != e.surface.vertices)
+            );
+        }
+        // Building the extras does not change the standard instances.
+        for (a, b) in lib.split(class, false).iter().zip(rebuilt.split(class, false)) {
+            assert_eq!(a.surface.vertices, b.surface.vertices);
+        }
+    }
+    let mut config = HouseholdConfig::new(Configuration::A);
+    config.extra_training_meshes = true;
+    let mut extra_seen = false;
+    for index in 0..20 {
+        let train = household::generate(&config, Split::Train, 3, index);
+        for o in &train.frames[0].objects {
+            assert!(o.mesh.index < TRAIN_INSTANCES || o.mesh.index >= INSTANCES_PER_CLASS, "{}", o.mesh);
+            extra_seen |= o.mesh.index >= INSTANCES_PER_CLASS;
+        }
+        // Test episodes do not change.
+        let test = household::generate(&config, Split::Test, 3, index).episode;
+        assert_eq!(test, household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, index).episode);
+    }
+    assert!(extra_seen, "training episodes with the option show extra meshes");
+}
+
 #[test]
 fn the_house_has_the_papers_shape() {
     for sim in episodes(Configuration::A, Split::Train, 10) {

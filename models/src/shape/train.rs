@@ -11,7 +11,8 @@
 //! the grid, one quarter among the occupied voxels (so thin shapes are not drowned by empty space),
 //! importance-weighted back to uniform. Loss: binary cross-entropy on the occupancy logits. With
 //! [`Pairing::Holding`] each object is paired with the slot holding its detections rather than the slot
-//! the metrics match to it (see there why).
+//! the metrics match to it (see there why). With `extra_meshes` the training episodes also show the
+//! extra training meshes, so the head sees a hundred instances per class instead of ten.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -21,6 +22,7 @@ use anyhow::Result;
 use candle_core::{Device, Tensor};
 use obm_world::episode::Split;
 use obm_world::object::MeshId;
+use obm_world::sim::TaskSpec;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -60,6 +62,11 @@ pub struct ShapeTrainConfig {
     /// matched slot, as the shape metrics do.
     #[serde(default)]
     pub pairing: Pairing,
+    /// Whether the training episodes also draw from the extra training meshes
+    /// ([`obm_world::sim::shapes::EXTRA_TRAIN_INSTANCES`] per class beside the standard ten; validation
+    /// and every test stay on the unseen test meshes).
+    #[serde(default)]
+    pub extra_meshes: bool,
     pub validate_every: u64,
     pub validation_episodes: u64,
     pub checkpoint_every: u64,
@@ -80,6 +87,7 @@ impl Default for ShapeTrainConfig {
             seed: 0,
             clouds: false,
             pairing: Pairing::Matched,
+            extra_meshes: false,
             validate_every: 500,
             validation_episodes: 64,
             checkpoint_every: 100,
@@ -172,6 +180,13 @@ pub fn train_shape_head<M: SlotFilter>(
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
     let spec = config.task.spec();
     let validation: Vec<_> = spec.generate_range(Split::Test, 0x5EED_0BAD ^ 0x5A4E, 0..config.validation_episodes);
+    let mut training_spec = spec.clone();
+    if config.extra_meshes {
+        let TaskSpec::Household(household) = &mut training_spec else {
+            anyhow::bail!("extra training meshes exist for the household task only");
+        };
+        household.extra_training_meshes = true;
+    }
     let steps = config.task.report_steps();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5A4E_0001);
     let mut truths = HashMap::new();
@@ -183,7 +198,7 @@ pub fn train_shape_head<M: SlotFilter>(
             let round = it / config.steps_per_round;
             let n = config.episodes_per_round as u64;
             let episodes: Vec<_> =
-                (round * n..(round + 1) * n).map(|i| spec.generate(Split::Train, config.seed, i)).collect();
+                (round * n..(round + 1) * n).map(|i| training_spec.generate(Split::Train, config.seed, i)).collect();
             let every = config.match_every.max(1);
             pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, config.clouds, config.pairing, &device)?;
             truths.clear();

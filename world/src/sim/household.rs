@@ -51,6 +51,11 @@ pub struct HouseholdConfig {
     pub stay_in_room: f64,
     pub dynamics: DynamicsParams,
     pub camera: CameraParams,
+    /// Training episodes also draw from the extra training meshes
+    /// ([`super::shapes::EXTRA_TRAIN_INSTANCES`] per class beside the standard ten); test episodes are
+    /// unchanged. Off by default: only the shape head's training turns it on (`obm train-shape
+    /// --extra-meshes`).
+    pub extra_training_meshes: bool,
 }
 
 impl HouseholdConfig {
@@ -68,6 +73,7 @@ impl HouseholdConfig {
             stay_in_room: 0.4,
             dynamics: DynamicsParams::default(),
             camera: CameraParams::default(),
+            extra_training_meshes: false,
         }
     }
 }
@@ -113,7 +119,12 @@ pub fn generate(config: &HouseholdConfig, split: Split, seed: u64, index: u64) -
         let group: Vec<_> = (0..config.objects_per_table)
             .map(|_| {
                 let dynamics = *classes.choose(&mut rng).expect("three classes");
-                let mesh = lib.split(dynamics.class, split == Split::Test).choose(&mut rng).expect("meshes").id;
+                let mesh = if config.extra_training_meshes && split == Split::Train {
+                    let meshes = lib.split(dynamics.class, false).iter().chain(lib.extra_training(dynamics.class));
+                    meshes.collect::<Vec<_>>().choose(&mut rng).expect("meshes").id
+                } else {
+                    lib.split(dynamics.class, split == Split::Test).choose(&mut rng).expect("meshes").id
+                };
                 (mesh, dynamics)
             })
             .collect();

@@ -25,6 +25,11 @@ use crate::object::{MeshId, ObjectClass};
 pub const INSTANCES_PER_CLASS: u32 = 20;
 /// Instances `0..TRAIN_INSTANCES` are the training meshes.
 pub const TRAIN_INSTANCES: u32 = 10;
+/// Further training instances per class, indices `INSTANCES_PER_CLASS..` (20..110), drawn after the
+/// first 20 from the class's stream so that those stay what they were. Nothing uses them unless asked
+/// ([`super::household::HouseholdConfig::extra_training_meshes`]): ten training meshes per class are
+/// the task's definition, and a shape head learns those ten by heart (docs/RESULTS.md, Shapes).
+pub const EXTRA_TRAIN_INSTANCES: u32 = 90;
 /// The seed of the shape library (fixed: the meshes are part of the task's definition).
 pub const LIBRARY_SEED: u64 = 0x0B3_2022;
 
@@ -265,15 +270,23 @@ impl ShapeInstance {
         self.occupancy.get_or_init(|| OccupancyGrid::of_shape(self, super::occupancy::GRID_RESOLUTION))
     }
 
-    /// True for the test half of the class's instances.
+    /// True for the test half of the class's standard instances (the extra training ones are not).
     pub fn is_test(&self) -> bool {
-        self.id.index >= TRAIN_INSTANCES
+        (TRAIN_INSTANCES..INSTANCES_PER_CLASS).contains(&self.id.index)
     }
 }
 
-/// All instances of all classes, built once per process.
+/// All instances of all classes, built once per process; the extra training instances on first use.
 pub struct ShapeLibrary {
+    seed: u64,
     instances: Vec<ShapeInstance>,
+    /// [`EXTRA_TRAIN_INSTANCES`] per class, class by class.
+    extras: OnceLock<Vec<ShapeInstance>>,
+}
+
+/// The stream a class's instances are drawn from, one after another.
+fn class_stream(seed: u64, class: ObjectClass) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed ^ (class.index() as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
 impl ShapeLibrary {
@@ -288,18 +301,45 @@ impl ShapeLibrary {
     pub fn build(seed: u64) -> ShapeLibrary {
         let mut instances = Vec::new();
         for class in ObjectClass::ALL {
-            let mut rng =
-                ChaCha8Rng::seed_from_u64(seed ^ (class.index() as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let mut rng = class_stream(seed, class);
             for index in 0..INSTANCES_PER_CLASS {
                 let id = MeshId { class, index };
                 instances.push(ShapeInstance::new(id, build_parts(class, &mut rng)));
             }
         }
-        ShapeLibrary { instances }
+        ShapeLibrary { seed, instances, extras: OnceLock::new() }
     }
 
+    /// The extra training instances of every class, built on first use (the class streams replayed
+    /// past the standard instances).
+    fn extras(&self) -> &[ShapeInstance] {
+        self.extras.get_or_init(|| {
+            let mut extras = Vec::new();
+            for class in ObjectClass::ALL {
+                let mut rng = class_stream(self.seed, class);
+                for _ in 0..INSTANCES_PER_CLASS {
+                    build_parts(class, &mut rng);
+                }
+                for index in INSTANCES_PER_CLASS..INSTANCES_PER_CLASS + EXTRA_TRAIN_INSTANCES {
+                    extras.push(ShapeInstance::new(MeshId { class, index }, build_parts(class, &mut rng)));
+                }
+            }
+            extras
+        })
+    }
+
+    /// The instance `id` names; a panic for an index past the extra training instances.
     pub fn get(&self, id: MeshId) -> &ShapeInstance {
-        &self.instances[id.class.index() * INSTANCES_PER_CLASS as usize + id.index as usize]
+        match id.index.checked_sub(INSTANCES_PER_CLASS) {
+            None => &self.instances[id.class.index() * INSTANCES_PER_CLASS as usize + id.index as usize],
+            Some(extra) => &self.extras()[id.class.index() * EXTRA_TRAIN_INSTANCES as usize + extra as usize],
+        }
+    }
+
+    /// A class's extra training instances ([`EXTRA_TRAIN_INSTANCES`] of them).
+    pub fn extra_training(&self, class: ObjectClass) -> &[ShapeInstance] {
+        let start = class.index() * EXTRA_TRAIN_INSTANCES as usize;
+        &self.extras()[start..start + EXTRA_TRAIN_INSTANCES as usize]
     }
 
     /// The instances of a class for one split (training: 0..10, test: 10..20).
@@ -309,6 +349,7 @@ impl ShapeLibrary {
         &self.instances[start..start + len]
     }
 
+    /// Every standard instance (training and test; not the extra training ones).
     pub fn all(&self) -> &[ShapeInstance] {
         &self.instances
     }
