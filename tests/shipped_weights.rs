@@ -265,9 +265,10 @@ fn shipped_shape_head_b_keeps_its_quality() {
 }
 
 /// The committed head (3,000 iterations on the shipped household B filter, 9,000 bounded iterations,
-/// with the cloud memory, paired with the slots that hold the objects) measured IoU .349 and voxel
-/// accuracy .9760 on this set (76 objects; the head before it, paired with the matched slots, now
-/// `runs/shape-household-b-clouds`, .339 and .9768; the paper's head on the slot state alone .334 and
+/// with the cloud memory, paired with the slots that hold the objects, on the extra training meshes
+/// too) measured IoU .354 and voxel accuracy .9778 on this set (76 objects; the same without the extra
+/// meshes, `runs/shape-household-b-holding`, .349 and .9760; the head before that, paired with the
+/// matched slots, `runs/shape-household-b-clouds`, .339 and .9768; the paper's head on the slot state alone .334 and
 /// .9787; the head of the filter's first
 /// 4,500 iterations: .284 and .9776; of the unbounded 20,000-iteration filter: .250 and .9638). B's
 /// slots often lack their object's class, so its heads blend the classes' shapes (docs/RESULTS.md,
@@ -280,8 +281,9 @@ fn shipped_shape_head_c_keeps_its_quality() {
 }
 
 /// The committed head (3,000 iterations on the shipped household C filter, A's fine-tuned on C, with
-/// the cloud memory) measured IoU .456 and voxel accuracy .9745 on this set (80 objects; the head of
-/// the C filter shipped before, now `runs/shape-household-c-clouds`, .443 and .9729; the paper's head
+/// the cloud memory, on the extra training meshes too) measured IoU .462 and voxel accuracy .9757 on
+/// this set (80 objects; the same on the ten training meshes, `runs/shape-household-c-assoc05`, .456
+/// and .9745; the head of the C filter shipped before, now `runs/shape-household-c-clouds`, .443 and .9729; the paper's head
 /// on that filter's slot state alone .412 and .9702; the head of the unbounded C filter: .387 and
 /// .9639).
 const SHAPE_IOU_FLOOR_C: f64 = 0.40;
@@ -344,7 +346,8 @@ fn shipped_shape_head_b_keeps_its_grasps() {
 }
 
 /// Measured .55 on this set (76 objects) with the shipped head, trained on the slots that hold the
-/// objects (`--pairing holding`; .48 on 100 episodes); the head before it, trained on the matched
-/// slots (`runs/shape-household-b-clouds`), measured .39 here (.38 on 100 episodes) and fails the
-/// floor, which is two standard errors (about .057 each) below the shipped head's figure.
+/// objects (`--pairing holding`) and the extra training meshes (.50 on 100 episodes), and the same
+/// without the extra meshes (`runs/shape-household-b-holding`, .48 on 100 episodes); the head trained
+/// on the matched slots (`runs/shape-household-b-clouds`) measured .39 here (.38 on 100 episodes) and
+/// fails the floor, which is two standard errors (about .057 each) below the shipped head's figure.
 const GRASP_FLOOR_B: f64 = 0.43;
