@@ -251,9 +251,10 @@ fn shipped_shape_head_a_keeps_its_quality() {
     assert_shape_floor(Configuration::A, SHAPE_IOU_FLOOR_A);
 }
 
-/// The committed head (3,000 iterations on the shipped household A filter, reading the slot state and
-/// the slot's cloud memory) measured IoU .526 and voxel accuracy .9745 on this set (75 objects; the
-/// head of the filter shipped before, now `runs/shape-household-a-clouds`, .505 and .9721; the
+/// The committed head (6,000 iterations on the shipped household A filter, reading the slot state and
+/// the slot's cloud memory, on the extra training meshes too) measured IoU .558 and voxel accuracy
+/// .9756 on this set (75 objects; the head before it, 3,000 iterations on the ten training meshes,
+/// now `runs/shape-household-a-assoc05`, .526 and .9745; the head of the filter shipped before, now `runs/shape-household-a-clouds`, .505 and .9721; the
 /// paper's head on that filter's slot state alone, now `runs/shape-household-a-slot-state`,
 /// .467 and .9686; the head of the unbounded filter before it .447 and .9690, of the 7,500-iteration
 /// one .366 and .9553).
@@ -280,10 +281,10 @@ fn shipped_shape_head_c_keeps_its_quality() {
     assert_shape_floor(Configuration::C, SHAPE_IOU_FLOOR_C);
 }
 
-/// The committed head (3,000 iterations on the shipped household C filter, A's fine-tuned on C, with
-/// the cloud memory, on the extra training meshes too) measured IoU .462 and voxel accuracy .9757 on
-/// this set (80 objects; the same on the ten training meshes, `runs/shape-household-c-assoc05`, .456
-/// and .9745; the head of the C filter shipped before, now `runs/shape-household-c-clouds`, .443 and .9729; the paper's head
+/// The committed head (6,000 iterations on the shipped household C filter, A's fine-tuned on C, with
+/// the cloud memory, on the extra training meshes too) measured IoU .483 and voxel accuracy .9767 on
+/// this set (80 objects; the same at 3,000 iterations, `runs/shape-household-c-extra`, .462 and .9757;
+/// 3,000 on the ten training meshes, `runs/shape-household-c-assoc05`, .456 and .9745; the head of the C filter shipped before, now `runs/shape-household-c-clouds`, .443 and .9729; the paper's head
 /// on that filter's slot state alone .412 and .9702; the head of the unbounded C filter: .387 and
 /// .9639).
 const SHAPE_IOU_FLOOR_C: f64 = 0.40;
@@ -333,9 +334,10 @@ fn shipped_shape_head_a_keeps_its_grasps() {
     assert_grasp_floor("A", GRASP_FLOOR_A);
 }
 
-/// Measured .53 on this set (75 objects) with the shipped filter and head, the grasps ranked by
-/// agreement across the head's occupancy levels (the default; .55 on 100 episodes). The filter and
-/// head shipped before measured .52 here (.51 on 100 episodes), .45 ranked on the head's threshold
+/// Measured .55 on this set (75 objects) with the shipped filter and head (the head on the extra
+/// training meshes), the grasps ranked by agreement across the head's occupancy levels (the default).
+/// The head before it (`runs/shape-household-a-assoc05`) measured .53 here (.55 on 100 episodes); the
+/// filter and head shipped before those .52 here (.51 on 100 episodes), .45 ranked on the head's threshold
 /// alone (`--grasp-levels none`);
 /// the floor leaves two standard errors (about .06 each on 75 objects) for a regression to cross.
 const GRASP_FLOOR_A: f64 = 0.40;
