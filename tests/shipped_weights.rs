@@ -265,10 +265,10 @@ fn shipped_shape_head_b_keeps_its_quality() {
     assert_shape_floor(Configuration::B, SHAPE_IOU_FLOOR_B);
 }
 
-/// The committed head (3,000 iterations on the shipped household B filter, 9,000 bounded iterations,
+/// The committed head (6,000 iterations on the shipped household B filter, 9,000 bounded iterations,
 /// with the cloud memory, paired with the slots that hold the objects, on the extra training meshes
-/// too) measured IoU .354 and voxel accuracy .9778 on this set (76 objects; the same without the extra
-/// meshes, `runs/shape-household-b-holding`, .349 and .9760; the head before that, paired with the
+/// too) measured IoU .379 and voxel accuracy .9776 on this set (76 objects; the same at 3,000
+/// iterations, `runs/shape-household-b-holding-extra`, .354 and .9778; without the extra meshes, `runs/shape-household-b-holding`, .349 and .9760; the head before that, paired with the
 /// matched slots, `runs/shape-household-b-clouds`, .339 and .9768; the paper's head on the slot state alone .334 and
 /// .9787; the head of the filter's first
 /// 4,500 iterations: .284 and .9776; of the unbounded 20,000-iteration filter: .250 and .9638). B's
@@ -347,9 +347,10 @@ fn shipped_shape_head_b_keeps_its_grasps() {
     assert_grasp_floor("B", GRASP_FLOOR_B);
 }
 
-/// Measured .55 on this set (76 objects) with the shipped head, trained on the slots that hold the
-/// objects (`--pairing holding`) and the extra training meshes (.50 on 100 episodes), and the same
+/// Measured .53 on this set (76 objects) with the shipped head, trained on the slots that hold the
+/// objects (`--pairing holding`) and the extra training meshes for 6,000 iterations; .55 at 3,000
+/// (`runs/shape-household-b-holding-extra`, .50 on 100 episodes), and the same
 /// without the extra meshes (`runs/shape-household-b-holding`, .48 on 100 episodes); the head trained
 /// on the matched slots (`runs/shape-household-b-clouds`) measured .39 here (.38 on 100 episodes) and
-/// fails the floor, which is two standard errors (about .057 each) below the shipped head's figure.
+/// fails the floor, two standard errors (about .057 each) below the 3,000-iteration head's figure.
 const GRASP_FLOOR_B: f64 = 0.43;
