@@ -365,20 +365,8 @@ fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_templat
     // Paired with the slots that hold the objects, on the extra training meshes too: recorded beside
     // the head; only OBM-Net has the attention to tell which slot holds what.
     let holding = scratch("shape-holding.safetensors");
-    obm(&[
-        "train-shape",
-        "--iterations",
-        "2",
-        "--validation-episodes",
-        "1",
-        "--pairing",
-        "holding",
-        "--extra-meshes",
-        "--out",
-    ]
-    .into_iter()
-    .chain([holding.to_str().unwrap()])
-    .collect::<Vec<_>>());
+    let paired = ["--pairing", "holding", "--extra-meshes", "--out", holding.to_str().unwrap()];
+    obm(&[&["train-shape", "--iterations", "2", "--validation-episodes", "1"][..], &paired].concat());
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(holding.with_extension("json")).unwrap()).unwrap();
     assert_eq!(meta["training"]["train_config"]["pairing"], "holding", "{meta}");

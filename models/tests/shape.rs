@@ -182,8 +182,7 @@ fn a_holding_pair_is_the_slot_an_objects_last_detection_went_to_and_no_other_sin
         for step in &episode.steps {
             let out = est.observe(&step.obs);
             if let Some(object) = step.observed {
-                let slot = (0..out.attention.len())
-                    .fold(0, |best, k| if out.attention[k] > out.attention[best] { k } else { best });
+                let slot = obm_models::estimator::argmax(&out.attention);
                 own.insert(object, slot);
                 writer.insert(slot, object);
             }

@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::ShapeHead;
 use super::clouds::CloudMemory;
 use super::target::{aligned_occupancy, class_template, turn};
+use crate::estimator::argmax;
 use crate::features::EpisodeBatch;
 use crate::learned::{BatchTensors, SlotFilter, StepOutput};
 use crate::metrics::score;
@@ -109,7 +110,8 @@ pub fn slot_matches<M: SlotFilter>(
                     if clouds {
                         memory.update(&step.obs, &weights[t].attention[b], weights[t].relevance[b]);
                     }
-                    if let (Some(object), Some(slot)) = (step.observed, argmax(&weights[t].attention[b])) {
+                    if let Some(object) = step.observed {
+                        let slot = argmax(&weights[t].attention[b]);
                         written_to.insert(object, slot);
                         last_writer.insert(slot, object);
                     }
@@ -156,11 +158,6 @@ pub fn slot_matches<M: SlotFilter>(
         }
     }
     Ok(matches)
-}
-
-/// The index of the largest weight (the first of equals); `None` when there are none.
-fn argmax(weights: &[f64]) -> Option<usize> {
-    weights.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0))).map(|(i, _)| i)
 }
 
 /// One step's weights of the gated update for a batch, what the cloud memory is gathered with (as
