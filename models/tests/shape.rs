@@ -249,6 +249,18 @@ fn a_cloud_head_refuses_filters_without_slot_attention_and_slots_without_clouds(
 }
 
 #[test]
+fn the_heads_learning_rate_is_constant_or_a_cosine_from_lr_on_the_first_step_to_lr_min_on_the_last() {
+    let constant = ShapeTrainConfig { iterations: 101, lr: 1e-3, ..ShapeTrainConfig::default() };
+    assert!((0..101).all(|done| constant.learning_rate(done) == 1e-3));
+    let cosine = ShapeTrainConfig { lr_min: Some(1e-5), ..constant };
+    assert!((cosine.learning_rate(0) - 1e-3).abs() < 1e-12);
+    assert!((cosine.learning_rate(50) - (1e-5 + 1e-3) / 2.0).abs() < 1e-12, "half way is the mean");
+    assert!((cosine.learning_rate(100) - 1e-5).abs() < 1e-12);
+    let rates: Vec<f64> = (0..101).map(|done| cosine.learning_rate(done)).collect();
+    assert!(rates.windows(2).all(|w| w[1] < w[0]), "the rate falls at every step");
+}
+
+#[test]
 fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     let (net, varmap) = small_filter();
     let tmp = tempfile::tempdir().unwrap();

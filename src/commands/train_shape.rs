@@ -25,8 +25,13 @@ pub struct TrainShapeArgs {
     pub filter_weights: Option<PathBuf>,
     #[arg(long, default_value_t = 3000)]
     pub iterations: u64,
+    /// The learning rate (of the first step, with --lr-min).
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
+    /// Decay the learning rate from --lr to this along a cosine over the iterations (default: keep it
+    /// at --lr).
+    #[arg(long)]
+    pub lr_min: Option<f64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Validation episodes (test split, unseen meshes).
@@ -71,8 +76,8 @@ impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
         let report = train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, |p| {
             bar.set_position(p.iteration);
             bar.set_message(format!(
-                "loss {:.4}, sampled voxels right {:.3}, {:.0} pairs/s",
-                p.loss, p.sample_accuracy, p.pairs_per_second
+                "loss {:.4}, sampled voxels right {:.3}, lr {:.1e}, {:.0} pairs/s",
+                p.loss, p.sample_accuracy, p.lr, p.pairs_per_second
             ));
             if let Some((threshold, accuracy, iou)) = p.validation {
                 let line = format!(
@@ -90,6 +95,14 @@ impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
 
 pub fn run(args: &TrainShapeArgs) -> Result<()> {
     let task = TrainTask::Household(args.config);
+    if !(args.lr.is_finite() && args.lr > 0.0) {
+        bail!("--lr must be a positive number, not {}", args.lr);
+    }
+    if let Some(lr_min) = args.lr_min
+        && !(lr_min.is_finite() && (0.0..=args.lr).contains(&lr_min))
+    {
+        bail!("--lr-min must lie between 0 and --lr ({}), not {lr_min}", args.lr);
+    }
     if args.clouds && !args.model.has_slot_attention() {
         bail!(
             "--clouds needs slot attention to gather the clouds with, which only OBM-Net has (not the {})",
@@ -121,6 +134,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
         task,
         iterations: args.iterations,
         lr: args.lr,
+        lr_min: args.lr_min,
         seed: args.seed,
         clouds: args.clouds,
         pairing: args.pairing,

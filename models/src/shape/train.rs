@@ -53,6 +53,11 @@ pub struct ShapeTrainConfig {
     /// Objects are matched after every `match_every`-th observation (from the 5th).
     pub match_every: usize,
     pub lr: f64,
+    /// With a value, the learning rate decays from `lr` to it along a cosine over the iterations;
+    /// without, it stays at `lr` (the heads shipped before 2026-12-21 trained so, and levelled off:
+    /// docs/training.md).
+    #[serde(default)]
+    pub lr_min: Option<f64>,
     pub weight_decay: f64,
     pub seed: u64,
     /// Whether the head also reads the slots' cloud memory ([`super::clouds`]; OBM-Net only).
@@ -83,6 +88,7 @@ impl Default for ShapeTrainConfig {
             points: 512,
             match_every: 5,
             lr: 1e-3,
+            lr_min: None,
             weight_decay: 1e-4,
             seed: 0,
             clouds: false,
@@ -95,12 +101,28 @@ impl Default for ShapeTrainConfig {
     }
 }
 
+impl ShapeTrainConfig {
+    /// The learning rate of the step after `done` steps: constant, or the cosine from `lr` (the first
+    /// step) to `lr_min` (the last).
+    pub fn learning_rate(&self, done: u64) -> f64 {
+        match self.lr_min {
+            None => self.lr,
+            Some(lr_min) => {
+                let share = done as f64 / self.iterations.saturating_sub(1).max(1) as f64;
+                lr_min + 0.5 * (self.lr - lr_min) * (1.0 + (std::f64::consts::PI * share.min(1.0)).cos())
+            }
+        }
+    }
+}
+
 /// Progress after every gradient step.
 #[derive(Debug, Clone)]
 pub struct ShapeProgress {
     pub iteration: u64,
     pub iterations: u64,
     pub loss: f64,
+    /// The step's learning rate.
+    pub lr: f64,
     /// Voxel accuracy on the step's sampled voxels (threshold 1/2).
     pub sample_accuracy: f64,
     pub pairs_per_second: f64,
@@ -209,6 +231,7 @@ pub fn train_shape_head<M: SlotFilter>(
         let logits = head.logits(&feature_tensor(&pairs, &device)?, &points)?;
         let loss = bce_with_logits(&logits, &labels, &importance)?;
         let grads = loss.backward()?;
+        opt.lr = config.learning_rate(it);
         opt.apply(&grads)?;
 
         let predicted = logits.ge(0.0)?.to_dtype(candle_core::DType::F32)?;
@@ -219,6 +242,7 @@ pub fn train_shape_head<M: SlotFilter>(
             iteration,
             iterations: config.iterations,
             loss: f64::from(loss.to_scalar::<f32>()?),
+            lr: opt.lr,
             sample_accuracy,
             pairs_per_second: (iteration as usize * config.pairs) as f64 / started.elapsed().as_secs_f64(),
             validation: None,
