@@ -18,6 +18,8 @@ use parry3d::query::{PointQuery, Ray, RayCast};
 use parry3d::shape::{TriMesh, TriMeshFlags};
 use serde::{Deserialize, Serialize};
 
+use obm_world::ObjectClass;
+
 use crate::mesh::Mesh;
 
 /// A parallel-jaw gripper.
@@ -219,17 +221,55 @@ pub fn plan(mesh: &Mesh, gripper: &Gripper) -> Vec<Grasp> {
     ranked.into_iter().map(|(g, ..)| g).collect()
 }
 
+/// Which of the grasps that hold on the most readings of a grid goes first, by the object's class
+/// (for a reconstruction, the class its slot holds most likely: what the robot knows).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Placement {
+    /// The planning order: the most robust, then the narrowest, then the most central.
+    #[default]
+    Robust,
+    /// The lowest centre first, robustness breaking ties: a plant is taken by its pot, the regular part
+    /// under the foliage that reconstructions draw least well.
+    Low,
+}
+
+impl Placement {
+    /// Plants low, every other class by robustness. Chosen on the selection seed (50 episodes of seed 2,
+    /// the shipped heads, docs/RESULTS.md, Grasps): the lowest grasp of the top agreement held on plants
+    /// .88 against .54 (A) and .71 against .55 (C), and lost on every other class (cushions .33-.37
+    /// against .43-.46, lamps and trash cans .00-.03 lower), baskets level (.58 against .56).
+    pub fn for_class(class: ObjectClass) -> Placement {
+        match class {
+            ObjectClass::Plant => Placement::Low,
+            _ => Placement::Robust,
+        }
+    }
+}
+
 /// Re-ranks `grasps` (planned on one isosurface of an occupancy grid, best first) by how many of
-/// `others`, the same grid's isosurfaces at other levels, each also holds on; the planning order breaks
-/// ties. A head's probabilities say how sure it is of each voxel: a grasp that holds on the grid's
-/// fatter and thinner readings alike does not depend on where the uncertain surface is drawn.
-pub fn rank_by_agreement(grasps: Vec<Grasp>, gripper: &Gripper, others: &[MeshSolid]) -> Vec<Grasp> {
+/// `others`, the same grid's isosurfaces at other levels, each also holds on; within an agreement,
+/// `placement` orders them (the planning order for [`Placement::Robust`], and breaking ties for
+/// [`Placement::Low`]). A head's probabilities say how sure it is of each voxel: a grasp that holds on
+/// the grid's fatter and thinner readings alike does not depend on where the uncertain surface is drawn.
+pub fn rank_by_agreement(
+    grasps: Vec<Grasp>,
+    gripper: &Gripper,
+    others: &[MeshSolid],
+    placement: Placement,
+) -> Vec<Grasp> {
     let mut agreed: Vec<(usize, Grasp)> = grasps
         .into_iter()
         .map(|g| (others.iter().filter(|solid| check(&g, gripper, *solid).is_ok()).count(), g))
         .collect();
-    // Stable: within an agreement, the planning order.
-    agreed.sort_by_key(|(agreement, _)| std::cmp::Reverse(*agreement));
+    // Stable: the planning order breaks the remaining ties.
+    agreed.sort_by(|(a, g), (b, h)| {
+        let by_agreement = b.cmp(a);
+        match placement {
+            Placement::Robust => by_agreement,
+            Placement::Low => by_agreement.then(g.center[2].total_cmp(&h.center[2])),
+        }
+    });
     agreed.into_iter().map(|(_, g)| g).collect()
 }
 
@@ -240,19 +280,21 @@ pub const AGREEMENT_LEVELS: [f32; 4] = [0.15, 0.25, 0.5, 0.7];
 /// Grasps on an occupancy grid (`resolution`^3 probabilities or 0/1), best first, with the mesh they
 /// were planned on: the grid closed by a voxel (thin walls sample porous, [`crate::mesh::close`]),
 /// planned on its isosurface at `threshold`, then ranked by agreement with its isosurfaces at
-/// `levels` ([`rank_by_agreement`]; with none, the planning order).
+/// `levels` and ordered within an agreement by `placement` ([`rank_by_agreement`]; with no levels
+/// every grasp agrees on none, and `placement` orders them all).
 pub fn plan_on_grid(
     grid: &[f32],
     resolution: usize,
     threshold: f32,
     levels: &[f32],
+    placement: Placement,
     gripper: &Gripper,
 ) -> (Mesh, Vec<Grasp>) {
     let closed = crate::mesh::close(grid, resolution);
     let planned_on = crate::mesh::extract(&closed, resolution, threshold);
     let others: Vec<MeshSolid> =
         levels.iter().filter_map(|&level| MeshSolid::new(&crate::mesh::extract(&closed, resolution, level))).collect();
-    let ranked = rank_by_agreement(plan(&planned_on, gripper), gripper, &others);
+    let ranked = rank_by_agreement(plan(&planned_on, gripper), gripper, &others, placement);
     (planned_on, ranked)
 }
 
@@ -402,11 +444,43 @@ mod tests {
         assert!(planned.iter().any(|g| g.axis[1].abs() > 0.99), "the box has grasps across y too");
         // Another reading of the same grid 12 cm across x: only the grasps across y hold on it too.
         let wider = MeshSolid::new(&box_mesh([0.06, 0.045, 0.04])).unwrap();
-        let ranked = rank_by_agreement(planned.clone(), &gripper, &[wider]);
+        let ranked = rank_by_agreement(planned.clone(), &gripper, &[wider], Placement::Robust);
         assert_eq!(ranked.len(), planned.len(), "re-ranked, none dropped");
         assert!(ranked[0].axis[1].abs() > 0.99, "{:?}", ranked[0]);
         // With no other reading, the planning order stands.
-        assert_eq!(rank_by_agreement(planned.clone(), &gripper, &[]), planned);
+        assert_eq!(rank_by_agreement(planned.clone(), &gripper, &[], Placement::Robust), planned);
+    }
+
+    #[test]
+    fn placed_low_the_lowest_grasp_of_the_top_agreement_goes_first() {
+        // A tall voxel box: grasps across it at many heights, the most central first.
+        let gripper = Gripper::default();
+        let voxel_box = |bottom: f32| {
+            let grid = crate::mesh::tests::grid_of(32, |[x, y, z]| {
+                x.abs() < 0.025 && y.abs() < 0.025 && (bottom..bottom + 0.09).contains(&z)
+            });
+            crate::mesh::extract(&grid, 32, 0.5)
+        };
+        let planned = plan(&voxel_box(0.0), &gripper);
+        let lowest = planned.iter().map(|g| g.center[2]).fold(f32::INFINITY, f32::min);
+        assert!(planned[0].center[2] > lowest + 0.01, "robustness alone does not pick the lowest: {:?}", planned[0]);
+        let low = rank_by_agreement(planned.clone(), &gripper, &[], Placement::Low);
+        assert_eq!(low[0].center[2], lowest, "{:?}", low[0]);
+        assert!(low.windows(2).all(|w| w[0].center[2] <= w[1].center[2]), "then upwards");
+        // Agreement still comes first: on another reading of the box raised by 3 cm, only the grasps
+        // above its bottom hold, and the lowest of those goes first.
+        let raised = MeshSolid::new(&voxel_box(0.03)).unwrap();
+        let agreed = rank_by_agreement(planned.clone(), &gripper, std::slice::from_ref(&raised), Placement::Low);
+        assert!(agreed[0].center[2] > 0.03 && check(&agreed[0], &gripper, &raised).is_ok(), "{:?}", agreed[0]);
+        let lowest_agreeing = planned
+            .iter()
+            .filter(|g| check(g, &gripper, &raised).is_ok())
+            .map(|g| g.center[2])
+            .fold(f32::INFINITY, f32::min);
+        assert_eq!(agreed[0].center[2], lowest_agreeing);
+        // Plants are placed low, the rest by robustness.
+        assert_eq!(Placement::for_class(ObjectClass::Plant), Placement::Low);
+        assert_eq!(Placement::for_class(ObjectClass::Cushion), Placement::Robust);
     }
 
     #[test]

@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{self, Grasp, GraspFailure, Gripper, Solid, TurnedShape};
+use obm_models::grasp::{self, Grasp, GraspFailure, Gripper, Placement, Solid, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
@@ -75,6 +75,7 @@ struct Reconstructed<'a> {
     gripper: Gripper,
     /// The grid's other occupancy levels grasps are ranked by agreement on.
     levels: &'a [f32],
+    placements: Placements,
 }
 
 impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
@@ -86,7 +87,9 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let mut templates = BTreeMap::new();
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
-            let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, self.levels, &self.gripper);
+            // Placed by the class the slot holds: the robot does not know the true one.
+            let placement = self.placements.of(m.slot_class);
+            let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, self.levels, placement, &self.gripper);
             let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();
             let held = tally.add(ranked, &self.gripper, &truth);
@@ -96,7 +99,7 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
             }
             let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
             let (_, on_template) =
-                grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, 0.5, &[], &self.gripper);
+                grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, 0.5, &[], self.placements.of(Some(m.class)), &self.gripper);
             let top = on_template.into_iter().next();
             tally.held_on_the_class_template +=
                 usize::from(top.is_some_and(|g| grasp::check(&g, &self.gripper, &truth).is_ok()));
@@ -110,7 +113,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let (model, tallies, source) = match args.model.as_slice() {
         [m] if m == "oracle" => (
             "oracle".to_string(),
-            true_grid_tallies(&gripper),
+            true_grid_tallies(&gripper, args.grasp_placement),
             "true occupancy grids (the pipeline's upper bound)".to_string(),
         ),
         [m] => {
@@ -129,7 +132,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 0..args.episodes,
             );
             let steps = task.report_steps().into_iter().max().unwrap_or(1);
-            let job = Reconstructed { head: &head, episodes: &episodes, steps, gripper, levels: &args.grasp_levels.0 };
+            let job = Reconstructed {
+                head: &head,
+                episodes: &episodes,
+                steps,
+                gripper,
+                levels: &args.grasp_levels.0,
+                placements: args.grasp_placement,
+            };
             let tallies = shape::with_filter(kind, &filter, job)?;
             let source = format!(
                 "{}'s shape head on the slot matched to each true object after {steps} observations, {} household test episodes (configuration {})",
@@ -187,6 +197,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             "success_rate": held as f64 / meshes.max(1) as f64,
             // The true grids are planned on alone: they have no other levels.
             "grasp_levels": if learned { args.grasp_levels.0.as_slice() } else { &[] },
+            "grasp_placement": args.grasp_placement,
             "by_class": tallies,
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)?)
@@ -197,7 +208,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
 }
 
 /// The top grasps on the true grids of every class's unseen test meshes.
-fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
+fn true_grid_tallies(gripper: &Gripper, placements: Placements) -> BTreeMap<String, ClassTally> {
     let lib = ShapeLibrary::standard();
     let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
     for class in ObjectClass::ALL {
@@ -205,11 +216,32 @@ fn true_grid_tallies(gripper: &Gripper) -> BTreeMap<String, ClassTally> {
         for shape in lib.split(class, true) {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, 0.5, &[], gripper);
+            let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, 0.5, &[], placements.of(Some(class)), gripper);
             tally.add(ranked, gripper, &TurnedShape { shape, yaw: 0.0 });
         }
     }
     tallies
+}
+
+/// `--grasp-placement`: where the top grasp goes among those of the top agreement.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Placements {
+    /// By the class ([`Placement::for_class`]): plants low, the rest by robustness.
+    #[default]
+    ByClass,
+    /// Every class by robustness (the ranking before 2026-12-21).
+    Robust,
+}
+
+impl Placements {
+    /// The placement for an object of `class` (`None`: a slot with no class, placed by robustness).
+    fn of(self, class: Option<ObjectClass>) -> Placement {
+        match (self, class) {
+            (Placements::ByClass, Some(class)) => Placement::for_class(class),
+            _ => Placement::Robust,
+        }
+    }
 }
 
 fn failure_name(f: GraspFailure) -> &'static str {
