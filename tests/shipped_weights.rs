@@ -334,20 +334,22 @@ fn shipped_shape_head_a_keeps_its_grasps() {
     assert_grasp_floor("A", GRASP_FLOOR_A);
 }
 
-/// Measured .55 on this set (75 objects) with the shipped filter and head (the head on the extra
-/// training meshes), the grasps ranked by agreement across the head's occupancy levels (the default).
-/// The head before it (`runs/shape-household-a-assoc05`) measured .53 here (.55 on 100 episodes); the
-/// filter and head shipped before those .52 here (.51 on 100 episodes), .45 ranked on the head's threshold
-/// alone (`--grasp-levels none`);
-/// the floor leaves two standard errors (about .06 each on 75 objects) for a regression to cross.
-const GRASP_FLOOR_A: f64 = 0.40;
+/// Measured .72 on this set (75 objects) with the shipped filter and head, the grasps ranked by
+/// agreement across the head's occupancy levels and placed by the slot's class (plants low; the
+/// defaults); .55 with every class placed by robustness (`--grasp-placement robust`, the ranking before
+/// 2026-12-21), which this floor fails. The head before (`runs/shape-household-a-assoc05`) measured .53
+/// here by robustness, the filter and head before those .52, .45 ranked on the head's threshold alone
+/// (`--grasp-levels none`). The floor leaves two standard errors (about .05 each on 75 objects) for a
+/// regression to cross.
+const GRASP_FLOOR_A: f64 = 0.62;
 
 #[test]
 fn shipped_shape_head_b_keeps_its_grasps() {
     assert_grasp_floor("B", GRASP_FLOOR_B);
 }
 
-/// Measured .53 on this set (76 objects) with the shipped head, trained on the slots that hold the
+/// Measured .53 on this set (76 objects) with the shipped head (placed by class or by robustness
+/// alike: B has no plants), trained on the slots that hold the
 /// objects (`--pairing holding`) and the extra training meshes for 6,000 iterations; .55 at 3,000
 /// (`runs/shape-household-b-holding-extra`, .50 on 100 episodes), and the same
 /// without the extra meshes (`runs/shape-household-b-holding`, .48 on 100 episodes); the head trained

@@ -309,6 +309,7 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         levels.len() == 4 && levels.iter().zip(default).all(|(a, b)| (a - b).abs() < 1e-6),
         "ranked by agreement on {default:?} by default, not {levels:?}"
     );
+    assert_eq!(report["grasp_placement"], "by-class", "placed by the slot's class by default");
     for (class, t) in report["by_class"].as_object().unwrap() {
         let right = t["slot_class_right"].as_u64().unwrap();
         assert!(right <= t["meshes"].as_u64().unwrap(), "{class}");
@@ -331,6 +332,24 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         r.as_object_mut().unwrap().remove("command"); // names the output file
     }
     assert_eq!(first, second, "deterministic");
+    let robust = scratch("grasp-robust.json");
+    obm(&[
+        "eval",
+        "--task",
+        "grasp",
+        "--model",
+        "oracle",
+        "--grasp-placement",
+        "robust",
+        "--json",
+        robust.to_str().unwrap(),
+    ]);
+    let robust: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&robust).unwrap()).unwrap();
+    assert_eq!(robust["grasp_placement"], "robust");
+    obm_refused(
+        &["eval", "--task", "grasp", "--model", "oracle", "--grasp-placement", "lowest"],
+        "invalid value 'lowest'",
+    );
     assert_eq!(report["meshes"], 70, "10 unseen meshes of each of 7 classes");
     // The planner's floor on the true grids (0.63 measured, docs/RESULTS.md; 0.29 before the
     // ray-cast planner): a regression in planning or checking shows here.

@@ -74,8 +74,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = GraspLevels(obm_models::grasp::AGREEMENT_LEVELS.to_vec()))]
     pub grasp_levels: GraspLevels,
     /// Grasp task: which grasp of the top agreement goes first: `by-class` (plants lowest, every other
-    /// class the most robust; a reconstruction goes by its slot's class) or `robust` (every class the
-    /// most robust, the ranking before 2026-12-21).
+    /// class the most robust; a reconstruction goes by its slot's class), `robust` (every class the
+    /// most robust, the ranking before 2026-12-21) or `low` (every class the lowest).
     #[arg(long, value_enum, default_value_t = super::grasp_eval::Placements::ByClass)]
     pub grasp_placement: super::grasp_eval::Placements,
     /// Test episodes (the fetch task asks one query after each).

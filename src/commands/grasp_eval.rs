@@ -89,7 +89,8 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
             // Placed by the class the slot holds: the robot does not know the true one.
             let placement = self.placements.of(m.slot_class);
-            let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, self.levels, placement, &self.gripper);
+            let (_, ranked) =
+                grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, self.levels, placement, &self.gripper);
             let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();
             let held = tally.add(ranked, &self.gripper, &truth);
@@ -98,8 +99,14 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
                 tally.held_where_the_slot_class_is_right += usize::from(held);
             }
             let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
-            let (_, on_template) =
-                grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, 0.5, &[], self.placements.of(Some(m.class)), &self.gripper);
+            let (_, on_template) = grasp::plan_on_grid(
+                &turn(template, m.yaw, 0.0),
+                GRID_RESOLUTION,
+                0.5,
+                &[],
+                self.placements.of(Some(m.class)),
+                &self.gripper,
+            );
             let top = on_template.into_iter().next();
             tally.held_on_the_class_template +=
                 usize::from(top.is_some_and(|g| grasp::check(&g, &self.gripper, &truth).is_ok()));
@@ -216,7 +223,8 @@ fn true_grid_tallies(gripper: &Gripper, placements: Placements) -> BTreeMap<Stri
         for shape in lib.split(class, true) {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, 0.5, &[], placements.of(Some(class)), gripper);
+            let (_, ranked) =
+                grasp::plan_on_grid(&cells, grid.resolution, 0.5, &[], placements.of(Some(class)), gripper);
             tally.add(ranked, gripper, &TurnedShape { shape, yaw: 0.0 });
         }
     }
@@ -232,6 +240,8 @@ pub enum Placements {
     ByClass,
     /// Every class by robustness (the ranking before 2026-12-21).
     Robust,
+    /// Every class low (what `by-class` was chosen against, class by class).
+    Low,
 }
 
 impl Placements {
@@ -239,7 +249,8 @@ impl Placements {
     fn of(self, class: Option<ObjectClass>) -> Placement {
         match (self, class) {
             (Placements::ByClass, Some(class)) => Placement::for_class(class),
-            _ => Placement::Robust,
+            (Placements::ByClass, None) | (Placements::Robust, _) => Placement::Robust,
+            (Placements::Low, _) => Placement::Low,
         }
     }
 }
