@@ -282,11 +282,13 @@ fn shipped_shape_head_c_keeps_its_quality() {
 }
 
 /// The committed head (6,000 iterations on the shipped household C filter, A's fine-tuned on C, with
-/// the cloud memory, on the extra training meshes too) measured IoU .483 and voxel accuracy .9767 on
-/// this set (80 objects; the same at 3,000 iterations, `runs/shape-household-c-extra`, .462 and .9757;
-/// 3,000 on the ten training meshes, `runs/shape-household-c-assoc05`, .456 and .9745; the head of the C filter shipped before, now `runs/shape-household-c-clouds`, .443 and .9729; the paper's head
-/// on that filter's slot state alone .412 and .9702; the head of the unbounded C filter: .387 and
-/// .9639).
+/// the cloud memory, paired with the slots that hold the objects, on the extra training meshes too)
+/// measured IoU .497 and voxel accuracy .9755 on this set (80 objects; the same with the matched
+/// pairing, `runs/shape-household-c-extra-6k`, .483 and .9767; at 3,000 iterations,
+/// `runs/shape-household-c-extra`, .462 and .9757; 3,000 on the ten training meshes,
+/// `runs/shape-household-c-assoc05`, .456 and .9745; the head of the C filter shipped before, now
+/// `runs/shape-household-c-clouds`, .443 and .9729; the paper's head on that filter's slot state alone
+/// .412 and .9702; the head of the unbounded C filter: .387 and .9639).
 const SHAPE_IOU_FLOOR_C: f64 = 0.40;
 
 #[test]
@@ -342,6 +344,17 @@ fn shipped_shape_head_a_keeps_its_grasps() {
 /// (`--grasp-levels none`). The floor leaves two standard errors (about .05 each on 75 objects) for a
 /// regression to cross.
 const GRASP_FLOOR_A: f64 = 0.62;
+
+#[test]
+fn shipped_shape_head_c_keeps_its_grasps() {
+    assert_grasp_floor("C", GRASP_FLOOR_C);
+}
+
+/// Measured .42 on this set (80 objects) with the shipped head (the holding pairs), .40 with the head
+/// of the matched pairs before it (`runs/shape-household-c-extra-6k`; .45 and .39 on 100 episodes):
+/// too few objects to tell those two apart. The floor, two standard errors (about .055 each) below,
+/// catches a broken head or planner, not a small regression.
+const GRASP_FLOOR_C: f64 = 0.31;
 
 #[test]
 fn shipped_shape_head_b_keeps_its_grasps() {

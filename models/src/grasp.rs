@@ -11,7 +11,8 @@
 //! nearby grasps of [`perturbations`] (the centre a voxel off, the axis tilted) also hold on the mesh,
 //! since a reconstruction is a voxel off here and there; then the narrower (more of the opening to
 //! spare), then the one nearest the mesh's centre. [`rank_by_agreement`] re-ranks them by how many
-//! other isosurfaces of the same occupancy grid they hold on, for grids of probabilities.
+//! other isosurfaces of the same occupancy grid they hold on, for grids of probabilities, and within an
+//! agreement by the object's class ([`Placement`]: a plant's lowest grasp first, on its pot).
 
 use parry3d::math::Vector;
 use parry3d::query::{PointQuery, Ray, RayCast};

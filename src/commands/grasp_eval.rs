@@ -7,8 +7,9 @@
 //! to each true object after the last of `--episodes` household test episodes, in the table-aligned
 //! frame, checked against the true mesh turned by the object's yaw. A learned model's grasps are
 //! ranked first by how many of the grid's other occupancy levels (`--grasp-levels`) they hold on
-//! ([`grasp::rank_by_agreement`]); beside its rate the report gives the rate on objects whose slot has
-//! their class, and on the true class's template in the true pose.
+//! ([`grasp::rank_by_agreement`]), then placed by the class its slot holds (`--grasp-placement`:
+//! plants low, the rest by robustness, [`Placement::for_class`]); beside its rate the report gives the
+//! rate on objects whose slot has their class, and on the true class's template in the true pose.
 
 use std::collections::BTreeMap;
 
