@@ -384,13 +384,25 @@ fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_templat
     // Paired with the slots that hold the objects, on the extra training meshes too: recorded beside
     // the head; only OBM-Net has the attention to tell which slot holds what.
     let holding = scratch("shape-holding.safetensors");
-    let paired = ["--pairing", "holding", "--extra-meshes", "--lr-min", "1e-5", "--out", holding.to_str().unwrap()];
+    let paired = [
+        "--pairing",
+        "holding",
+        "--extra-meshes",
+        "--lr-min",
+        "1e-5",
+        "--hidden",
+        "16",
+        "--out",
+        holding.to_str().unwrap(),
+    ];
     obm(&[&["train-shape", "--iterations", "2", "--validation-episodes", "1"][..], &paired].concat());
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(holding.with_extension("json")).unwrap()).unwrap();
     assert_eq!(meta["training"]["train_config"]["pairing"], "holding", "{meta}");
     assert_eq!(meta["training"]["train_config"]["extra_meshes"], true, "{meta}");
     assert_eq!(meta["training"]["train_config"]["lr_min"], 1e-5, "{meta}");
+    assert_eq!(meta["config"]["hidden"], 16, "the head is as wide as asked: {meta}");
+    obm_refused(&["train-shape", "--hidden", "0"], "--hidden");
     obm_refused(&["train-shape", "--lr", "1e-3", "--lr-min", "2e-3"], "--lr-min must lie between 0 and --lr");
     obm_refused(&["train-shape", "--lr", "0"], "--lr must be a positive number");
     obm_refused(&["train-shape", "--model", "lstm", "--pairing", "holding"], "--pairing holding needs slot attention");

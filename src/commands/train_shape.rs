@@ -54,6 +54,9 @@ pub struct TrainShapeArgs {
     /// Not in the paper, whose head sees the task's training meshes only.
     #[arg(long)]
     pub extra_meshes: bool,
+    /// Width of the head's hidden layers.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    pub hidden: u64,
     /// The head's checkpoint (default: models/weights/shape-<filter weights>.safetensors).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -139,6 +142,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
         clouds: args.clouds,
         pairing: args.pairing,
         extra_meshes: args.extra_meshes,
+        hidden: args.hidden as usize,
         validation_episodes: args.validation_episodes,
         validate_every: args.validate_every.max(1),
         ..ShapeTrainConfig::default()

@@ -72,9 +72,16 @@ pub struct ShapeTrainConfig {
     /// and every test stay on the unseen test meshes).
     #[serde(default)]
     pub extra_meshes: bool,
+    /// Width of the head's hidden layers (the heads shipped on 2026-12-21 have 64).
+    #[serde(default = "default_hidden")]
+    pub hidden: usize,
     pub validate_every: u64,
     pub validation_episodes: u64,
     pub checkpoint_every: u64,
+}
+
+fn default_hidden() -> usize {
+    64
 }
 
 impl Default for ShapeTrainConfig {
@@ -94,6 +101,7 @@ impl Default for ShapeTrainConfig {
             clouds: false,
             pairing: Pairing::Matched,
             extra_meshes: false,
+            hidden: default_hidden(),
             validate_every: 500,
             validation_episodes: 64,
             checkpoint_every: 100,
@@ -196,7 +204,10 @@ pub fn train_shape_head<M: SlotFilter>(
     mut on_progress: impl FnMut(&ShapeProgress),
 ) -> Result<(ShapeHead, ShapeReport)> {
     let device = Device::Cpu;
-    let head_config = ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim()).with_clouds(config.clouds);
+    let head_config = ShapeHeadConfig {
+        hidden: config.hidden,
+        ..ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim()).with_clouds(config.clouds)
+    };
     let (mut head, varmap) = build(head_config, config.seed, &device)?;
     let parameters = parameter_count(&varmap);
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
