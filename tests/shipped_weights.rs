@@ -252,8 +252,9 @@ fn shipped_shape_head_a_keeps_its_quality() {
 }
 
 /// The committed head (6,000 iterations on the shipped household A filter, reading the slot state and
-/// the slot's cloud memory, on the extra training meshes too) measured IoU .558 and voxel accuracy
-/// .9756 on this set (75 objects; the head before it, 3,000 iterations on the ten training meshes,
+/// the slot's cloud memory, on the extra training meshes too, 128 wide) measured IoU .562 and voxel
+/// accuracy .9769 on this set (75 objects; the same 64 wide, now `runs/shape-household-a-extra-6k`,
+/// .558 and .9756; 3,000 iterations on the ten training meshes,
 /// now `runs/shape-household-a-assoc05`, .526 and .9745; the head of the filter shipped before, now `runs/shape-household-a-clouds`, .505 and .9721; the
 /// paper's head on that filter's slot state alone, now `runs/shape-household-a-slot-state`,
 /// .467 and .9686; the head of the unbounded filter before it .447 and .9690, of the 7,500-iteration
@@ -267,8 +268,9 @@ fn shipped_shape_head_b_keeps_its_quality() {
 
 /// The committed head (6,000 iterations on the shipped household B filter, 9,000 bounded iterations,
 /// with the cloud memory, paired with the slots that hold the objects, on the extra training meshes
-/// too) measured IoU .379 and voxel accuracy .9776 on this set (76 objects; the same at 3,000
-/// iterations, `runs/shape-household-b-holding-extra`, .354 and .9778; without the extra meshes, `runs/shape-household-b-holding`, .349 and .9760; the head before that, paired with the
+/// too, 128 wide) measured IoU .387 and voxel accuracy .9785 on this set (76 objects; the same 64 wide,
+/// `runs/shape-household-b-holding-extra-6k`, .379 and .9776; at 3,000 iterations,
+/// `runs/shape-household-b-holding-extra`, .354 and .9778; without the extra meshes, `runs/shape-household-b-holding`, .349 and .9760; the head before that, paired with the
 /// matched slots, `runs/shape-household-b-clouds`, .339 and .9768; the paper's head on the slot state alone .334 and
 /// .9787; the head of the filter's first
 /// 4,500 iterations: .284 and .9776; of the unbounded 20,000-iteration filter: .250 and .9638). B's
@@ -336,9 +338,10 @@ fn shipped_shape_head_a_keeps_its_grasps() {
     assert_grasp_floor("A", GRASP_FLOOR_A);
 }
 
-/// Measured .72 on this set (75 objects) with the shipped filter and head, the grasps ranked by
+/// Measured .71 on this set (75 objects) with the shipped filter and head, the grasps ranked by
 /// agreement across the head's occupancy levels and placed by the slot's class (plants low; the
-/// defaults); .55 with every class placed by robustness (`--grasp-placement robust`, the ranking before
+/// defaults); .72 with the 64-wide head before it (`runs/shape-household-a-extra-6k`), and .55 with
+/// that head and every class placed by robustness (`--grasp-placement robust`, the ranking before
 /// 2026-12-21), which this floor fails. The head before (`runs/shape-household-a-assoc05`) measured .53
 /// here by robustness, the filter and head before those .52, .45 ranked on the head's threshold alone
 /// (`--grasp-levels none`). The floor leaves two standard errors (about .05 each on 75 objects) for a
@@ -361,8 +364,10 @@ fn shipped_shape_head_b_keeps_its_grasps() {
     assert_grasp_floor("B", GRASP_FLOOR_B);
 }
 
-/// Measured .53 on this set (76 objects) with the shipped head (placed by class or by robustness
-/// alike: B has no plants), trained on the slots that hold the
+/// Measured .47 on this set (76 objects) with the shipped head, 128 wide (.51 on the selection seed's
+/// 490 objects, against .50 for the 64-wide head before it); .53 here with that 64-wide head
+/// (`runs/shape-household-b-holding-extra-6k`; placed by class or by robustness alike: B has no
+/// plants), trained on the slots that hold the
 /// objects (`--pairing holding`) and the extra training meshes for 6,000 iterations; .55 at 3,000
 /// (`runs/shape-household-b-holding-extra`, .50 on 100 episodes), and the same
 /// without the extra meshes (`runs/shape-household-b-holding`, .48 on 100 episodes); the head trained
