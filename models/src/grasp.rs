@@ -231,7 +231,7 @@ pub enum Placement {
     #[default]
     Robust,
     /// The lowest centre first, robustness breaking ties: a plant is taken by its pot, the regular part
-    /// under the foliage that reconstructions draw least well.
+    /// under the irregular foliage.
     Low,
 }
 
