@@ -34,6 +34,12 @@ impl std::str::FromStr for Clipping {
     }
 }
 
+/// The learning rate `share` (0 to 1) of the way along a cosine from `from` down to `to`: the schedule
+/// both the filters' and the shape heads' training use.
+pub fn cosine_decay(from: f64, to: f64, share: f64) -> f64 {
+    to + 0.5 * (from - to) * (1.0 + (std::f64::consts::PI * share).cos())
+}
+
 pub struct AdamW {
     /// Variables by name (sorted), so the state can be saved and restored by name.
     vars: Vec<(String, Var)>,

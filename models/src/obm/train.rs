@@ -281,7 +281,7 @@ impl TrainConfig {
             self.eps_start * (self.eps_end / self.eps_start).powf(p / self.eps_until)
         };
         let ramp = ((p - self.sparsity_from) / (self.sparsity_until - self.sparsity_from)).clamp(0.0, 1.0);
-        let lr = self.lr_min + 0.5 * (self.lr - self.lr_min) * (1.0 + (std::f64::consts::PI * p).cos());
+        let lr = crate::optim::cosine_decay(self.lr, self.lr_min, p);
         let weights = LossWeights {
             eps,
             sparsity: self.sparsity * ramp,

@@ -36,7 +36,7 @@ use super::{ShapeHead, ShapeHeadConfig, build, meta, voxel_centre};
 use crate::learned::{SlotFilter, parameter_count};
 use crate::obm::checkpoint;
 use crate::obm::train::TrainTask;
-use crate::optim::AdamW;
+use crate::optim::{AdamW, cosine_decay};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ShapeTrainConfig {
@@ -117,7 +117,7 @@ impl ShapeTrainConfig {
             None => self.lr,
             Some(lr_min) => {
                 let share = done as f64 / self.iterations.saturating_sub(1).max(1) as f64;
-                lr_min + 0.5 * (self.lr - lr_min) * (1.0 + (std::f64::consts::PI * share.min(1.0)).cos())
+                cosine_decay(self.lr, lr_min, share.min(1.0))
             }
         }
     }
