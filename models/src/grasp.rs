@@ -248,6 +248,58 @@ impl Placement {
     }
 }
 
+/// Which [`Placement`] each object gets (`obm eval --grasp-placement`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlacementRule {
+    /// By the class ([`Placement::for_class`]): plants low, the rest by robustness; an object of no
+    /// known class (a slot without one) by robustness.
+    #[default]
+    ByClass,
+    /// Every class by robustness (the ranking before 2026-12-21).
+    Robust,
+    /// Every class low (what `by-class` was chosen against, class by class).
+    Low,
+}
+
+impl PlacementRule {
+    const ALL: [PlacementRule; 3] = [PlacementRule::ByClass, PlacementRule::Robust, PlacementRule::Low];
+
+    /// The placement for an object of `class` (for a reconstruction, the class its slot holds).
+    pub fn of(self, class: Option<ObjectClass>) -> Placement {
+        match (self, class) {
+            (PlacementRule::ByClass, Some(class)) => Placement::for_class(class),
+            (PlacementRule::ByClass, None) | (PlacementRule::Robust, _) => Placement::Robust,
+            (PlacementRule::Low, _) => Placement::Low,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            PlacementRule::ByClass => "by-class",
+            PlacementRule::Robust => "robust",
+            PlacementRule::Low => "low",
+        }
+    }
+}
+
+impl std::fmt::Display for PlacementRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for PlacementRule {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        PlacementRule::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| format!("unknown placement {s:?} (known: by-class, robust, low)"))
+    }
+}
+
 /// Re-ranks `grasps` (planned on one isosurface of an occupancy grid, best first) by how many of
 /// `others`, the same grid's isosurfaces at other levels, each also holds on; within an agreement,
 /// `placement` orders them (the planning order for [`Placement::Robust`], and breaking ties for
@@ -482,6 +534,13 @@ mod tests {
         // Plants are placed low, the rest by robustness.
         assert_eq!(Placement::for_class(ObjectClass::Plant), Placement::Low);
         assert_eq!(Placement::for_class(ObjectClass::Cushion), Placement::Robust);
+        assert_eq!(PlacementRule::ByClass.of(Some(ObjectClass::Plant)), Placement::Low);
+        assert_eq!(PlacementRule::ByClass.of(None), Placement::Robust, "no class, no exception");
+        assert_eq!(PlacementRule::Robust.of(Some(ObjectClass::Plant)), Placement::Robust);
+        assert_eq!(PlacementRule::Low.of(Some(ObjectClass::Cushion)), Placement::Low);
+        for rule in PlacementRule::ALL {
+            assert_eq!(rule.name().parse(), Ok(rule));
+        }
     }
 
     #[test]

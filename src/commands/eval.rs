@@ -76,8 +76,8 @@ pub struct EvalArgs {
     /// Grasp task: which grasp of the top agreement goes first: `by-class` (plants lowest, every other
     /// class the most robust; a reconstruction goes by its slot's class), `robust` (every class the
     /// most robust, the ranking before 2026-12-21) or `low` (every class the lowest).
-    #[arg(long, value_enum, default_value_t = super::grasp_eval::Placements::ByClass)]
-    pub grasp_placement: super::grasp_eval::Placements,
+    #[arg(long, default_value_t = obm_models::grasp::PlacementRule::ByClass)]
+    pub grasp_placement: obm_models::grasp::PlacementRule,
     /// Test episodes (the fetch task asks one query after each).
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,

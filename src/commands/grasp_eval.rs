@@ -8,7 +8,7 @@
 //! frame, checked against the true mesh turned by the object's yaw. A learned model's grasps are
 //! ranked first by how many of the grid's other occupancy levels (`--grasp-levels`) they hold on
 //! ([`grasp::rank_by_agreement`]), then placed by the class its slot holds (`--grasp-placement`:
-//! plants low, the rest by robustness, [`Placement::for_class`]); beside its rate the report gives the
+//! plants low, the rest by robustness, [`grasp::PlacementRule`]); beside its rate the report gives the
 //! rate on objects whose slot has their class, and on the true class's template in the true pose.
 
 use std::collections::BTreeMap;
@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{self, Grasp, GraspFailure, Gripper, Placement, Solid, TurnedShape};
+use obm_models::grasp::{self, Grasp, GraspFailure, Gripper, PlacementRule, Solid, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
@@ -76,7 +76,7 @@ struct Reconstructed<'a> {
     gripper: Gripper,
     /// The grid's other occupancy levels grasps are ranked by agreement on.
     levels: &'a [f32],
-    placements: Placements,
+    placements: PlacementRule,
 }
 
 impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
@@ -216,7 +216,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
 }
 
 /// The top grasps on the true grids of every class's unseen test meshes.
-fn true_grid_tallies(gripper: &Gripper, placements: Placements) -> BTreeMap<String, ClassTally> {
+fn true_grid_tallies(gripper: &Gripper, placements: PlacementRule) -> BTreeMap<String, ClassTally> {
     let lib = ShapeLibrary::standard();
     let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
     for class in ObjectClass::ALL {
@@ -230,30 +230,6 @@ fn true_grid_tallies(gripper: &Gripper, placements: Placements) -> BTreeMap<Stri
         }
     }
     tallies
-}
-
-/// `--grasp-placement`: where the top grasp goes among those of the top agreement.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Placements {
-    /// By the class ([`Placement::for_class`]): plants low, the rest by robustness.
-    #[default]
-    ByClass,
-    /// Every class by robustness (the ranking before 2026-12-21).
-    Robust,
-    /// Every class low (what `by-class` was chosen against, class by class).
-    Low,
-}
-
-impl Placements {
-    /// The placement for an object of `class` (`None`: a slot with no class, placed by robustness).
-    fn of(self, class: Option<ObjectClass>) -> Placement {
-        match (self, class) {
-            (Placements::ByClass, Some(class)) => Placement::for_class(class),
-            (Placements::ByClass, None) | (Placements::Robust, _) => Placement::Robust,
-            (Placements::Low, _) => Placement::Low,
-        }
-    }
 }
 
 fn failure_name(f: GraspFailure) -> &'static str {
