@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use obm_models::grasp::{self, Grasp, Gripper, PlacementRule, TurnedShape};
+use obm_models::grasp::{self, Fallback, Grasp, GridReading, Gripper, PlacementRule, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
@@ -62,9 +62,13 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
         let gripper = Gripper::default();
         let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
         predict_matched(net, &head, self.episodes, &[50], &candle_core::Device::Cpu, |m, grid| {
-            let placement = PlacementRule::ByClass.of(m.slot_class);
-            let (reconstruction, ranked) =
-                grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, &grasp::AGREEMENT_LEVELS, placement, &gripper);
+            let reading = GridReading {
+                threshold,
+                levels: &grasp::AGREEMENT_LEVELS,
+                placement: PlacementRule::ByClass.of(m.slot_class),
+                fallback: Fallback::OtherLevels,
+            };
+            let (reconstruction, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &gripper);
             let shape = lib.get(m.mesh);
             let truth = TurnedShape { shape, yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();

@@ -13,6 +13,8 @@
 //! spare), then the one nearest the mesh's centre. [`rank_by_agreement`] re-ranks them by how many
 //! other isosurfaces of the same occupancy grid they hold on, for grids of probabilities, and within an
 //! agreement by the object's class ([`Placement`]: a plant's lowest grasp first, on its pot).
+//! [`plan_on_grid`] reads a grid this way, and where its threshold's isosurface offers no grasp at all
+//! it plans on the nearest other level that does ([`Fallback`]).
 
 use parry3d::math::Vector;
 use parry3d::query::{PointQuery, Ray, RayCast};
@@ -330,25 +332,85 @@ pub fn rank_by_agreement(
 /// grid's grasps by agreement on, by default (chosen on seed 2: docs/RESULTS.md, Grasps).
 pub const AGREEMENT_LEVELS: [f32; 4] = [0.15, 0.25, 0.5, 0.7];
 
+/// What [`plan_on_grid`] does when the grid's reading at the threshold offers no grasp.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fallback {
+    /// Plan on the grid's other readings (the agreement levels), the one nearest the threshold first,
+    /// and take the first that offers grasps. A head draws a thin part (a lamp's stem, a basket's wall)
+    /// below its threshold often enough that the thinner reading holds nothing a pad can close on,
+    /// where a fatter one does (docs/RESULTS.md, Grasps).
+    #[default]
+    OtherLevels,
+    /// No grasp (the planning before 2026-12-24).
+    None,
+}
+
+impl Fallback {
+    const ALL: [Fallback; 2] = [Fallback::OtherLevels, Fallback::None];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Fallback::OtherLevels => "other-levels",
+            Fallback::None => "none",
+        }
+    }
+}
+
+impl std::fmt::Display for Fallback {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Fallback {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Fallback::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or_else(|| format!("unknown grasp fallback {s:?} (known: other-levels, none)"))
+    }
+}
+
+/// How [`plan_on_grid`] reads a grid: the isosurface planned on, the others grasps are ranked by
+/// agreement on, the order within an agreement, and what to do when the first offers no grasp.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridReading<'a> {
+    /// The occupancy level planned on (a head's threshold; 1/2 for a 0/1 grid).
+    pub threshold: f32,
+    /// The other levels ([`rank_by_agreement`]; none: every grasp agrees on none).
+    pub levels: &'a [f32],
+    pub placement: Placement,
+    pub fallback: Fallback,
+}
+
 /// Grasps on an occupancy grid (`resolution`^3 probabilities or 0/1), best first, with the mesh they
 /// were planned on: the grid closed by a voxel (thin walls sample porous, [`crate::mesh::close`]),
-/// planned on its isosurface at `threshold`, then ranked by agreement with its isosurfaces at
-/// `levels` and ordered within an agreement by `placement` ([`rank_by_agreement`]; with no levels
-/// every grasp agrees on none, and `placement` orders them all).
-pub fn plan_on_grid(
-    grid: &[f32],
-    resolution: usize,
-    threshold: f32,
-    levels: &[f32],
-    placement: Placement,
-    gripper: &Gripper,
-) -> (Mesh, Vec<Grasp>) {
+/// planned on its isosurface at the reading's threshold (or, when that offers none and the reading
+/// falls back, at the nearest other level that does), then ranked by agreement with its isosurfaces
+/// at the reading's levels and ordered within an agreement by its placement ([`rank_by_agreement`]).
+pub fn plan_on_grid(grid: &[f32], resolution: usize, reading: &GridReading, gripper: &Gripper) -> (Mesh, Vec<Grasp>) {
     let closed = crate::mesh::close(grid, resolution);
-    let planned_on = crate::mesh::extract(&closed, resolution, threshold);
-    let others: Vec<MeshSolid> =
-        levels.iter().filter_map(|&level| MeshSolid::new(&crate::mesh::extract(&closed, resolution, level))).collect();
-    let ranked = rank_by_agreement(plan(&planned_on, gripper), gripper, &others, placement);
-    (planned_on, ranked)
+    let planned_on = crate::mesh::extract(&closed, resolution, reading.threshold);
+    let others: Vec<(f32, Mesh)> =
+        reading.levels.iter().map(|&level| (level, crate::mesh::extract(&closed, resolution, level))).collect();
+    let solids: Vec<MeshSolid> = others.iter().filter_map(|(_, mesh)| MeshSolid::new(mesh)).collect();
+    let rank = |grasps| rank_by_agreement(grasps, gripper, &solids, reading.placement);
+    let planned = plan(&planned_on, gripper);
+    if planned.is_empty() && reading.fallback == Fallback::OtherLevels {
+        let mut nearest_first: Vec<&(f32, Mesh)> =
+            others.iter().filter(|(level, _)| *level != reading.threshold).collect();
+        nearest_first.sort_by(|a, b| (a.0 - reading.threshold).abs().total_cmp(&(b.0 - reading.threshold).abs()));
+        for (_, mesh) in nearest_first {
+            let grasps = plan(mesh, gripper);
+            if !grasps.is_empty() {
+                return (mesh.clone(), rank(grasps));
+            }
+        }
+    }
+    (planned_on, rank(planned))
 }
 
 /// How far from the centre each finger's pad starts before closing: the planned contact plus the
@@ -540,6 +602,38 @@ mod tests {
         assert_eq!(PlacementRule::Low.of(Some(ObjectClass::Cushion)), Placement::Low);
         for rule in PlacementRule::ALL {
             assert_eq!(rule.name().parse(), Ok(rule));
+        }
+    }
+
+    #[test]
+    fn a_grid_whose_threshold_offers_no_grasp_falls_back_to_the_nearest_reading_that_does() {
+        // A head's grid: a 5 cm box drawn at .3 around a 1 cm stem drawn at .6. At the threshold (.5) only
+        // the stem is there, too thin for a pad; at .25 the box is.
+        let grid: Vec<f32> =
+            crate::mesh::tests::grid_of(32, |[x, y, z]| x.abs() < 0.025 && y.abs() < 0.025 && z < 0.06)
+                .iter()
+                .zip(crate::mesh::tests::grid_of(32, |[x, y, _]| x.abs() < 0.006 && y.abs() < 0.006))
+                .map(|(&b, s)| if s > 0.5 { 0.6 } else { 0.3 * b })
+                .collect();
+        let gripper = Gripper::default();
+        let reading = GridReading {
+            threshold: 0.5,
+            levels: &[0.7, 0.25, 0.1],
+            placement: Placement::Robust,
+            fallback: Fallback::None,
+        };
+        let (stem, none) = plan_on_grid(&grid, 32, &reading, &gripper);
+        assert!(none.is_empty() && !stem.triangles.is_empty(), "the stem alone offers no grasp");
+        let (planned_on, grasps) =
+            plan_on_grid(&grid, 32, &GridReading { fallback: Fallback::OtherLevels, ..reading }, &gripper);
+        let best = grasps.first().expect("the box's reading offers grasps");
+        assert!((best.width - 0.05).abs() < 0.006, "across the box: {best:?}");
+        // Planned on .25, the nearest of the levels with a grasp (.7 is nearer and has none; .1 is
+        // farther): its mesh is the box's, not the fatter .1 reading's.
+        let box_mesh = crate::mesh::extract(&crate::mesh::close(&grid, 32), 32, 0.25);
+        assert_eq!(planned_on.vertices, box_mesh.vertices);
+        for fallback in Fallback::ALL {
+            assert_eq!(fallback.name().parse(), Ok(fallback));
         }
     }
 

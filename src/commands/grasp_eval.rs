@@ -8,7 +8,8 @@
 //! frame, checked against the true mesh turned by the object's yaw. A learned model's grasps are
 //! ranked first by how many of the grid's other occupancy levels (`--grasp-levels`) they hold on
 //! ([`grasp::rank_by_agreement`]), then placed by the class its slot holds (`--grasp-placement`:
-//! plants low, the rest by robustness, [`grasp::PlacementRule`]); beside its rate the report gives the
+//! plants low, the rest by robustness, [`grasp::PlacementRule`]); where the head's threshold offers no
+//! grasp, the nearest other level that does is planned on (`--grasp-fallback`); beside its rate the report gives the
 //! rate on objects whose slot has their class, and on the true class's template in the true pose.
 
 use std::collections::BTreeMap;
@@ -16,7 +17,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{self, Grasp, GraspFailure, Gripper, PlacementRule, Solid, TurnedShape};
+use obm_models::grasp::{self, Fallback, Grasp, GraspFailure, GridReading, Gripper, PlacementRule, Solid, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
@@ -77,6 +78,7 @@ struct Reconstructed<'a> {
     /// The grid's other occupancy levels grasps are ranked by agreement on.
     levels: &'a [f32],
     placements: PlacementRule,
+    fallback: Fallback,
 }
 
 impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
@@ -89,9 +91,13 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let device = candle_core::Device::Cpu;
         predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
             // Placed by the class the slot holds: the robot does not know the true one.
-            let placement = self.placements.of(m.slot_class);
-            let (_, ranked) =
-                grasp::plan_on_grid(grid, GRID_RESOLUTION, threshold, self.levels, placement, &self.gripper);
+            let reading = GridReading {
+                threshold,
+                levels: self.levels,
+                placement: self.placements.of(m.slot_class),
+                fallback: self.fallback,
+            };
+            let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &self.gripper);
             let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
             let tally = tallies.entry(m.class.to_string()).or_default();
             let held = tally.add(ranked, &self.gripper, &truth);
@@ -100,14 +106,14 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
                 tally.held_where_the_slot_class_is_right += usize::from(held);
             }
             let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
-            let (_, on_template) = grasp::plan_on_grid(
-                &turn(template, m.yaw, 0.0),
-                GRID_RESOLUTION,
-                0.5,
-                &[],
-                self.placements.of(Some(m.class)),
-                &self.gripper,
-            );
+            let on_true_class = GridReading {
+                threshold: 0.5,
+                levels: &[],
+                placement: self.placements.of(Some(m.class)),
+                fallback: Fallback::None,
+            };
+            let (_, on_template) =
+                grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, &on_true_class, &self.gripper);
             let top = on_template.into_iter().next();
             tally.held_on_the_class_template +=
                 usize::from(top.is_some_and(|g| grasp::check(&g, &self.gripper, &truth).is_ok()));
@@ -147,6 +153,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 gripper,
                 levels: &args.grasp_levels.0,
                 placements: args.grasp_placement,
+                fallback: args.grasp_fallback,
             };
             let tallies = shape::with_filter(kind, &filter, job)?;
             let source = format!(
@@ -206,6 +213,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             // The true grids are planned on alone: they have no other levels.
             "grasp_levels": if learned { args.grasp_levels.0.as_slice() } else { &[] },
             "grasp_placement": args.grasp_placement,
+            // The true grids have no other readings to fall back on.
+            "grasp_fallback": if learned { args.grasp_fallback } else { Fallback::None },
             "by_class": tallies,
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)?)
@@ -224,8 +233,13 @@ fn true_grid_tallies(gripper: &Gripper, placements: PlacementRule) -> BTreeMap<S
         for shape in lib.split(class, true) {
             let grid = shape.occupancy();
             let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let (_, ranked) =
-                grasp::plan_on_grid(&cells, grid.resolution, 0.5, &[], placements.of(Some(class)), gripper);
+            let reading = GridReading {
+                threshold: 0.5,
+                levels: &[],
+                placement: placements.of(Some(class)),
+                fallback: Fallback::None,
+            };
+            let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, &reading, gripper);
             tally.add(ranked, gripper, &TurnedShape { shape, yaw: 0.0 });
         }
     }
