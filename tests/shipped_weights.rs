@@ -284,8 +284,9 @@ fn shipped_shape_head_c_keeps_its_quality() {
 }
 
 /// The committed head (6,000 iterations on the shipped household C filter, A's fine-tuned on C, with
-/// the cloud memory, paired with the slots that hold the objects, on the extra training meshes too)
-/// measured IoU .497 and voxel accuracy .9755 on this set (80 objects; the same with the matched
+/// the cloud memory, paired with the slots that hold the objects, on the extra training meshes too,
+/// 128 wide) measured IoU .505 and voxel accuracy .9770 on this set (80 objects; the same 64 wide,
+/// `runs/shape-household-c-holding-extra`, .497 and .9755; with the matched
 /// pairing, `runs/shape-household-c-extra-6k`, .483 and .9767; at 3,000 iterations,
 /// `runs/shape-household-c-extra`, .462 and .9757; 3,000 on the ten training meshes,
 /// `runs/shape-household-c-assoc05`, .456 and .9745; the head of the C filter shipped before, now
@@ -338,39 +339,42 @@ fn shipped_shape_head_a_keeps_its_grasps() {
     assert_grasp_floor("A", GRASP_FLOOR_A);
 }
 
-/// Measured .71 on this set (75 objects) with the shipped filter and head, the grasps ranked by
-/// agreement across the head's occupancy levels and placed by the slot's class (plants low; the
-/// defaults); .72 with the 64-wide head before it (`runs/shape-household-a-extra-6k`), and .55 with
-/// that head and every class placed by robustness (`--grasp-placement robust`, the ranking before
-/// 2026-12-21), which this floor fails. The head before (`runs/shape-household-a-assoc05`) measured .53
-/// here by robustness, the filter and head before those .52, .45 ranked on the head's threshold alone
-/// (`--grasp-levels none`). The floor leaves two standard errors (about .05 each on 75 objects) for a
-/// regression to cross.
-const GRASP_FLOOR_A: f64 = 0.62;
+/// Measured .79 on this set (75 objects) with the shipped filter and head, the grasps ranked by
+/// agreement across the head's occupancy levels, placed by the slot's class (plants low) and planned
+/// on the nearest other level where the head's threshold offers none (the defaults); .71 without that
+/// fallback (`--grasp-fallback none`, the planning before 2026-12-24), .72 so with the 64-wide head
+/// before it (`runs/shape-household-a-extra-6k`), and .55 with that head and every class placed by
+/// robustness (`--grasp-placement robust`, the ranking before 2026-12-21). The head before
+/// (`runs/shape-household-a-assoc05`) measured .53 here by robustness, the filter and head before
+/// those .52, .45 ranked on the head's threshold alone (`--grasp-levels none`). The floor leaves two
+/// standard errors (about .047 each on 75 objects) for a regression to cross; B's and C's floors are
+/// the ones the planning without the fallback fails.
+const GRASP_FLOOR_A: f64 = 0.70;
 
 #[test]
 fn shipped_shape_head_c_keeps_its_grasps() {
     assert_grasp_floor("C", GRASP_FLOOR_C);
 }
 
-/// Measured .42 on this set (80 objects) with the shipped head (the holding pairs), .40 with the head
-/// of the matched pairs before it (`runs/shape-household-c-extra-6k`; .45 and .39 on 100 episodes):
-/// too few objects to tell those two apart. The floor, two standard errors (about .055 each) below,
-/// catches a broken head or planner, not a small regression.
-const GRASP_FLOOR_C: f64 = 0.31;
+/// Measured .57 on this set (80 objects) with the shipped head (the holding pairs, 128 wide) and the
+/// defaults, and .36 without the planner's fallback to the grid's other readings (`--grasp-fallback
+/// none`), which fails the floor, two standard errors (about .055 each) below. Without the fallback the
+/// 64-wide head before it (`runs/shape-household-c-holding-extra`) measured .42 here, and the head of
+/// the matched pairs before that (`runs/shape-household-c-extra-6k`) .40 (.45 and .39 on 100 episodes).
+const GRASP_FLOOR_C: f64 = 0.46;
 
 #[test]
 fn shipped_shape_head_b_keeps_its_grasps() {
     assert_grasp_floor("B", GRASP_FLOOR_B);
 }
 
-/// Measured .47 on this set (76 objects) with the shipped head, 128 wide (.51 on the selection seed's
-/// 490 objects, against .50 for the 64-wide head before it); .53 here with that 64-wide head
-/// (`runs/shape-household-b-holding-extra-6k`; placed by class or by robustness alike: B has no
-/// plants), trained on the slots that hold the
+/// Measured .61 on this set (76 objects) with the shipped head, 128 wide, and the defaults, and .47
+/// without the planner's fallback to the grid's other readings (`--grasp-fallback none`, the planning
+/// before 2026-12-24), which fails the floor, two standard errors (about .056 each) below. Without the
+/// fallback: .53 here with the 64-wide head before it (`runs/shape-household-b-holding-extra-6k`;
+/// placed by class or by robustness alike: B has no plants), trained on the slots that hold the
 /// objects (`--pairing holding`) and the extra training meshes for 6,000 iterations; .55 at 3,000
-/// (`runs/shape-household-b-holding-extra`, .50 on 100 episodes), and the same
-/// without the extra meshes (`runs/shape-household-b-holding`, .48 on 100 episodes); the head trained
-/// on the matched slots (`runs/shape-household-b-clouds`) measured .39 here (.38 on 100 episodes) and
-/// fails the floor, two standard errors (about .057 each) below the 3,000-iteration head's figure.
-const GRASP_FLOOR_B: f64 = 0.43;
+/// (`runs/shape-household-b-holding-extra`, .50 on 100 episodes), and the same without the extra
+/// meshes (`runs/shape-household-b-holding`, .48 on 100 episodes); the head trained on the matched
+/// slots (`runs/shape-household-b-clouds`) .39 here (.38 on 100 episodes).
+const GRASP_FLOOR_B: f64 = 0.50;
