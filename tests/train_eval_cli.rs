@@ -310,9 +310,9 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         "ranked by agreement on {default:?} by default, not {levels:?}"
     );
     assert_eq!(report["grasp_placement"], "by-class", "placed by the slot's class by default");
-    assert_eq!(report["grasp_fallback"], "other-levels", "falls back on the other readings by default");
-    // Without the fallback the same objects go without a grasp as often or more.
-    let no_fallback = scratch("grasp-obm-no-fallback.json");
+    assert_eq!(report["grasp_candidates"], "every-reading", "planned on every reading by default");
+    // On the threshold's reading alone the same objects go without a grasp as often or more.
+    let on_threshold = scratch("grasp-obm-threshold.json");
     obm(&[
         "eval",
         "--task",
@@ -321,20 +321,20 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         "obm",
         "--episodes",
         "2",
-        "--grasp-fallback",
-        "none",
+        "--grasp-candidates",
+        "threshold",
         "--json",
-        no_fallback.to_str().unwrap(),
+        on_threshold.to_str().unwrap(),
     ]);
-    let without: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&no_fallback).unwrap()).unwrap();
-    assert_eq!(without["grasp_fallback"], "none");
+    let alone: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&on_threshold).unwrap()).unwrap();
+    assert_eq!(alone["grasp_candidates"], "threshold");
     let no_grasp = |r: &serde_json::Value| -> u64 {
         r["by_class"].as_object().unwrap().values().map(|t| t["no_grasp"].as_u64().unwrap()).sum()
     };
-    assert!(no_grasp(&report) <= no_grasp(&without), "{} > {}", no_grasp(&report), no_grasp(&without));
+    assert!(no_grasp(&report) <= no_grasp(&alone), "{} > {}", no_grasp(&report), no_grasp(&alone));
     obm_refused(
-        &["eval", "--task", "grasp", "--model", "obm", "--episodes", "1", "--grasp-fallback", "fatter"],
-        "unknown grasp fallback",
+        &["eval", "--task", "grasp", "--model", "obm", "--episodes", "1", "--grasp-candidates", "fatter"],
+        "unknown grasp candidates",
     );
     for (class, t) in report["by_class"].as_object().unwrap() {
         let right = t["slot_class_right"].as_u64().unwrap();

@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use obm_models::grasp::{self, Fallback, Grasp, GridReading, Gripper, PlacementRule, TurnedShape};
+use obm_models::grasp::{self, Candidates, Grasp, GridReading, Gripper, PlacementRule, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
@@ -66,7 +66,7 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
                 threshold,
                 levels: &grasp::AGREEMENT_LEVELS,
                 placement: PlacementRule::ByClass.of(m.slot_class),
-                fallback: Fallback::OtherLevels,
+                candidates: Candidates::EveryReading,
             };
             let (reconstruction, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &gripper);
             let shape = lib.get(m.mesh);

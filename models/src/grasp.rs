@@ -13,8 +13,8 @@
 //! spare), then the one nearest the mesh's centre. [`rank_by_agreement`] re-ranks them by how many
 //! other isosurfaces of the same occupancy grid they hold on, for grids of probabilities, and within an
 //! agreement by the object's class ([`Placement`]: a plant's lowest grasp first, on its pot).
-//! [`plan_on_grid`] reads a grid this way, and where its threshold's isosurface offers no grasp at all
-//! it plans on the nearest other level that does ([`Fallback`]).
+//! [`plan_on_grid`] reads a grid this way, planning on its isosurface at the threshold and at each
+//! level and pooling the grasps ([`Candidates`]).
 
 use parry3d::math::Vector;
 use parry3d::query::{PointQuery, Ray, RayCast};
@@ -332,50 +332,52 @@ pub fn rank_by_agreement(
 /// grid's grasps by agreement on, by default (chosen on seed 2: docs/RESULTS.md, Grasps).
 pub const AGREEMENT_LEVELS: [f32; 4] = [0.15, 0.25, 0.5, 0.7];
 
-/// What [`plan_on_grid`] does when the grid's reading at the threshold offers no grasp.
+/// Which of a grid's readings (its isosurfaces at the threshold and at the agreement levels)
+/// [`plan_on_grid`] plans grasps on.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum Fallback {
-    /// Plan on the grid's other readings (the agreement levels), the one nearest the threshold first,
-    /// and take the first that offers grasps. A head draws a thin part (a lamp's stem, a basket's wall)
-    /// below its threshold often enough that the thinner reading holds nothing a pad can close on,
-    /// where a fatter one does (docs/RESULTS.md, Grasps).
+pub enum Candidates {
+    /// Every reading, the grasps pooled and ranked by how many of all the readings they hold on. A
+    /// head draws thin parts (a lamp's stem, a basket's wall) near its threshold, and the grasps of a
+    /// fatter or a thinner reading are often the ones that hold on the rest (docs/RESULTS.md, Grasps).
     #[default]
-    OtherLevels,
-    /// No grasp (the planning before 2026-12-24).
-    None,
+    EveryReading,
+    /// The threshold's reading; where it offers no grasp, the nearest other level that does.
+    NearestWithGrasps,
+    /// The threshold's reading alone (the planning before 2026-12-24).
+    Threshold,
 }
 
-impl Fallback {
-    const ALL: [Fallback; 2] = [Fallback::OtherLevels, Fallback::None];
+impl Candidates {
+    const ALL: [Candidates; 3] = [Candidates::EveryReading, Candidates::NearestWithGrasps, Candidates::Threshold];
 
     pub fn name(self) -> &'static str {
         match self {
-            Fallback::OtherLevels => "other-levels",
-            Fallback::None => "none",
+            Candidates::EveryReading => "every-reading",
+            Candidates::NearestWithGrasps => "nearest-with-grasps",
+            Candidates::Threshold => "threshold",
         }
     }
 }
 
-impl std::fmt::Display for Fallback {
+impl std::fmt::Display for Candidates {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
     }
 }
 
-impl std::str::FromStr for Fallback {
+impl std::str::FromStr for Candidates {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        Fallback::ALL
-            .into_iter()
-            .find(|f| f.name() == s)
-            .ok_or_else(|| format!("unknown grasp fallback {s:?} (known: other-levels, none)"))
+        Candidates::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
+            format!("unknown grasp candidates {s:?} (known: every-reading, nearest-with-grasps, threshold)")
+        })
     }
 }
 
 /// How [`plan_on_grid`] reads a grid: the isosurface planned on, the others grasps are ranked by
-/// agreement on, the order within an agreement, and what to do when the first offers no grasp.
+/// agreement on, the order within an agreement, and which readings grasps are planned on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GridReading<'a> {
     /// The occupancy level planned on (a head's threshold; 1/2 for a 0/1 grid).
@@ -383,34 +385,53 @@ pub struct GridReading<'a> {
     /// The other levels ([`rank_by_agreement`]; none: every grasp agrees on none).
     pub levels: &'a [f32],
     pub placement: Placement,
-    pub fallback: Fallback,
+    pub candidates: Candidates,
 }
 
-/// Grasps on an occupancy grid (`resolution`^3 probabilities or 0/1), best first, with the mesh they
-/// were planned on: the grid closed by a voxel (thin walls sample porous, [`crate::mesh::close`]),
-/// planned on its isosurface at the reading's threshold (or, when that offers none and the reading
-/// falls back, at the nearest other level that does), then ranked by agreement with its isosurfaces
-/// at the reading's levels and ordered within an agreement by its placement ([`rank_by_agreement`]).
+/// Grasps on an occupancy grid (`resolution`^3 probabilities or 0/1), best first, with the mesh of
+/// its threshold's reading (or, for [`Candidates::NearestWithGrasps`], of the reading planned on).
+/// The grid is closed by a voxel (thin walls sample porous, [`crate::mesh::close`]) and read at the
+/// threshold and at the levels. The grasps are planned on the readings the candidates name, ranked
+/// by agreement (for [`Candidates::EveryReading`] on all the readings, otherwise on the levels'), and
+/// ordered within an agreement by the placement ([`rank_by_agreement`]).
 pub fn plan_on_grid(grid: &[f32], resolution: usize, reading: &GridReading, gripper: &Gripper) -> (Mesh, Vec<Grasp>) {
     let closed = crate::mesh::close(grid, resolution);
-    let planned_on = crate::mesh::extract(&closed, resolution, reading.threshold);
-    let others: Vec<(f32, Mesh)> =
-        reading.levels.iter().map(|&level| (level, crate::mesh::extract(&closed, resolution, level))).collect();
-    let solids: Vec<MeshSolid> = others.iter().filter_map(|(_, mesh)| MeshSolid::new(mesh)).collect();
-    let rank = |grasps| rank_by_agreement(grasps, gripper, &solids, reading.placement);
-    let planned = plan(&planned_on, gripper);
-    if planned.is_empty() && reading.fallback == Fallback::OtherLevels {
-        let mut nearest_first: Vec<&(f32, Mesh)> =
-            others.iter().filter(|(level, _)| *level != reading.threshold).collect();
-        nearest_first.sort_by(|a, b| (a.0 - reading.threshold).abs().total_cmp(&(b.0 - reading.threshold).abs()));
-        for (_, mesh) in nearest_first {
-            let grasps = plan(mesh, gripper);
-            if !grasps.is_empty() {
-                return (mesh.clone(), rank(grasps));
+    let at_threshold = crate::mesh::extract(&closed, resolution, reading.threshold);
+    let others: Vec<(f32, Mesh)> = reading
+        .levels
+        .iter()
+        .filter(|&&level| level != reading.threshold)
+        .map(|&level| (level, crate::mesh::extract(&closed, resolution, level)))
+        .collect();
+    let solids = |meshes: Vec<&Mesh>| -> Vec<MeshSolid> { meshes.into_iter().filter_map(MeshSolid::new).collect() };
+    let planned = plan(&at_threshold, gripper);
+    match reading.candidates {
+        Candidates::EveryReading => {
+            let every = solids(std::iter::once(&at_threshold).chain(others.iter().map(|(_, mesh)| mesh)).collect());
+            let mut pooled = planned;
+            for (_, mesh) in &others {
+                pooled.extend(plan(mesh, gripper));
             }
+            // Stable: within a robustness, the threshold's grasps and each reading's planning order first.
+            pooled.sort_by(|a, b| b.score.total_cmp(&a.score));
+            (at_threshold, rank_by_agreement(pooled, gripper, &every, reading.placement))
+        }
+        Candidates::NearestWithGrasps | Candidates::Threshold => {
+            let levels = solids(others.iter().map(|(_, mesh)| mesh).collect());
+            if planned.is_empty() && reading.candidates == Candidates::NearestWithGrasps {
+                let mut nearest_first: Vec<&(f32, Mesh)> = others.iter().collect();
+                nearest_first
+                    .sort_by(|a, b| (a.0 - reading.threshold).abs().total_cmp(&(b.0 - reading.threshold).abs()));
+                for (_, mesh) in nearest_first {
+                    let grasps = plan(mesh, gripper);
+                    if !grasps.is_empty() {
+                        return (mesh.clone(), rank_by_agreement(grasps, gripper, &levels, reading.placement));
+                    }
+                }
+            }
+            (at_threshold, rank_by_agreement(planned, gripper, &levels, reading.placement))
         }
     }
-    (planned_on, rank(planned))
 }
 
 /// How far from the centre each finger's pad starts before closing: the planned contact plus the
@@ -606,9 +627,9 @@ mod tests {
     }
 
     #[test]
-    fn a_grid_whose_threshold_offers_no_grasp_falls_back_to_the_nearest_reading_that_does() {
+    fn a_grid_whose_threshold_offers_no_grasp_is_grasped_on_its_other_readings() {
         // A head's grid: a 5 cm box drawn at .3 around a 1 cm stem drawn at .6. At the threshold (.5) only
-        // the stem is there, too thin for a pad; at .25 the box is.
+        // the stem is there, too thin for a pad; at .25 and .1 the box is.
         let grid: Vec<f32> =
             crate::mesh::tests::grid_of(32, |[x, y, z]| x.abs() < 0.025 && y.abs() < 0.025 && z < 0.06)
                 .iter()
@@ -620,20 +641,30 @@ mod tests {
             threshold: 0.5,
             levels: &[0.7, 0.25, 0.1],
             placement: Placement::Robust,
-            fallback: Fallback::None,
+            candidates: Candidates::Threshold,
         };
         let (stem, none) = plan_on_grid(&grid, 32, &reading, &gripper);
         assert!(none.is_empty() && !stem.triangles.is_empty(), "the stem alone offers no grasp");
-        let (planned_on, grasps) =
-            plan_on_grid(&grid, 32, &GridReading { fallback: Fallback::OtherLevels, ..reading }, &gripper);
+        let closed = crate::mesh::close(&grid, 32);
+        let box_at = |level| crate::mesh::extract(&closed, 32, level);
+
+        // The nearest reading with grasps: .25 (.7 is nearer and empty; .1 is farther).
+        let nearest = GridReading { candidates: Candidates::NearestWithGrasps, ..reading };
+        let (planned_on, grasps) = plan_on_grid(&grid, 32, &nearest, &gripper);
         let best = grasps.first().expect("the box's reading offers grasps");
         assert!((best.width - 0.05).abs() < 0.006, "across the box: {best:?}");
-        // Planned on .25, the nearest of the levels with a grasp (.7 is nearer and has none; .1 is
-        // farther): its mesh is the box's, not the fatter .1 reading's.
-        let box_mesh = crate::mesh::extract(&crate::mesh::close(&grid, 32), 32, 0.25);
-        assert_eq!(planned_on.vertices, box_mesh.vertices);
-        for fallback in Fallback::ALL {
-            assert_eq!(fallback.name().parse(), Ok(fallback));
+        assert_eq!(planned_on.vertices, box_at(0.25).vertices, "planned on .25, not on the fatter .1");
+
+        // Every reading: the box's grasps from .25 and .1 pooled, the top one holding on both.
+        let every = GridReading { candidates: Candidates::EveryReading, ..reading };
+        let (mesh, pooled) = plan_on_grid(&grid, 32, &every, &gripper);
+        assert_eq!(mesh.vertices, stem.vertices, "the threshold's mesh is returned");
+        assert!(pooled.len() > grasps.len(), "both readings' grasps: {} against {}", pooled.len(), grasps.len());
+        for level in [0.25, 0.1] {
+            assert_eq!(check(&pooled[0], &gripper, &MeshSolid::new(&box_at(level)).unwrap()), Ok(()), "{level}");
+        }
+        for candidates in Candidates::ALL {
+            assert_eq!(candidates.name().parse(), Ok(candidates));
         }
     }
 

@@ -78,11 +78,12 @@ pub struct EvalArgs {
     /// most robust, the ranking before 2026-12-21) or `low` (every class the lowest).
     #[arg(long, default_value_t = obm_models::grasp::PlacementRule::ByClass)]
     pub grasp_placement: obm_models::grasp::PlacementRule,
-    /// Grasp task, learned models: where the head's threshold offers no grasp, `other-levels` plans on
-    /// the nearest of `--grasp-levels` that does; `none` leaves the object without a grasp (the
-    /// planning before 2026-12-24).
-    #[arg(long, default_value_t = obm_models::grasp::Fallback::OtherLevels)]
-    pub grasp_fallback: obm_models::grasp::Fallback,
+    /// Grasp task, learned models: which of the head's readings grasps are planned on:
+    /// `every-reading` (the threshold's and every `--grasp-levels` one, pooled),
+    /// `nearest-with-grasps` (the threshold's; where it offers none, the nearest level that does) or
+    /// `threshold` (the threshold's alone, the planning before 2026-12-24).
+    #[arg(long, default_value_t = obm_models::grasp::Candidates::EveryReading)]
+    pub grasp_candidates: obm_models::grasp::Candidates,
     /// Test episodes (the fetch task asks one query after each).
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,

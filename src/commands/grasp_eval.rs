@@ -8,8 +8,8 @@
 //! frame, checked against the true mesh turned by the object's yaw. A learned model's grasps are
 //! ranked first by how many of the grid's other occupancy levels (`--grasp-levels`) they hold on
 //! ([`grasp::rank_by_agreement`]), then placed by the class its slot holds (`--grasp-placement`:
-//! plants low, the rest by robustness, [`grasp::PlacementRule`]); where the head's threshold offers no
-//! grasp, the nearest other level that does is planned on (`--grasp-fallback`); beside its rate the report gives the
+//! plants low, the rest by robustness, [`grasp::PlacementRule`]); the grasps are planned on every
+//! one of those readings and pooled (`--grasp-candidates`); beside its rate the report gives the
 //! rate on objects whose slot has their class, and on the true class's template in the true pose.
 
 use std::collections::BTreeMap;
@@ -17,7 +17,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{self, Fallback, Grasp, GraspFailure, GridReading, Gripper, PlacementRule, Solid, TurnedShape};
+use obm_models::grasp::{
+    self, Candidates, Grasp, GraspFailure, GridReading, Gripper, PlacementRule, Solid, TurnedShape,
+};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
@@ -78,7 +80,7 @@ struct Reconstructed<'a> {
     /// The grid's other occupancy levels grasps are ranked by agreement on.
     levels: &'a [f32],
     placements: PlacementRule,
-    fallback: Fallback,
+    candidates: Candidates,
 }
 
 impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
@@ -95,7 +97,7 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
                 threshold,
                 levels: self.levels,
                 placement: self.placements.of(m.slot_class),
-                fallback: self.fallback,
+                candidates: self.candidates,
             };
             let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &self.gripper);
             let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
@@ -110,7 +112,7 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
                 threshold: 0.5,
                 levels: &[],
                 placement: self.placements.of(Some(m.class)),
-                fallback: Fallback::None,
+                candidates: Candidates::Threshold,
             };
             let (_, on_template) =
                 grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, &on_true_class, &self.gripper);
@@ -153,7 +155,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 gripper,
                 levels: &args.grasp_levels.0,
                 placements: args.grasp_placement,
-                fallback: args.grasp_fallback,
+                candidates: args.grasp_candidates,
             };
             let tallies = shape::with_filter(kind, &filter, job)?;
             let source = format!(
@@ -213,8 +215,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             // The true grids are planned on alone: they have no other levels.
             "grasp_levels": if learned { args.grasp_levels.0.as_slice() } else { &[] },
             "grasp_placement": args.grasp_placement,
-            // The true grids have no other readings to fall back on.
-            "grasp_fallback": if learned { args.grasp_fallback } else { Fallback::None },
+            // The true grids have no other readings.
+            "grasp_candidates": if learned { args.grasp_candidates } else { Candidates::Threshold },
             "by_class": tallies,
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)?)
@@ -237,7 +239,7 @@ fn true_grid_tallies(gripper: &Gripper, placements: PlacementRule) -> BTreeMap<S
                 threshold: 0.5,
                 levels: &[],
                 placement: placements.of(Some(class)),
-                fallback: Fallback::None,
+                candidates: Candidates::Threshold,
             };
             let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, &reading, gripper);
             tally.add(ranked, gripper, &TurnedShape { shape, yaw: 0.0 });
