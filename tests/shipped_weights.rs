@@ -339,16 +339,17 @@ fn shipped_shape_head_a_keeps_its_grasps() {
     assert_grasp_floor("A", GRASP_FLOOR_A);
 }
 
-/// Measured .79 on this set (75 objects) with the shipped filter and head, the grasps ranked by
-/// agreement across the head's occupancy levels, placed by the slot's class (plants low) and planned
-/// on the nearest other level where the head's threshold offers none (the defaults); .71 without that
-/// fallback (`--grasp-fallback none`, the planning before 2026-12-24), .72 so with the 64-wide head
-/// before it (`runs/shape-household-a-extra-6k`), and .55 with that head and every class placed by
-/// robustness (`--grasp-placement robust`, the ranking before 2026-12-21). The head before
+/// Measured .77 on this set (75 objects) with the shipped filter and head, the grasps planned on every
+/// reading of the head's grid, ranked by agreement across them and placed by the slot's class (plants
+/// low; the defaults); .79 planned on the threshold's reading and, where it offers none, the nearest
+/// level's (`--grasp-candidates nearest-with-grasps`), .71 on the threshold's alone (`threshold`, the
+/// planning before 2026-12-24), .72 so with the 64-wide head before it
+/// (`runs/shape-household-a-extra-6k`), and .55 with that head and every class placed by robustness
+/// (`--grasp-placement robust`, the ranking before 2026-12-21). The head before
 /// (`runs/shape-household-a-assoc05`) measured .53 here by robustness, the filter and head before
-/// those .52, .45 ranked on the head's threshold alone (`--grasp-levels none`). The floor leaves two
-/// standard errors (about .047 each on 75 objects) for a regression to cross; B's and C's floors are
-/// the ones the planning without the fallback fails.
+/// those .52, .45 ranked on the head's threshold alone (`--grasp-levels none`). The floor is about
+/// 1.5 standard errors (.048 on 75 objects) below the figure; B's and C's floors are the ones the
+/// threshold's reading alone fails.
 const GRASP_FLOOR_A: f64 = 0.70;
 
 #[test]
@@ -356,25 +357,27 @@ fn shipped_shape_head_c_keeps_its_grasps() {
     assert_grasp_floor("C", GRASP_FLOOR_C);
 }
 
-/// Measured .57 on this set (80 objects) with the shipped head (the holding pairs, 128 wide) and the
-/// defaults, and .36 without the planner's fallback to the grid's other readings (`--grasp-fallback
-/// none`), which fails the floor, two standard errors (about .055 each) below. Without the fallback the
-/// 64-wide head before it (`runs/shape-household-c-holding-extra`) measured .42 here, and the head of
-/// the matched pairs before that (`runs/shape-household-c-extra-6k`) .40 (.45 and .39 on 100 episodes).
-const GRASP_FLOOR_C: f64 = 0.46;
+/// Measured .62 on this set (80 objects) with the shipped head (the holding pairs, 128 wide) and the
+/// defaults, .57 nearest with grasps (`--grasp-candidates nearest-with-grasps`), and .36 on the
+/// threshold's reading alone (`--grasp-candidates threshold`), which fails the floor, two standard
+/// errors (about .054 each) below. On the threshold alone the 64-wide head before it
+/// (`runs/shape-household-c-holding-extra`) measured .42 here, and the head of the matched pairs
+/// before that (`runs/shape-household-c-extra-6k`) .40 (.45 and .39 on 100 episodes).
+const GRASP_FLOOR_C: f64 = 0.51;
 
 #[test]
 fn shipped_shape_head_b_keeps_its_grasps() {
     assert_grasp_floor("B", GRASP_FLOOR_B);
 }
 
-/// Measured .61 on this set (76 objects) with the shipped head, 128 wide, and the defaults, and .47
-/// without the planner's fallback to the grid's other readings (`--grasp-fallback none`, the planning
-/// before 2026-12-24), which fails the floor, two standard errors (about .056 each) below. Without the
-/// fallback: .53 here with the 64-wide head before it (`runs/shape-household-b-holding-extra-6k`;
+/// Measured .66 on this set (76 objects) with the shipped head, 128 wide, and the defaults, .61 nearest
+/// with grasps (`--grasp-candidates nearest-with-grasps`), and .47 on the threshold's reading alone
+/// (`--grasp-candidates threshold`, the planning before 2026-12-24), which fails the floor, two
+/// standard errors (about .054 each) below. On the threshold alone: .53 here with the 64-wide head
+/// before it (`runs/shape-household-b-holding-extra-6k`;
 /// placed by class or by robustness alike: B has no plants), trained on the slots that hold the
 /// objects (`--pairing holding`) and the extra training meshes for 6,000 iterations; .55 at 3,000
 /// (`runs/shape-household-b-holding-extra`, .50 on 100 episodes), and the same without the extra
 /// meshes (`runs/shape-household-b-holding`, .48 on 100 episodes); the head trained on the matched
 /// slots (`runs/shape-household-b-clouds`) .39 here (.38 on 100 episodes).
-const GRASP_FLOOR_B: f64 = 0.50;
+const GRASP_FLOOR_B: f64 = 0.55;
