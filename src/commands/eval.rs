@@ -68,9 +68,10 @@ pub struct EvalArgs {
     /// head of the filter's weights, `shape-<weights>.safetensors` beside them).
     #[arg(long)]
     pub shape_weights: Option<PathBuf>,
-    /// Grasp task, learned models: also draw the head's grid at these occupancy levels and rank the
-    /// planned grasps by how many of them each holds on (`grasp::rank_by_agreement`); `none` plans on
-    /// the head's threshold alone (docs/RESULTS.md, Grasps).
+    /// Grasp task, learned models: also draw the head's grid at these occupancy levels, plan on them
+    /// too (`--grasp-candidates`) and rank the grasps by how many of the readings each holds on
+    /// (`grasp::rank_by_agreement`); `none` plans on the head's threshold alone (docs/RESULTS.md,
+    /// Grasps).
     #[arg(long, default_value_t = GraspLevels(obm_models::grasp::AGREEMENT_LEVELS.to_vec()))]
     pub grasp_levels: GraspLevels,
     /// Grasp task: which grasp of the top agreement goes first: `by-class` (plants lowest, every other

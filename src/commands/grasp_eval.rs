@@ -6,11 +6,12 @@
 //! the pipeline; a learned model (obm, lstm, set-transformer) its shape head's grid of the slot matched
 //! to each true object after the last of `--episodes` household test episodes, in the table-aligned
 //! frame, checked against the true mesh turned by the object's yaw. A learned model's grasps are
-//! ranked first by how many of the grid's other occupancy levels (`--grasp-levels`) they hold on
-//! ([`grasp::rank_by_agreement`]), then placed by the class its slot holds (`--grasp-placement`:
-//! plants low, the rest by robustness, [`grasp::PlacementRule`]); the grasps are planned on every
-//! one of those readings and pooled (`--grasp-candidates`); beside its rate the report gives the
-//! rate on objects whose slot has their class, and on the true class's template in the true pose.
+//! planned on the grid's isosurfaces at the head's threshold and at other occupancy levels
+//! (`--grasp-levels`) and pooled (`--grasp-candidates`), ranked by how many of those readings they
+//! hold on ([`grasp::rank_by_agreement`]), then placed by the class its slot holds
+//! (`--grasp-placement`: plants low, the rest by robustness, [`grasp::PlacementRule`]); beside its
+//! rate the report gives the rate on objects whose slot has their class, and on the true class's
+//! template in the true pose.
 
 use std::collections::BTreeMap;
 
