@@ -1,6 +1,7 @@
 //! Whether two shape heads on the same filter draw better shapes together than either alone: for
 //! each true object after 50 observations, the grids of both heads for its matched slot, scored alone
-//! (each at its own threshold) and averaged (at each head's threshold and at the best of a few).
+//! (each at its own threshold) and averaged (at the best of a few thresholds, chosen on the same
+//! objects).
 //! `cargo run --release -p obm-models --example head_ensemble -- HEAD_A HEAD_B [EPISODES] [SEED] [CONFIG]`
 //! (default 50 test episodes of seed 2, the selection seed; configuration A).
 
@@ -19,32 +20,18 @@ struct Job<'a> {
     head: std::path::PathBuf,
 }
 
-/// The head's threshold and its grid of every match, in visiting order.
-impl FilterFn<(f32, Vec<Vec<f32>>)> for Job<'_> {
-    fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<(f32, Vec<Vec<f32>>)> {
-        let head = shape::load_for(&self.head, M::KIND, net.slot_feature_dim())?;
-        let mut grids = Vec::new();
-        predict_matched(net, &head, self.episodes, &[50], &candle_core::Device::Cpu, |_, grid| {
-            grids.push(grid.to_vec())
-        })?;
-        Ok((head.config().threshold, grids))
-    }
-}
+/// A head's threshold, and its grid and the truth of every match, in visiting order (the same for
+/// both heads: the filter and the episodes decide the matches).
+type Drawn = (f32, Vec<(Vec<f32>, Vec<bool>)>);
 
-/// The truth of every match, in the same order.
-struct Truths<'a> {
-    episodes: &'a [Episode],
-    head: std::path::PathBuf,
-}
-
-impl FilterFn<Vec<Vec<bool>>> for Truths<'_> {
-    fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<Vec<Vec<bool>>> {
+impl FilterFn<Drawn> for Job<'_> {
+    fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<Drawn> {
         let head = shape::load_for(&self.head, M::KIND, net.slot_feature_dim())?;
-        let mut truths = Vec::new();
-        predict_matched(net, &head, self.episodes, &[50], &candle_core::Device::Cpu, |m, _| {
-            truths.push(aligned_occupancy(m.mesh, m.yaw))
+        let mut drawn = Vec::new();
+        predict_matched(net, &head, self.episodes, &[50], &candle_core::Device::Cpu, |m, grid| {
+            drawn.push((grid.to_vec(), aligned_occupancy(m.mesh, m.yaw)))
         })?;
-        Ok(truths)
+        Ok((head.config().threshold, drawn))
     }
 }
 
@@ -60,20 +47,21 @@ fn main() -> anyhow::Result<()> {
     let filter = TrainTask::Household(config).shipped_weights_of(LearnedKind::Obm);
     let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, seed, 0..episodes);
     let run = |head: &str| shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head: head.into() });
-    let (ta, ga) = run(&a)?;
-    let (tb, gb) = run(&b)?;
-    let truths = shape::with_filter(LearnedKind::Obm, &filter, Truths { episodes: &eps, head: a.clone().into() })?;
-    let n = truths.len() as f64;
-    let mean = |f: &dyn Fn(usize) -> f64| (0..truths.len()).map(f).sum::<f64>() / n;
-    let iou_a = mean(&|i| grid_scores(&ga[i], &truths[i], ta).1);
-    let iou_b = mean(&|i| grid_scores(&gb[i], &truths[i], tb).1);
+    let (ta, da) = run(&a)?;
+    let (tb, db) = run(&b)?;
+    anyhow::ensure!(da.len() == db.len(), "the two heads saw different matches ({} and {})", da.len(), db.len());
+    let n = da.len() as f64;
+    let mean_iou = |drawn: &[(Vec<f32>, Vec<bool>)], t: f32| {
+        drawn.iter().map(|(grid, truth)| grid_scores(grid, truth, t).1).sum::<f64>() / n
+    };
+    let (iou_a, iou_b) = (mean_iou(&da, ta), mean_iou(&db, tb));
     let mut search = ThresholdSearch::new(&CANDIDATES);
-    for i in 0..truths.len() {
-        let averaged: Vec<f32> = ga[i].iter().zip(&gb[i]).map(|(p, q)| (p + q) / 2.0).collect();
-        search.add(&averaged, &truths[i]);
+    for ((ga, truth), (gb, _)) in da.iter().zip(&db) {
+        let averaged: Vec<f32> = ga.iter().zip(gb).map(|(p, q)| (p + q) / 2.0).collect();
+        search.add(&averaged, truth);
     }
     let (best, _, best_iou) = search.best()?;
-    println!("{episodes} test episodes of seed {seed}, configuration {config:?}, {} objects after 50", truths.len());
+    println!("{episodes} test episodes of seed {seed}, configuration {config:?}, {} objects after 50", da.len());
     println!("{a}: IoU {iou_a:.3} (threshold {ta:.2})");
     println!("{b}: IoU {iou_b:.3} (threshold {tb:.2})");
     println!("averaged: IoU {best_iou:.3} at the best threshold {best:.2} of {CANDIDATES:?}");
