@@ -264,9 +264,9 @@ pub enum PlacementRule {
     Low,
 }
 
-impl PlacementRule {
-    const ALL: [PlacementRule; 3] = [PlacementRule::ByClass, PlacementRule::Robust, PlacementRule::Low];
+obm_world::named_enum!(PlacementRule, "placement", { ByClass => "by-class", Robust => "robust", Low => "low" });
 
+impl PlacementRule {
     /// The placement for an object of `class` (for a reconstruction, the class its slot holds).
     pub fn of(self, class: Option<ObjectClass>) -> Placement {
         match (self, class) {
@@ -274,31 +274,6 @@ impl PlacementRule {
             (PlacementRule::ByClass, None) | (PlacementRule::Robust, _) => Placement::Robust,
             (PlacementRule::Low, _) => Placement::Low,
         }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            PlacementRule::ByClass => "by-class",
-            PlacementRule::Robust => "robust",
-            PlacementRule::Low => "low",
-        }
-    }
-}
-
-impl std::fmt::Display for PlacementRule {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for PlacementRule {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        PlacementRule::ALL
-            .into_iter()
-            .find(|r| r.name() == s)
-            .ok_or_else(|| format!("unknown placement {s:?} (known: by-class, robust, low)"))
     }
 }
 
@@ -348,33 +323,11 @@ pub enum Candidates {
     Threshold,
 }
 
-impl Candidates {
-    const ALL: [Candidates; 3] = [Candidates::EveryReading, Candidates::NearestWithGrasps, Candidates::Threshold];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Candidates::EveryReading => "every-reading",
-            Candidates::NearestWithGrasps => "nearest-with-grasps",
-            Candidates::Threshold => "threshold",
-        }
-    }
-}
-
-impl std::fmt::Display for Candidates {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Candidates {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        Candidates::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
-            format!("unknown grasp candidates {s:?} (known: every-reading, nearest-with-grasps, threshold)")
-        })
-    }
-}
+obm_world::named_enum!(Candidates, "grasp candidates", {
+    EveryReading => "every-reading",
+    NearestWithGrasps => "nearest-with-grasps",
+    Threshold => "threshold",
+});
 
 /// How [`plan_on_grid`] reads a grid: the isosurface planned on, the others grasps are ranked by
 /// agreement on, the order within an agreement, and which readings grasps are planned on.

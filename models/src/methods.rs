@@ -5,9 +5,7 @@
 //! data-association filters the true household models (class dynamics, teleport law, offset noise,
 //! objects per table); STRANDS and DS-SLAM only the observations.
 
-use std::fmt;
 use std::path::Path;
-use std::str::FromStr;
 
 use anyhow::{Context, Result, bail};
 use obm_world::episode::{Episode, TruthEntry};
@@ -39,20 +37,20 @@ pub enum Method {
     Oracle,
 }
 
-impl Method {
-    /// Every method, in the order of the paper's table, oracle last.
-    pub const ALL: [Method; 9] = [
-        Method::Clustering,
-        Method::Strands,
-        Method::DsSlam,
-        Method::Daf,
-        Method::Jpda,
-        Method::SetTransformer,
-        Method::Lstm,
-        Method::Obm,
-        Method::Oracle,
-    ];
+// `Method::ALL` is in the order of the paper's table, oracle last: the order reports list them in.
+obm_world::named_enum!(Method, "method", {
+    Clustering => "clustering",
+    Strands => "strands",
+    DsSlam => "ds-slam",
+    Daf => "daf",
+    Jpda => "jpda",
+    SetTransformer => "set-transformer",
+    Lstm => "lstm",
+    Obm => "obm",
+    Oracle => "oracle",
+});
 
+impl Method {
     /// The learned model behind the method, if it is one (it needs weights).
     pub fn learned(self) -> Option<LearnedKind> {
         match self {
@@ -61,37 +59,6 @@ impl Method {
             Method::SetTransformer => Some(LearnedKind::SetTransformer),
             _ => None,
         }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Clustering => "clustering",
-            Method::Strands => "strands",
-            Method::DsSlam => "ds-slam",
-            Method::Daf => "daf",
-            Method::Jpda => "jpda",
-            Method::SetTransformer => "set-transformer",
-            Method::Lstm => "lstm",
-            Method::Obm => "obm",
-            Method::Oracle => "oracle",
-        }
-    }
-}
-
-impl fmt::Display for Method {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Method {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Method::ALL.iter().copied().find(|m| m.name() == s).ok_or_else(|| {
-            let names: Vec<_> = Method::ALL.iter().map(|m| m.name()).collect();
-            format!("unknown method {s:?} (known: {})", names.join(", "))
-        })
     }
 }
 

@@ -22,17 +22,7 @@ pub enum Clipping {
     PerTensor,
 }
 
-impl std::str::FromStr for Clipping {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "global" => Ok(Clipping::Global),
-            "per-tensor" => Ok(Clipping::PerTensor),
-            _ => Err(format!("unknown clipping {s:?} (known: global, per-tensor)")),
-        }
-    }
-}
+obm_world::named_enum!(Clipping, "clipping", { Global => "global", PerTensor => "per-tensor" });
 
 /// The learning rate `share` (0 to 1) of the way along a cosine from `from` down to `to`: the schedule
 /// both the filters' and the shape heads' training use.

@@ -1,8 +1,5 @@
 //! Episodes: the dataset format `obm simulate` writes, one JSON object per line (see docs/dataset.md).
 
-use std::fmt;
-use std::str::FromStr;
-
 use serde::{Deserialize, Serialize};
 
 use crate::house::{House, TableId};
@@ -25,35 +22,12 @@ pub enum Task {
     Tracking,
 }
 
-impl Task {
-    pub const ALL: [Task; 4] = [Task::Household, Task::Kitchen, Task::Clustering, Task::Tracking];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Task::Household => "household",
-            Task::Kitchen => "kitchen",
-            Task::Clustering => "clustering",
-            Task::Tracking => "tracking",
-        }
-    }
-}
-
-impl fmt::Display for Task {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Task {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Task::ALL
-            .into_iter()
-            .find(|t| t.name() == s)
-            .ok_or_else(|| format!("unknown task {s:?} (known: household, kitchen, clustering, tracking)"))
-    }
-}
+crate::named_enum!(Task, "task", {
+    Household => "household",
+    Kitchen => "kitchen",
+    Clustering => "clustering",
+    Tracking => "tracking",
+});
 
 /// Training or test data: test episodes use meshes no training episode uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -63,32 +37,7 @@ pub enum Split {
     Test,
 }
 
-impl Split {
-    pub fn name(self) -> &'static str {
-        match self {
-            Split::Train => "train",
-            Split::Test => "test",
-        }
-    }
-}
-
-impl fmt::Display for Split {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Split {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "train" => Ok(Split::Train),
-            "test" => Ok(Split::Test),
-            _ => Err(format!("unknown split {s:?} (known: train, test)")),
-        }
-    }
-}
+crate::named_enum!(Split, "split", { Train => "train", Test => "test" });
 
 /// Where the robot was and what it looked at when it made an observation (simulated episodes).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -18,6 +18,7 @@
 
 pub mod episode;
 pub mod house;
+mod names;
 pub mod object;
 pub mod observation;
 pub mod sim;

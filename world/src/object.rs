@@ -23,31 +23,18 @@ pub enum ObjectClass {
     Mug,
 }
 
+// `ObjectClass::ALL`'s order is the order of class indices in model outputs: append, never reorder.
+crate::named_enum!(ObjectClass, "object class", {
+    Plant => "plant",
+    Cushion => "cushion",
+    Basket => "basket",
+    TableLamp => "table_lamp",
+    TrashCan => "trash_can",
+    Bowl => "bowl",
+    Mug => "mug",
+});
+
 impl ObjectClass {
-    /// Every class, in a fixed order (the order of class indices in model outputs).
-    pub const ALL: [ObjectClass; 7] = [
-        ObjectClass::Plant,
-        ObjectClass::Cushion,
-        ObjectClass::Basket,
-        ObjectClass::TableLamp,
-        ObjectClass::TrashCan,
-        ObjectClass::Bowl,
-        ObjectClass::Mug,
-    ];
-
-    /// The name used in JSON and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            ObjectClass::Plant => "plant",
-            ObjectClass::Cushion => "cushion",
-            ObjectClass::Basket => "basket",
-            ObjectClass::TableLamp => "table_lamp",
-            ObjectClass::TrashCan => "trash_can",
-            ObjectClass::Bowl => "bowl",
-            ObjectClass::Mug => "mug",
-        }
-    }
-
     /// Position of the class in [`ObjectClass::ALL`].
     pub fn index(self) -> usize {
         ObjectClass::ALL.iter().position(|&c| c == self).expect("every class is in ALL")
@@ -64,23 +51,6 @@ impl ObjectClass {
             ObjectClass::Bowl => [33, 150, 243],
             ObjectClass::Mug => [156, 39, 176],
         }
-    }
-}
-
-impl fmt::Display for ObjectClass {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for ObjectClass {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        ObjectClass::ALL.iter().copied().find(|c| c.name() == s).ok_or_else(|| {
-            let names: Vec<_> = ObjectClass::ALL.iter().map(|c| c.name()).collect();
-            format!("unknown object class {s:?} (known: {})", names.join(", "))
-        })
     }
 }
 

@@ -9,7 +9,6 @@ pub mod lstm;
 pub mod set_transformer;
 
 use std::fmt;
-use std::str::FromStr;
 
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -98,17 +97,13 @@ pub enum LearnedKind {
     SetTransformer,
 }
 
+obm_world::named_enum!(LearnedKind, "learned model", {
+    Obm => "obm",
+    Lstm => "lstm",
+    SetTransformer => "set-transformer",
+});
+
 impl LearnedKind {
-    pub const ALL: [LearnedKind; 3] = [LearnedKind::Obm, LearnedKind::Lstm, LearnedKind::SetTransformer];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            LearnedKind::Obm => "obm",
-            LearnedKind::Lstm => "lstm",
-            LearnedKind::SetTransformer => "set-transformer",
-        }
-    }
-
     /// The model's name in prose: "OBM-Net", "LSTM", "Set Transformer".
     pub fn title(self) -> &'static str {
         match self {
@@ -142,23 +137,6 @@ impl LearnedKind {
                 LearnedConfig::SetTransformer(SetTransformerConfig { dims, ..SetTransformerConfig::default() })
             }
         }
-    }
-}
-
-impl fmt::Display for LearnedKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for LearnedKind {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        LearnedKind::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown learned model {s:?} (known: obm, lstm, set-transformer)"))
     }
 }
 

@@ -58,17 +58,7 @@ pub enum ObjectMatching {
     OneToOne,
 }
 
-impl std::str::FromStr for ObjectMatching {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "nearest" => Ok(ObjectMatching::Nearest),
-            "one-to-one" => Ok(ObjectMatching::OneToOne),
-            _ => Err(format!("unknown object matching {s:?} (known: nearest, one-to-one)")),
-        }
-    }
-}
+obm_world::named_enum!(ObjectMatching, "object matching", { Nearest => "nearest", OneToOne => "one-to-one" });
 
 /// The truth of one step: [B, J, tables], [B, J, 2], [B, J, classes], [B, J].
 pub struct StepTruth {

@@ -444,17 +444,7 @@ pub enum PlaceTarget {
     MostAttended,
 }
 
-impl std::str::FromStr for PlaceTarget {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "attended" => Ok(PlaceTarget::Attended),
-            "most-attended" => Ok(PlaceTarget::MostAttended),
-            _ => Err(format!("unknown place target {s:?} (known: attended, most-attended)")),
-        }
-    }
-}
+obm_world::named_enum!(PlaceTarget, "place target", { Attended => "attended", MostAttended => "most-attended" });
 
 /// The per-detection place loss summed over steps (see [`TrainConfig::detection_place_weight`]): at each
 /// step, sum_k a_k (CE(table_k, detected table) + |offset_k - detected offset|), averaged over the

@@ -57,31 +57,7 @@ pub enum Pairing {
     Holding,
 }
 
-impl Pairing {
-    pub fn name(self) -> &'static str {
-        match self {
-            Pairing::Matched => "matched",
-            Pairing::Holding => "holding",
-        }
-    }
-}
-
-impl std::fmt::Display for Pairing {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Pairing {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        [Pairing::Matched, Pairing::Holding]
-            .into_iter()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| format!("unknown pairing {s:?} (known: matched, holding)"))
-    }
-}
+obm_world::named_enum!(Pairing, "pairing", { Matched => "matched", Holding => "holding" });
 
 /// Runs `net` over `episodes` (in batches, as validation does) and pairs every true object with a slot
 /// after each observation count `at` accepts, by `pairing`. With `clouds`, each match's feature is

@@ -13,8 +13,6 @@
 //! Each observation comes from a component drawn uniformly.
 
 use std::f64::consts::PI;
-use std::fmt;
-use std::str::FromStr;
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -34,25 +32,15 @@ pub enum ClusteringVariant {
     Noise,
 }
 
+crate::named_enum!(ClusteringVariant, "clustering variant", {
+    Normal => "normal",
+    Mixed => "mixed",
+    Elongated => "elongated",
+    Angular => "angular",
+    Noise => "noise",
+});
+
 impl ClusteringVariant {
-    pub const ALL: [ClusteringVariant; 5] = [
-        ClusteringVariant::Normal,
-        ClusteringVariant::Mixed,
-        ClusteringVariant::Elongated,
-        ClusteringVariant::Angular,
-        ClusteringVariant::Noise,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            ClusteringVariant::Normal => "normal",
-            ClusteringVariant::Mixed => "mixed",
-            ClusteringVariant::Elongated => "elongated",
-            ClusteringVariant::Angular => "angular",
-            ClusteringVariant::Noise => "noise",
-        }
-    }
-
     /// Dimension of an observation.
     pub fn observation_dim(self) -> usize {
         if self == ClusteringVariant::Noise { NOISE_INFORMATIVE + NOISE_DISTRACTORS } else { 2 }
@@ -62,22 +50,6 @@ impl ClusteringVariant {
 /// Informative and distractor dimensions of the noise variant.
 pub const NOISE_INFORMATIVE: usize = 2;
 pub const NOISE_DISTRACTORS: usize = 30;
-
-impl fmt::Display for ClusteringVariant {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for ClusteringVariant {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        ClusteringVariant::ALL.into_iter().find(|v| v.name() == s).ok_or_else(|| {
-            format!("unknown clustering variant {s:?} (known: normal, mixed, elongated, angular, noise)")
-        })
-    }
-}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClusteringConfig {
