@@ -6,6 +6,8 @@
 //! `cargo run --release -p obm-models --example class_thresholds -- [EPISODES] [SEED] [CONFIG] [HEAD]`
 //! (default 50 test episodes of seed 2, the selection seed; configuration A; the shipped head).
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use obm_models::learned::{LearnedKind, SlotFilter};
@@ -44,13 +46,12 @@ impl FilterFn<(f32, Bins)> for Job<'_> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(50);
-    let seed: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(2);
-    let config: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let mut args = common::Positional::from_env();
+    let episodes: u64 = args.next_or("episodes", 50)?;
+    let seed: u64 = args.next_or("seed", 2)?;
+    let config: Configuration = args.next_or("configuration", Configuration::A)?;
     let filter = TrainTask::Household(config).shipped_weights_of(LearnedKind::Obm);
-    let head = args.next().map(std::path::PathBuf::from).unwrap_or_else(|| shape::head_beside(&filter));
+    let head = args.next::<std::path::PathBuf>("head")?.unwrap_or_else(|| shape::head_beside(&filter));
     let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(
         obm_world::episode::Split::Test,
         seed,

@@ -5,6 +5,8 @@
 //! [HEAD]` (default 50 episodes of seed 2, configuration A, planned on the head's threshold, the shipped
 //! filter and head).
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use obm_models::grasp::{self, Candidates, Grasp, GridReading, Gripper, PlacementRule, TurnedShape};
@@ -112,15 +114,14 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(50);
-    let seed: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(2);
-    let config: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
-    let plan_level: Option<f32> = args.next().map(|a| a.parse()).transpose()?;
+    let mut args = common::Positional::from_env();
+    let episodes: u64 = args.next_or("episodes", 50)?;
+    let seed: u64 = args.next_or("seed", 2)?;
+    let config: Configuration = args.next_or("configuration", Configuration::A)?;
+    let plan_level: Option<f32> = args.next("plan level")?;
     let task = TrainTask::Household(config);
     let filter = task.shipped_weights_of(LearnedKind::Obm);
-    let head = args.next().map(std::path::PathBuf::from).unwrap_or_else(|| shape::head_beside(&filter));
+    let head = args.next::<std::path::PathBuf>("head")?.unwrap_or_else(|| shape::head_beside(&filter));
     let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, seed, 0..episodes);
     let tallies = shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head, plan_level })?;
     for (class, t) in &tallies {

@@ -5,6 +5,8 @@
 //! `cargo run --release -p obm-models --example head_ensemble -- HEAD_A HEAD_B [EPISODES] [SEED] [CONFIG]`
 //! (default 50 test episodes of seed 2, the selection seed; configuration A).
 
+mod common;
+
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::{ThresholdSearch, grid_scores, predict_matched};
@@ -36,14 +38,13 @@ impl FilterFn<Drawn> for Job<'_> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let (Some(a), Some(b)) = (args.next(), args.next()) else {
+    let mut args = common::Positional::from_env();
+    let (Some(a), Some(b)) = (args.next::<String>("head a")?, args.next::<String>("head b")?) else {
         anyhow::bail!("usage: head_ensemble HEAD_A HEAD_B [EPISODES] [SEED] [CONFIG]");
     };
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(50);
-    let seed: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(2);
-    let config: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let episodes: u64 = args.next_or("episodes", 50)?;
+    let seed: u64 = args.next_or("seed", 2)?;
+    let config: Configuration = args.next_or("configuration", Configuration::A)?;
     let filter = TrainTask::Household(config).shipped_weights_of(LearnedKind::Obm);
     let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, seed, 0..episodes);
     let run = |head: &str| shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head: head.into() });

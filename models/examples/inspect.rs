@@ -3,6 +3,8 @@
 //! that slot's offset lands from the detected one, and the mean position error of the matched truth.
 //! `cargo run --release -p obm-models --example inspect -- WEIGHTS [EPISODE] [CONFIG]`.
 
+mod common;
+
 use obm_models::Estimator;
 use obm_models::metrics::score;
 use obm_models::obm::ObmEstimator;
@@ -10,11 +12,10 @@ use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let weights = args.next().unwrap_or_else(|| "models/weights/household-a.safetensors".into());
-    let index: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(0);
-    let configuration: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let mut args = common::Positional::from_env();
+    let weights: String = args.next_or("weights", "models/weights/household-a.safetensors".into())?;
+    let index: u64 = args.next_or("index", 0)?;
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
     let mut est = ObmEstimator::from_checkpoint(std::path::Path::new(&weights))?;
     let sim = household::generate(&HouseholdConfig::new(configuration), Split::Test, 1, index);
     for (t, step) in sim.episode.steps.iter().enumerate() {

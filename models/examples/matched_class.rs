@@ -13,6 +13,8 @@
 //!
 //! `cargo run --release -p obm-models --example matched_class -- [WEIGHTS] [STEPS] [EPISODES] [CONFIG]`
 
+mod common;
+
 use std::collections::{BTreeMap, HashMap};
 use std::ops::AddAssign;
 
@@ -78,12 +80,11 @@ fn place_fit(h: &Hypothesis, table: u32, offset: [f64; 2]) -> [f64; 2] {
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let weights = args.next().unwrap_or_else(|| "models/weights/household-a.safetensors".into());
-    let steps: usize = args.next().map(|a| a.parse()).transpose()?.unwrap_or(50);
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(200);
-    let configuration: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let mut args = common::Positional::from_env();
+    let weights: String = args.next_or("weights", "models/weights/household-a.safetensors".into())?;
+    let steps: usize = args.next_or("steps", 50)?;
+    let episodes: u64 = args.next_or("episodes", 200)?;
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
     let config = HouseholdConfig::new(configuration);
     let mut counts: BTreeMap<(Relation, bool), Count> = BTreeMap::new();
     // For the objects matched to another slot while their own is kept, by moved: the own slot's and the

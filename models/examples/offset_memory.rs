@@ -6,6 +6,8 @@
 //! household metrics (the paper's matching, 0.15 on a wrong table) are computed for all three.
 //! `cargo run --release -p obm-models --example offset_memory -- [WEIGHTS] [EPISODES] [SEED] [CONFIG]`
 
+mod common;
+
 use std::collections::HashMap;
 
 use obm_models::Estimator;
@@ -38,12 +40,11 @@ impl Tally {
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let weights = args.next().unwrap_or_else(|| "models/weights/household-a.safetensors".into());
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(200);
-    let seed: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(2);
-    let configuration: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let mut args = common::Positional::from_env();
+    let weights: String = args.next_or("weights", "models/weights/household-a.safetensors".into())?;
+    let episodes: u64 = args.next_or("episodes", 200)?;
+    let seed: u64 = args.next_or("seed", 2)?;
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
     let config = HouseholdConfig::new(configuration);
     let mut tallies = [[Tally::default(); 3]; 3];
     for index in 0..episodes {

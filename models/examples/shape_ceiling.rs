@@ -17,6 +17,8 @@
 //! `cargo run --release -p obm-models --example shape_ceiling -- [ITERATIONS] [CONFIG] [CELLS]` (CELLS
 //! per axis of the feature, 8 by default, the cloud memory's; on B, 16 scored .434 against 8's .469).
 
+mod common;
+
 use std::collections::{BTreeMap, HashMap};
 
 use candle_core::Device;
@@ -116,15 +118,10 @@ impl Tally {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let iterations: u64 = args.first().map_or(Ok(3000), |s| s.parse())?;
-    let configuration = match args.get(1).map_or("A", String::as_str) {
-        "A" => Configuration::A,
-        "B" => Configuration::B,
-        "C" => Configuration::C,
-        other => anyhow::bail!("unknown configuration {other:?} (A, B or C)"),
-    };
-    let cells: usize = args.get(2).map_or(Ok(CLOUD_CELLS), |s| s.parse())?;
+    let mut args = common::Positional::from_env();
+    let iterations: u64 = args.next_or("iterations", 3000)?;
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
+    let cells: usize = args.next_or("cells", CLOUD_CELLS)?;
     anyhow::ensure!((1..=32).contains(&cells), "cells per axis must be 1 to 32, not {cells}");
     let config = HouseholdConfig::new(configuration);
     let device = Device::Cpu;

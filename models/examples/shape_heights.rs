@@ -8,6 +8,8 @@
 //! `cargo run --release -p obm-models --example shape_heights -- [EPISODES] [SEED] [CONFIG] [HEAD] [train]`
 //! (default 50 test episodes of seed 2, configuration A, the shipped head; `train` for training episodes).
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use obm_models::learned::{LearnedKind, SlotFilter};
@@ -99,14 +101,13 @@ impl FilterFn<BTreeMap<(String, bool), Bin>> for Job<'_> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(50);
-    let seed: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(2);
-    let config: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let mut args = common::Positional::from_env();
+    let episodes: u64 = args.next_or("episodes", 50)?;
+    let seed: u64 = args.next_or("seed", 2)?;
+    let config: Configuration = args.next_or("configuration", Configuration::A)?;
     let filter = TrainTask::Household(config).shipped_weights_of(LearnedKind::Obm);
-    let head = args.next().map(std::path::PathBuf::from).unwrap_or_else(|| shape::head_beside(&filter));
-    let split = if args.next().as_deref() == Some("train") { Split::Train } else { Split::Test };
+    let head = args.next::<std::path::PathBuf>("head")?.unwrap_or_else(|| shape::head_beside(&filter));
+    let split: Split = args.next_or("split", Split::Test)?;
     let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(split, seed, 0..episodes);
     let bins = shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head: head.clone() })?;
     println!("{episodes} {split:?} episodes of seed {seed}, configuration {config:?}, head {}", head.display());

@@ -14,6 +14,8 @@
 //!
 //! `cargo run --release -p obm-models --example stale_slots -- [WEIGHTS] [STEPS] [EPISODES] [CONFIG]`
 
+mod common;
+
 use std::collections::HashMap;
 
 use obm_models::Estimator;
@@ -99,12 +101,11 @@ fn table_of(truth: &[TruthEntry], object: u32) -> Option<u32> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let weights = args.next().unwrap_or_else(|| "models/weights/household-a.safetensors".into());
-    let steps: usize = args.next().map(|a| a.parse()).transpose()?.unwrap_or(10);
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(1000);
-    let configuration: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let mut args = common::Positional::from_env();
+    let weights: String = args.next_or("weights", "models/weights/household-a.safetensors".into())?;
+    let steps: usize = args.next_or("steps", 10)?;
+    let episodes: u64 = args.next_or("episodes", 1000)?;
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
     let config = HouseholdConfig::new(configuration);
     let mut origins = Origins::default();
     for index in 0..episodes {

@@ -8,6 +8,8 @@
 //!
 //! `cargo run --release -p obm-models --example tracking_tails -- [WEIGHTS] [STEPS] [OTHER_WEIGHTS]`
 
+mod common;
+
 use std::path::PathBuf;
 
 use obm_models::Estimator;
@@ -51,9 +53,10 @@ fn summary(name: &str, mut values: Vec<f64>) {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let weights = PathBuf::from(args.first().map_or("models/weights/tracking.safetensors", String::as_str));
-    let steps: usize = args.get(1).map_or(Ok(40), |s| s.parse())?;
+    let mut args = common::Positional::from_env();
+    let weights: PathBuf = args.next_or("weights", "models/weights/tracking.safetensors".into())?;
+    let steps: usize = args.next_or("steps", 40)?;
+    let other: Option<PathBuf> = args.next("other weights")?;
     let config = TrackingConfig { steps, ..TrackingConfig::default() };
     let episodes: Vec<Episode> =
         (0..1000).map(|i| obm_world::sim::tracking::generate(&config, Split::Test, 1, i)).collect();
@@ -62,7 +65,7 @@ fn main() -> anyhow::Result<()> {
     let fresh = ObmEstimator::from_checkpoint(&weights)?;
     let obm = per_episode(&episodes, steps, || fresh.clone());
     summary("OBM-Net", obm.clone());
-    if let Some(other) = args.get(2).map(PathBuf::from) {
+    if let Some(other) = other {
         let fresh = ObmEstimator::from_checkpoint(&other)?;
         let theirs = per_episode(&episodes, steps, || fresh.clone());
         summary(&format!("{}", other.display()), theirs.clone());

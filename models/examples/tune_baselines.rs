@@ -4,6 +4,8 @@
 //!
 //! `cargo run --release -p obm-models --example tune_baselines -- [EPISODES] [CONFIG]`
 
+mod common;
+
 use obm_models::Estimator;
 use obm_models::ds_slam::{DsSlam, DsSlamParams};
 use obm_models::metrics::{HouseholdReport, evaluate_household};
@@ -33,10 +35,10 @@ fn line(label: &str, r: &HouseholdReport) {
     );
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(200);
-    let configuration: Configuration = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(Configuration::A);
+fn main() -> anyhow::Result<()> {
+    let mut args = common::Positional::from_env();
+    let n: u64 = args.next_or("episodes", 200)?;
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
     let config = HouseholdConfig::new(configuration);
     let episodes: Vec<Episode> =
         (0..n).into_par_iter().map(|i| household::generate(&config, Split::Train, 1000, i).episode).collect();
@@ -79,4 +81,5 @@ fn main() {
             }
         }
     }
+    Ok(())
 }

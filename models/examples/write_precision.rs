@@ -4,6 +4,8 @@
 //! slot held the same object before (a repeat), another object (a merge) or none.
 //! `cargo run --release -p obm-models --example write_precision -- WEIGHTS [EPISODES] [CONFIG]`.
 
+mod common;
+
 use std::collections::HashMap;
 
 use obm_models::Estimator;
@@ -12,11 +14,10 @@ use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let weights = args.next().unwrap_or_else(|| "models/weights/household-a.safetensors".into());
-    let episodes: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(200);
-    let configuration: Configuration =
-        args.next().map(|a| a.parse()).transpose().map_err(anyhow::Error::msg)?.unwrap_or(Configuration::A);
+    let mut args = common::Positional::from_env();
+    let weights: String = args.next_or("weights", "models/weights/household-a.safetensors".into())?;
+    let episodes: u64 = args.next_or("episodes", 200)?;
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
     let edges = [0.0, 0.5, 0.7, 0.8, 0.9, 0.95, 1.01];
     // [bin] -> (count, sum of error, sum of table right)
     let mut bins = vec![(0usize, 0f64, 0usize); edges.len() - 1];

@@ -1,0 +1,38 @@
+//! What the probe examples share: their positional arguments.
+//!
+//! The examples are one-off measurements whose commands docs/RESULTS.md quotes, so each takes a few
+//! positional arguments with defaults rather than flags; this reads them with an error that names
+//! the argument. Included by each example as `mod common;` (a folder, so Cargo does not take it
+//! for an example of its own).
+
+// Each example uses some of these.
+#![allow(dead_code)]
+
+use std::fmt::Display;
+use std::str::FromStr;
+
+/// The command line's positional arguments, read in order.
+pub struct Positional(std::iter::Skip<std::env::Args>);
+
+impl Positional {
+    /// The arguments after the program's name.
+    pub fn from_env() -> Self {
+        Positional(std::env::args().skip(1))
+    }
+
+    /// The next argument parsed as `T`, or `default` where the command line ends.
+    pub fn next_or<T: FromStr>(&mut self, name: &str, default: T) -> anyhow::Result<T>
+    where
+        T::Err: Display,
+    {
+        Ok(self.next(name)?.unwrap_or(default))
+    }
+
+    /// The next argument parsed as `T`, if there is one.
+    pub fn next<T: FromStr>(&mut self, name: &str) -> anyhow::Result<Option<T>>
+    where
+        T::Err: Display,
+    {
+        self.0.next().map(|arg| arg.parse().map_err(|e| anyhow::anyhow!("argument {name} ({arg:?}): {e}"))).transpose()
+    }
+}
