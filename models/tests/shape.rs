@@ -284,7 +284,7 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     config.task = obm_models::obm::train::TrainTask::Household(Configuration::A);
     let out = dir.join("shape.safetensors");
     let mut losses = Vec::new();
-    let (trained, _) = train_shape_head(&net, &filter_weights, &config, &out, "test", |p| losses.push(p.loss)).unwrap();
+    let (trained, _) = train_shape_head(&net, &filter_weights, &config, &out, "test", false, |p| losses.push(p.loss)).unwrap();
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let (first, last) = (mean(&losses[..10]), mean(&losses[losses.len() - 10..]));
     assert!(last < 0.8 * first, "the shape loss fell from {first:.4} to only {last:.4}");
@@ -305,4 +305,60 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     // A filter checkpoint is not a shape head.
     let err = shape::load(&filter_weights, &Device::Cpu).expect_err("a filter is refused").to_string();
     assert!(err.contains("not a shape head"), "{err}");
+}
+
+/// Every tensor of a safetensors file, by name, as raw values.
+fn tensors_of(path: &std::path::Path) -> Vec<(String, Vec<f32>)> {
+    let mut tensors: Vec<_> = candle_core::safetensors::load(path, &Device::Cpu)
+        .unwrap()
+        .into_iter()
+        .map(|(name, t)| (name, t.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+        .collect();
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    tensors
+}
+
+#[test]
+fn a_resumed_head_run_ends_where_the_uninterrupted_one_does_and_refuses_other_settings() {
+    let (net, varmap) = small_filter();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let filter_weights = dir.join("filter.safetensors");
+    let meta = checkpoint::CheckpointMeta::new::<ObmNet>(net.config(), serde_json::json!({})).unwrap();
+    checkpoint::save(&varmap, &meta, &filter_weights).unwrap();
+    // Cut at 5, inside a round of 4 steps: the resumed run must rebuild that round's pool.
+    let whole = ShapeTrainConfig {
+        iterations: 12,
+        episodes_per_round: 1,
+        pairs: 4,
+        points: 64,
+        validation_episodes: 1,
+        validate_every: 1000,
+        checkpoint_every: 5,
+        seed: 3,
+        ..ShapeTrainConfig::default()
+    };
+    let uninterrupted = dir.join("uninterrupted.safetensors");
+    train_shape_head(&net, &filter_weights, &whole, &uninterrupted, "whole", false, |_| {}).unwrap();
+
+    let cut = dir.join("cut.safetensors");
+    let first_part = ShapeTrainConfig { iterations: 5, ..whole.clone() };
+    train_shape_head(&net, &filter_weights, &first_part, &cut, "first part", false, |_| {}).unwrap();
+    let mut resumed_from = Vec::new();
+    train_shape_head(&net, &filter_weights, &whole, &cut, "resumed", true, |p| resumed_from.push(p.iteration)).unwrap();
+    assert_eq!(resumed_from, (6..=12).collect::<Vec<_>>(), "the resumed run takes the steps the first part had not");
+    assert_eq!(tensors_of(&cut), tensors_of(&uninterrupted), "the resumed head is the uninterrupted head");
+    let (head, meta) = shape::load(&cut, &Device::Cpu).unwrap();
+    assert_eq!(meta.training["iteration"], 12);
+    assert_eq!(meta.training["command"], "first part", "the command that started the run stays recorded");
+    assert_eq!(head.config(), shape::load(&uninterrupted, &Device::Cpu).unwrap().0.config());
+
+    // A finished run, or other settings, are refused and leave the checkpoint as it was.
+    let before = tensors_of(&cut);
+    let err = train_shape_head(&net, &filter_weights, &whole, &cut, "again", true, |_| {}).unwrap_err();
+    assert!(format!("{err:#}").contains("already trained for 12 iterations"), "{err:#}");
+    let other = ShapeTrainConfig { iterations: 20, pairs: 8, ..whole.clone() };
+    let err = train_shape_head(&net, &filter_weights, &other, &cut, "other", true, |_| {}).unwrap_err();
+    assert!(format!("{err:#}").contains("settings differ"), "{err:#}");
+    assert_eq!(tensors_of(&cut), before);
 }

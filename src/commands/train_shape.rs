@@ -61,8 +61,12 @@ pub struct TrainShapeArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Overwrite --out if it holds a checkpoint.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     pub force: bool,
+    /// Continue the run whose checkpoint --out holds, with the settings that started it (only
+    /// --iterations may change); it draws what the uninterrupted run would have.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 struct Train<'a> {
@@ -70,13 +74,14 @@ struct Train<'a> {
     config: &'a ShapeTrainConfig,
     out: &'a Path,
     command: String,
+    resume: bool,
     bar: ProgressBar,
 }
 
 impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
     fn call<M: SlotFilter>(self, net: &M) -> Result<(ShapeHead, ShapeReport)> {
         let bar = self.bar;
-        let report = train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, |p| {
+        let report = train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, self.resume, |p| {
             bar.set_position(p.iteration);
             bar.set_message(format!(
                 "loss {:.4}, sampled voxels right {:.3}, lr {:.1e}, {:.0} pairs/s",
@@ -127,9 +132,13 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("models/weights/{}.safetensors", shape::weights_name(&stem))));
-    if out.exists() && !args.force {
+    if args.resume && !out.exists() {
+        bail!("--resume: {} holds no checkpoint to continue", out.display());
+    }
+    if out.exists() && !args.force && !args.resume {
         bail!(
-            "{} already holds a checkpoint: pass --force to overwrite it, or --out to write elsewhere",
+            "{} already holds a checkpoint: pass --resume to continue it, --force to overwrite it, or --out to \
+             write elsewhere",
             out.display()
         );
     }
@@ -153,7 +162,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     let command = super::eval::command_line();
-    let train = Train { filter_weights: &filter_weights, config: &config, out: &out, command, bar };
+    let train = Train { filter_weights: &filter_weights, config: &config, out: &out, command, resume: args.resume, bar };
     let (head, report) = shape::with_filter(args.model, &filter_weights, train)?;
     let last = report.last();
     println!("occupied from p = {:.2} (the threshold with the best validation IoU)", head.config().threshold);

@@ -13,12 +13,16 @@
 //! [`Pairing::Holding`] each object is paired with the slot holding its detections rather than the slot
 //! the metrics match to it (see there why). With `extra_meshes` the training episodes also show the
 //! extra training meshes, so the head sees a hundred instances per class instead of ten.
+//!
+//! Resuming: each checkpoint also writes the optimiser's state (`<stem>.optimizer.safetensors`) and the
+//! voxel sampler's position, and the rounds are drawn from the iteration number, so a run continued from
+//! a checkpoint takes the steps the uninterrupted run would have taken, bit for bit.
 
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use obm_world::episode::Split;
 use obm_world::object::MeshId;
@@ -192,15 +196,94 @@ pub fn bce_with_logits(logits: &Tensor, labels: &Tensor, weights: &Tensor) -> ca
     (loss * weights)?.sum_all()? / f64::from(weights.sum_all()?.to_scalar::<f32>()?)
 }
 
+/// Where a head's optimiser state is kept beside its checkpoint, for `--resume`.
+pub fn optimizer_path(weights: &Path) -> PathBuf {
+    weights.with_extension("optimizer.safetensors")
+}
+
+/// Where a resumed run picks up: the checkpoint's step count, its threshold and its voxel sampler's
+/// position, read after the head's and optimiser's variables were set from it.
+struct ResumePoint {
+    iteration: u64,
+    threshold: f32,
+    rng_word_pos: u128,
+    command: String,
+}
+
+/// Sets `varmap` and `opt` from the checkpoint at `weights` and returns where its run stopped. Refuses a
+/// checkpoint of another filter, architecture or configuration (only the iteration count may grow):
+/// a resumed run continues the same run.
+fn resume_from(
+    weights: &Path,
+    filter_weights: &Path,
+    config: &ShapeTrainConfig,
+    head_config: &ShapeHeadConfig,
+    varmap: &mut candle_nn::VarMap,
+    opt: &mut AdamW,
+) -> Result<ResumePoint> {
+    let cannot = || format!("cannot resume {}", weights.display());
+    let (held_head, meta) = super::load(weights, &Device::Cpu).with_context(cannot)?;
+    let training = &meta.training;
+    let command = training["command"].as_str().unwrap_or("?").to_owned();
+    let held: ShapeTrainConfig = serde_json::from_value(training["train_config"].clone()).with_context(cannot)?;
+    let held_filter = training["filter_weights"].as_str().unwrap_or("?");
+    let filter_name = filter_weights.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+    anyhow::ensure!(
+        held_filter == filter_name,
+        "{} is the head of {held_filter}, not of {filter_name}: resume it on its own filter",
+        weights.display()
+    );
+    anyhow::ensure!(
+        ShapeTrainConfig { iterations: config.iterations, ..held } == *config,
+        "{} was trained by `{command}`, whose settings differ from this run's: resume it with that \
+         command and --resume (only --iterations may change)",
+        weights.display()
+    );
+    anyhow::ensure!(
+        ShapeHeadConfig { threshold: head_config.threshold, ..*held_head.config() } == *head_config,
+        "{} has another architecture than this run's head",
+        weights.display()
+    );
+    anyhow::ensure!(
+        held.lr_min.is_none() || held.iterations == config.iterations,
+        "{} decays its learning rate over {} iterations (--lr-min): resume it with --iterations {}",
+        weights.display(),
+        held.iterations,
+        held.iterations
+    );
+    let iteration = training["iteration"].as_u64().with_context(cannot)?;
+    anyhow::ensure!(
+        iteration < config.iterations,
+        "{} has already trained for {iteration} iterations: pass a larger --iterations to train it further",
+        weights.display()
+    );
+    let rng_word_pos = training["rng_word_pos"]
+        .as_str()
+        .and_then(|s| s.parse().ok())
+        .with_context(|| format!("{} was written before train-shape could resume", weights.display()))?;
+    varmap.load(weights).with_context(cannot)?;
+    let optimizer = optimizer_path(weights);
+    opt.load(&optimizer).with_context(|| format!("cannot read the optimiser state {}", optimizer.display()))?;
+    anyhow::ensure!(
+        opt.step == iteration,
+        "{} holds the optimiser of step {}, the head of step {iteration}",
+        optimizer.display(),
+        opt.step
+    );
+    Ok(ResumePoint { iteration, threshold: held_head.config().threshold, rng_word_pos, command })
+}
+
 /// Trains a shape head on the frozen `net` and writes it to `weights` (with `filter_weights`, the
-/// filter's checkpoint, and `command` recorded beside it). Returns the head as written (its threshold
-/// chosen on validation) and its last validation.
+/// filter's checkpoint, and `command` recorded beside it), or with `resume` continues the run whose
+/// checkpoint `weights` holds: the resumed run draws what the uninterrupted one would have. Returns the
+/// head as written (its threshold chosen on validation) and its last validation.
 pub fn train_shape_head<M: SlotFilter>(
     net: &M,
     filter_weights: &Path,
     config: &ShapeTrainConfig,
     weights: &Path,
     command: &str,
+    resume: bool,
     mut on_progress: impl FnMut(&ShapeProgress),
 ) -> Result<(ShapeHead, ShapeReport)> {
     let device = Device::Cpu;
@@ -208,9 +291,18 @@ pub fn train_shape_head<M: SlotFilter>(
         hidden: config.hidden,
         ..ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim()).with_clouds(config.clouds)
     };
-    let (mut head, varmap) = build(head_config, config.seed, &device)?;
+    let (mut head, mut varmap) = build(head_config, config.seed, &device)?;
     let parameters = parameter_count(&varmap);
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5A4E_0001);
+    let (start, command) = if resume {
+        let point = resume_from(weights, filter_weights, config, &head_config, &mut varmap, &mut opt)?;
+        head.set_threshold(point.threshold);
+        rng.set_word_pos(point.rng_word_pos);
+        (point.iteration, point.command)
+    } else {
+        (0, command.to_owned())
+    };
     let spec = config.task.spec();
     let validation: Vec<_> = spec.generate_range(Split::Test, 0x5EED_0BAD ^ 0x5A4E, 0..config.validation_episodes);
     let mut training_spec = spec.clone();
@@ -221,13 +313,12 @@ pub fn train_shape_head<M: SlotFilter>(
         household.extra_training_meshes = true;
     }
     let steps = config.task.report_steps();
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5A4E_0001);
     let mut truths = HashMap::new();
     let mut pool: Vec<SlotMatch> = Vec::new();
     let mut last_report = None;
     let started = Instant::now();
-    for it in 0..config.iterations {
-        if it % config.steps_per_round == 0 {
+    for it in start..config.iterations {
+        if it % config.steps_per_round == 0 || it == start {
             let round = it / config.steps_per_round;
             let n = config.episodes_per_round as u64;
             let episodes: Vec<_> =
@@ -255,7 +346,7 @@ pub fn train_shape_head<M: SlotFilter>(
             loss: f64::from(loss.to_scalar::<f32>()?),
             lr: opt.lr,
             sample_accuracy,
-            pairs_per_second: (iteration as usize * config.pairs) as f64 / started.elapsed().as_secs_f64(),
+            pairs_per_second: ((iteration - start) as usize * config.pairs) as f64 / started.elapsed().as_secs_f64(),
             validation: None,
         };
         anyhow::ensure!(progress.loss.is_finite(), "the shape loss diverged at iteration {iteration}");
@@ -279,12 +370,15 @@ pub fn train_shape_head<M: SlotFilter>(
                     "command": command,
                     "seed": config.seed,
                     "iteration": iteration,
+                    // As a string: JSON numbers do not hold 128 bits.
+                    "rng_word_pos": rng.get_word_pos().to_string(),
                     "parameters": parameters,
                     "train_config": config,
                     "last_validation": progress.validation.map(|(t, a, i)| serde_json::json!({"threshold": t, "voxel_accuracy": a, "iou": i})),
                 }),
             )?;
             checkpoint::save(&varmap, &meta, weights)?;
+            opt.save(&optimizer_path(weights))?;
         }
         on_progress(&progress);
     }
