@@ -9,6 +9,7 @@ use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter, p
 use obm_models::metrics::VectorReport;
 use obm_models::obm::train::{TrainTask, Validation, validate};
 use obm_models::obm::{ObmNet, checkpoint};
+use obm_models::shape::eval::ShapeTally;
 use obm_world::episode::Split;
 use obm_world::sim::{ClusteringVariant, Configuration, HouseholdConfig, TaskSpec};
 
@@ -223,24 +224,30 @@ const SET_TRANSFORMER_CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = 
     (ClusteringVariant::Angular, 0.855, 2.19),
 ];
 
-/// The shipped shape head of `config`'s OBM-Net on 8 fixed test episodes after 50 observations:
-/// voxel accuracy and IoU, checked against floors. An all-empty grid scores accuracy about .96 and
-/// IoU 0, so the IoU floor is the one that catches a regression.
-fn assert_shape_floor(config: Configuration, iou_floor: f64) {
+/// The shipped shape head of `config`'s `kind` filter on 8 fixed test episodes after 50
+/// observations: voxel accuracy and IoU.
+fn shape_quality<M: SlotFilter>(config: Configuration, kind: LearnedKind) -> ShapeTally {
     use obm_models::shape;
     use obm_models::shape::eval::evaluate_shapes;
-    let task = TrainTask::Household(config);
-    let (net, _, _) = checkpoint::load::<ObmNet>(&task.shipped_weights(), &Device::Cpu).expect("the filter loads");
-    let head = shape::load(&shape::head_beside(&task.shipped_weights()), &Device::Cpu).expect("the head loads").0;
+    let weights = TrainTask::Household(config).shipped_weights_of(kind);
+    let (net, _, _) = checkpoint::load::<M>(&weights, &Device::Cpu).expect("the filter loads");
+    let head = shape::load(&shape::head_beside(&weights), &Device::Cpu).expect("the head loads").0;
     let episodes = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, SEED, 0..8);
     let report = evaluate_shapes(&net, &head, &episodes, &[50], &Device::Cpu).expect("evaluation runs");
     let t = report.last();
     println!(
-        "shape head {config:?}, 8 test episodes, after 50 observations: voxel accuracy {:.4}, IoU {:.3} ({} objects)",
+        "shape head of {kind} {config:?}, 8 test episodes, after 50 observations: voxel accuracy {:.4}, IoU {:.3} ({} objects)",
         t.accuracy(),
         t.iou(),
         t.objects
     );
+    t
+}
+
+/// OBM-Net's shipped shape head of `config`, checked against floors. An all-empty grid scores
+/// accuracy about .96 and IoU 0, so the IoU floor is the one that catches a regression.
+fn assert_shape_floor(config: Configuration, iou_floor: f64) {
+    let t = shape_quality::<ObmNet>(config, LearnedKind::Obm);
     assert!(t.iou() >= iou_floor && t.accuracy() >= SHAPE_ACCURACY_FLOOR, "{t:?}");
 }
 
@@ -293,6 +300,31 @@ fn shipped_shape_head_c_keeps_its_quality() {
 /// `runs/shape-household-c-clouds`, .443 and .9729; the paper's head on that filter's slot state alone
 /// .412 and .9702; the head of the unbounded C filter: .387 and .9639).
 const SHAPE_IOU_FLOOR_C: f64 = 0.40;
+
+/// The learned baselines' shipped shape heads (each on its filter's slot features alone: they have no
+/// slot attention to gather a cloud memory with) on the same 8 episodes: IoU floors about .07 below
+/// what the committed heads (3,000 iterations each) measured on this set, IoU and voxel accuracy: the
+/// LSTM's .412 and .9623 (A, 75 objects), .275 and .9773 (B, 76), .381 and .9598 (C, 80); the Set
+/// Transformer's .439 and .9680, .313 and .9787, .408 and .9704.
+#[test]
+fn shipped_baseline_shape_heads_keep_their_quality() {
+    let floors: [(LearnedKind, Configuration, f64); 6] = [
+        (LearnedKind::Lstm, Configuration::A, 0.34),
+        (LearnedKind::Lstm, Configuration::B, 0.21),
+        (LearnedKind::Lstm, Configuration::C, 0.31),
+        (LearnedKind::SetTransformer, Configuration::A, 0.37),
+        (LearnedKind::SetTransformer, Configuration::B, 0.25),
+        (LearnedKind::SetTransformer, Configuration::C, 0.34),
+    ];
+    for (kind, config, iou_floor) in floors {
+        let t = match kind {
+            LearnedKind::Lstm => shape_quality::<LstmNet>(config, kind),
+            LearnedKind::SetTransformer => shape_quality::<SetTransformerNet>(config, kind),
+            LearnedKind::Obm => unreachable!("OBM-Net's heads have their own tests"),
+        };
+        assert!(t.iou() >= iou_floor && t.accuracy() >= SHAPE_ACCURACY_FLOOR, "{kind} {config}: {t:?}");
+    }
+}
 
 #[test]
 fn shipped_tracking_weights_keep_their_quality() {
