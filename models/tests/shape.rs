@@ -284,7 +284,8 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     config.task = obm_models::obm::train::TrainTask::Household(Configuration::A);
     let out = dir.join("shape.safetensors");
     let mut losses = Vec::new();
-    let (trained, _) = train_shape_head(&net, &filter_weights, &config, &out, "test", false, |p| losses.push(p.loss)).unwrap();
+    let (trained, _) =
+        train_shape_head(&net, &filter_weights, &config, &out, "test", false, |p| losses.push(p.loss)).unwrap();
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let (first, last) = (mean(&losses[..10]), mean(&losses[losses.len() - 10..]));
     assert!(last < 0.8 * first, "the shape loss fell from {first:.4} to only {last:.4}");

@@ -81,21 +81,22 @@ struct Train<'a> {
 impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
     fn call<M: SlotFilter>(self, net: &M) -> Result<(ShapeHead, ShapeReport)> {
         let bar = self.bar;
-        let report = train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, self.resume, |p| {
-            bar.set_position(p.iteration);
-            bar.set_message(format!(
-                "loss {:.4}, sampled voxels right {:.3}, lr {:.1e}, {:.0} pairs/s",
-                p.loss, p.sample_accuracy, p.lr, p.pairs_per_second
-            ));
-            if let Some((threshold, accuracy, iou)) = p.validation {
-                let line = format!(
-                    "iteration {}: loss {:.4}; validation: voxel accuracy {accuracy:.4}, IoU {iou:.3} \
+        let report =
+            train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, self.resume, |p| {
+                bar.set_position(p.iteration);
+                bar.set_message(format!(
+                    "loss {:.4}, sampled voxels right {:.3}, lr {:.1e}, {:.0} pairs/s",
+                    p.loss, p.sample_accuracy, p.lr, p.pairs_per_second
+                ));
+                if let Some((threshold, accuracy, iou)) = p.validation {
+                    let line = format!(
+                        "iteration {}: loss {:.4}; validation: voxel accuracy {accuracy:.4}, IoU {iou:.3} \
                      (occupied from p = {threshold:.2})",
-                    p.iteration, p.loss
-                );
-                if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
-            }
-        })?;
+                        p.iteration, p.loss
+                    );
+                    if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+                }
+            })?;
         bar.finish_and_clear();
         Ok(report)
     }
@@ -162,7 +163,8 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     let command = super::eval::command_line();
-    let train = Train { filter_weights: &filter_weights, config: &config, out: &out, command, resume: args.resume, bar };
+    let train =
+        Train { filter_weights: &filter_weights, config: &config, out: &out, command, resume: args.resume, bar };
     let (head, report) = shape::with_filter(args.model, &filter_weights, train)?;
     let last = report.last();
     println!("occupied from p = {:.2} (the threshold with the best validation IoU)", head.config().threshold);
