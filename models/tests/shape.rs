@@ -260,14 +260,20 @@ fn the_heads_learning_rate_is_constant_or_a_cosine_from_lr_on_the_first_step_to_
     assert!(rates.windows(2).all(|w| w[1] < w[0]), "the rate falls at every step");
 }
 
-#[test]
-fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
+/// A small filter saved as `dir/filter.safetensors`, the frozen first stage of the head runs below.
+fn saved_small_filter(dir: &std::path::Path) -> (ObmNet, candle_nn::VarMap, std::path::PathBuf) {
     let (net, varmap) = small_filter();
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path();
     let filter_weights = dir.join("filter.safetensors");
     let meta = checkpoint::CheckpointMeta::new::<ObmNet>(net.config(), serde_json::json!({})).unwrap();
     checkpoint::save(&varmap, &meta, &filter_weights).unwrap();
+    (net, varmap, filter_weights)
+}
+
+#[test]
+fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (net, varmap, filter_weights) = saved_small_filter(dir);
     let before: Vec<f32> =
         varmap.all_vars().iter().flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect();
 
@@ -321,12 +327,9 @@ fn tensors_of(path: &std::path::Path) -> Vec<(String, Vec<f32>)> {
 
 #[test]
 fn a_resumed_head_run_ends_where_the_uninterrupted_one_does_and_refuses_other_settings() {
-    let (net, varmap) = small_filter();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let filter_weights = dir.join("filter.safetensors");
-    let meta = checkpoint::CheckpointMeta::new::<ObmNet>(net.config(), serde_json::json!({})).unwrap();
-    checkpoint::save(&varmap, &meta, &filter_weights).unwrap();
+    let (net, _, filter_weights) = saved_small_filter(dir);
     // Cut at 5, inside a round of 4 steps: the resumed run must rebuild that round's pool.
     let whole = ShapeTrainConfig {
         iterations: 12,
