@@ -81,8 +81,16 @@ struct Train<'a> {
 impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
     fn call<M: SlotFilter>(self, net: &M) -> Result<(ShapeHead, ShapeReport)> {
         let bar = self.bar;
+        let mut first = true;
         let report =
             train_shape_head(net, self.filter_weights, self.config, self.out, &self.command, self.resume, |p| {
+                if std::mem::take(&mut first) && self.resume {
+                    // Start the bar and its rate where the checkpoint stopped, not at 0.
+                    bar.set_position(p.iteration - 1);
+                    bar.reset_eta();
+                    let line = format!("resuming {} after iteration {}", self.out.display(), p.iteration - 1);
+                    if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+                }
                 bar.set_position(p.iteration);
                 bar.set_message(format!(
                     "loss {:.4}, sampled voxels right {:.3}, lr {:.1e}, {:.0} pairs/s",
