@@ -71,6 +71,12 @@ pub fn meta_path(weights: &Path) -> PathBuf {
     weights.with_extension("json")
 }
 
+/// `weights.safetensors` -> `weights.optimizer.safetensors`: the optimiser's state beside a
+/// checkpoint, which `--resume` (and a warm start) continue from.
+pub fn optimizer_path(weights: &Path) -> PathBuf {
+    weights.with_extension("optimizer.safetensors")
+}
+
 pub fn save(varmap: &VarMap, meta: &CheckpointMeta, weights: &Path) -> Result<()> {
     if let Some(dir) = weights.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

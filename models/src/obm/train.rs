@@ -796,7 +796,7 @@ fn train_model<M: SlotFilter>(
             anyhow::ensure!(meta.config_of::<M>()? == model, "the checkpoint's architecture differs from this run's");
             let mut vm = varmap.clone();
             vm.load(weights).with_context(|| format!("cannot resume from {}", weights.display()))?;
-            opt.load(&weights.with_extension("optimizer.safetensors"))?;
+            opt.load(&checkpoint::optimizer_path(weights))?;
             start = opt.step;
         }
         Start::WarmStart(source) => {
@@ -806,7 +806,7 @@ fn train_model<M: SlotFilter>(
                 .with_context(|| format!("cannot warm-start from {}", source.display()))?;
             load_warm_start(&varmap, source)?;
             // The optimiser keeps zero moments for the variables the checkpoint lacks.
-            opt.load(&source.with_extension("optimizer.safetensors"))
+            opt.load(&checkpoint::optimizer_path(source))
                 .with_context(|| format!("cannot read the optimiser state of {}", source.display()))?;
             start = opt.step;
         }
@@ -908,7 +908,7 @@ fn train_model<M: SlotFilter>(
                 }),
             )?;
             checkpoint::save(&varmap, &meta, weights)?;
-            opt.save(&weights.with_extension("optimizer.safetensors"))?;
+            opt.save(&checkpoint::optimizer_path(weights))?;
         }
         on_progress(&progress);
     }

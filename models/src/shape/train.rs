@@ -19,7 +19,7 @@
 //! a checkpoint takes the steps the uninterrupted run would have taken, bit for bit.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -196,11 +196,6 @@ pub fn bce_with_logits(logits: &Tensor, labels: &Tensor, weights: &Tensor) -> ca
     (loss * weights)?.sum_all()? / f64::from(weights.sum_all()?.to_scalar::<f32>()?)
 }
 
-/// Where a head's optimiser state is kept beside its checkpoint, for `--resume`.
-pub fn optimizer_path(weights: &Path) -> PathBuf {
-    weights.with_extension("optimizer.safetensors")
-}
-
 /// Where a resumed run picks up: the checkpoint's step count, its threshold and its voxel sampler's
 /// position, read after the head's and optimiser's variables were set from it.
 struct ResumePoint {
@@ -262,7 +257,7 @@ fn resume_from(
         .and_then(|s| s.parse().ok())
         .with_context(|| format!("{} was written before train-shape could resume", weights.display()))?;
     varmap.load(weights).with_context(cannot)?;
-    let optimizer = optimizer_path(weights);
+    let optimizer = checkpoint::optimizer_path(weights);
     opt.load(&optimizer).with_context(|| format!("cannot read the optimiser state {}", optimizer.display()))?;
     anyhow::ensure!(
         opt.step == iteration,
@@ -378,7 +373,7 @@ pub fn train_shape_head<M: SlotFilter>(
                 }),
             )?;
             checkpoint::save(&varmap, &meta, weights)?;
-            opt.save(&optimizer_path(weights))?;
+            opt.save(&checkpoint::optimizer_path(weights))?;
         }
         on_progress(&progress);
     }
