@@ -1,0 +1,197 @@
+//! The shape IoU a *perfect* shape head would reach under the household matching, on memories that
+//! know which object every detection shows: how much of issue 5's IoU bar (.6 after 50
+//! observations) is left to a learned memory once the matching itself is accounted for.
+//!
+//! The shape metrics (docs/RESULTS.md, Shapes) decode the slot the paper's matching gives each true
+//! object: the slot nearest its *current* table and offset. An object that moved while unseen (a
+//! jumper that teleported, a mover that slid past a neighbour) is matched to whichever slot sits
+//! where it is now, which may stand for another object, and then even a head that draws each slot's
+//! object exactly draws the wrong shape. Two memories that never confuse identities:
+//! - `oracle`: the project's oracle (`obm_models::oracle`): true identities and true dynamics, the
+//!   most likely number of teleports since each sighting;
+//! - `last seen`: true identities, no dynamics: each object where it was last seen.
+//!
+//! The perfect head draws a slot's object as it is (its mesh's true occupancy in its true yaw), so
+//! an object matched to its own slot scores IoU 1 and one matched to another object's slot scores
+//! the IoU of the two true shapes. Printed after 10, 25 and 50 observations: the share of objects
+//! matched to their own slot, the share whose matched slot has their class, the mean IoU of the
+//! others (another object's shape drawn), the perfect head's IoU, and the IoU a real head would need
+//! on the objects matched to their own slot for the whole to reach .6 (if it drew the others as the
+//! perfect head does), with the same by class after the last count.
+//!
+//! `cargo run --release -p obm-models --example matching_ceiling -- [CONFIG] [EPISODES] [SEED]`
+//! (A, 200 and 1 by default: the episodes of the shape table).
+
+mod common;
+
+use std::collections::{BTreeMap, HashMap};
+
+use obm_models::Estimator;
+use obm_models::metrics::score;
+use obm_models::oracle::Oracle;
+use obm_models::shape::target::aligned_occupancy;
+use obm_world::episode::{Split, TruthEntry};
+use obm_world::object::MeshId;
+use obm_world::sim::Configuration;
+use obm_world::sim::dynamics::{DynamicsParams, TeleportSchedule};
+use obm_world::sim::household::{self, HouseholdConfig};
+use obm_world::{MAX_OBJECTS_SEEN, ObjectClass};
+use rayon::prelude::*;
+
+const COUNTS: [usize; 3] = [10, 25, 50];
+
+/// Issue 5's IoU bar.
+const BAR: f64 = 0.6;
+
+/// Sums over matched objects.
+#[derive(Debug, Default, Clone, Copy)]
+struct Tally {
+    objects: usize,
+    own_slot: usize,
+    class_right: usize,
+    iou_sum: f64,
+}
+
+/// The IoU a head on the memory's slots must reach on the objects matched to their own slot for the
+/// whole to reach `bar`, if it drew the other matches' slots as the perfect head does.
+fn needed_own_iou(t: &Tally, bar: f64) -> f64 {
+    let n = t.objects.max(1) as f64;
+    let others = t.iou_sum - t.own_slot as f64;
+    (bar * n - others) / (t.own_slot.max(1) as f64)
+}
+
+impl Tally {
+    fn add(&mut self, other: &Tally) {
+        self.objects += other.objects;
+        self.own_slot += other.own_slot;
+        self.class_right += other.class_right;
+        self.iou_sum += other.iou_sum;
+    }
+
+    fn row(&self, what: &str) -> String {
+        let n = self.objects.max(1) as f64;
+        let others = (self.objects - self.own_slot).max(1) as f64;
+        format!(
+            "| {what} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            self.objects,
+            self.own_slot as f64 / n,
+            self.class_right as f64 / n,
+            (self.iou_sum - self.own_slot as f64) / others,
+            self.iou_sum / n,
+            needed_own_iou(self, BAR),
+        )
+    }
+}
+
+/// What a slot of an identity-keeping memory stands for: the object, its class and its true shape.
+#[derive(Debug, Clone, Copy)]
+struct Known {
+    object: u32,
+    class: ObjectClass,
+    mesh: MeshId,
+    yaw: f64,
+}
+
+/// The IoU of two occupancy grids (1 for two empty ones).
+fn iou(a: &[bool], b: &[bool]) -> f64 {
+    let (both, either) = a
+        .iter()
+        .zip(b)
+        .fold((0usize, 0usize), |(both, either), (&x, &y)| (both + usize::from(x && y), either + usize::from(x || y)));
+    if either == 0 { 1.0 } else { both as f64 / either as f64 }
+}
+
+/// The tallies of one episode: per observation count, and per class at the last count.
+type EpisodeTallies = (BTreeMap<usize, Tally>, BTreeMap<&'static str, Tally>);
+
+fn run_episode(config: &HouseholdConfig, dynamics: DynamicsParams, seed: u64, index: u64) -> EpisodeTallies {
+    let sim = household::generate(config, Split::Test, seed, index);
+    let mut memory = Oracle::new(&sim.episode, &sim.frames, dynamics, MAX_OBJECTS_SEEN);
+    // The oracle's slots follow the order in which objects were first seen.
+    let mut slots: Vec<u32> = Vec::new();
+    let mut grids: HashMap<u32, Vec<bool>> = HashMap::new();
+    let (mut at, mut per_class) = (BTreeMap::new(), BTreeMap::new());
+    let last = *COUNTS.iter().max().expect("counts");
+    for (t, step) in sim.episode.steps.iter().enumerate().take(last) {
+        let out = memory.observe(&step.obs);
+        if let (Some(_), Some(object)) = (step.obs.detection(), step.observed) {
+            if !slots.contains(&object) {
+                slots.push(object);
+            }
+        }
+        let observations = t + 1;
+        if !COUNTS.contains(&observations) {
+            continue;
+        }
+        let truth: HashMap<u32, Known> = step
+            .truth
+            .iter()
+            .filter_map(|e| match *e {
+                TruthEntry::Object { object, class, mesh, yaw, .. } => {
+                    Some((object, Known { object, class, mesh, yaw }))
+                }
+                TruthEntry::Vector { .. } => None,
+            })
+            .collect();
+        let mut grid_of = |k: &Known| grids.entry(k.object).or_insert_with(|| aligned_occupancy(k.mesh, k.yaw)).clone();
+        let mut tally = Tally::default();
+        for s in score(&out.hypotheses, &step.truth) {
+            let object = truth[&s.object];
+            let drawn = slots.get(s.slot).and_then(|o| truth.get(o)).copied();
+            let one = match drawn {
+                Some(d) if d.object == object.object => Tally { objects: 1, own_slot: 1, class_right: 1, iou_sum: 1.0 },
+                Some(d) => Tally {
+                    objects: 1,
+                    own_slot: 0,
+                    class_right: usize::from(d.class == object.class),
+                    iou_sum: iou(&grid_of(&d), &grid_of(&object)),
+                },
+                // A slot that stands for no object: the perfect head draws nothing.
+                None => Tally { objects: 1, ..Tally::default() },
+            };
+            tally.add(&one);
+            if observations == last {
+                per_class.entry(object.class.name()).or_insert_with(Tally::default).add(&one);
+            }
+        }
+        at.insert(observations, tally);
+    }
+    (at, per_class)
+}
+
+fn main() -> anyhow::Result<()> {
+    let mut args = common::Positional::from_env();
+    let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
+    let episodes: u64 = args.next_or("episodes", 200)?;
+    let seed: u64 = args.next_or("seed", 1)?;
+    let config = HouseholdConfig::new(configuration);
+    let true_dynamics = config.dynamics;
+    let no_dynamics = DynamicsParams { speed_scale: 0.0, teleport: TeleportSchedule::Never, ..true_dynamics };
+    println!(
+        "the perfect shape head under the household matching, {episodes} test episodes of {configuration} (seed {seed})"
+    );
+    for (name, dynamics) in [("oracle", true_dynamics), ("last seen", no_dynamics)] {
+        let results: Vec<EpisodeTallies> =
+            (0..episodes).into_par_iter().map(|i| run_episode(&config, dynamics, seed, i)).collect();
+        let (mut at, mut per_class) = (BTreeMap::<usize, Tally>::new(), BTreeMap::<&str, Tally>::new());
+        for (a, c) in &results {
+            for (k, v) in a {
+                at.entry(*k).or_default().add(v);
+            }
+            for (k, v) in c {
+                per_class.entry(*k).or_default().add(v);
+            }
+        }
+        println!(
+            "\n{name}\n| after | objects | matched to its own slot | the slot's class right | IoU on another object's slot | perfect head's IoU | own-slot IoU a head needs for .6 |"
+        );
+        println!("|---|---|---|---|---|---|---|");
+        for (k, v) in &at {
+            println!("{}", v.row(&k.to_string()));
+        }
+        for (k, v) in &per_class {
+            println!("{}", v.row(&format!("{k}, after {}", COUNTS[COUNTS.len() - 1])));
+        }
+    }
+    Ok(())
+}
