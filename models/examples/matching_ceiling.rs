@@ -114,10 +114,10 @@ fn run_episode(config: &HouseholdConfig, dynamics: DynamicsParams, seed: u64, in
     let last = *COUNTS.iter().max().expect("counts");
     for (t, step) in sim.episode.steps.iter().enumerate().take(last) {
         let out = memory.observe(&step.obs);
-        if let (Some(_), Some(object)) = (step.obs.detection(), step.observed) {
-            if !slots.contains(&object) {
-                slots.push(object);
-            }
+        if let (Some(_), Some(object)) = (step.obs.detection(), step.observed)
+            && !slots.contains(&object)
+        {
+            slots.push(object);
         }
         let observations = t + 1;
         if !COUNTS.contains(&observations) {
