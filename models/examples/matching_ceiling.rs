@@ -29,6 +29,7 @@ use std::collections::{BTreeMap, HashMap};
 use obm_models::Estimator;
 use obm_models::metrics::score;
 use obm_models::oracle::Oracle;
+use obm_models::shape::eval::grid_scores;
 use obm_models::shape::target::aligned_occupancy;
 use obm_world::episode::{Split, TruthEntry};
 use obm_world::object::MeshId;
@@ -92,13 +93,14 @@ struct Known {
     yaw: f64,
 }
 
-/// The IoU of two occupancy grids (1 for two empty ones).
-fn iou(a: &[bool], b: &[bool]) -> f64 {
-    let (both, either) = a
-        .iter()
-        .zip(b)
-        .fold((0usize, 0usize), |(both, either), (&x, &y)| (both + usize::from(x && y), either + usize::from(x || y)));
-    if either == 0 { 1.0 } else { both as f64 / either as f64 }
+/// The IoU of the perfect head drawing `drawn`'s true shape for `object`, scored as the shape
+/// metrics score a head's grid ([`grid_scores`]); `grids` caches each object's true occupancy.
+fn drawn_iou(grids: &mut HashMap<u32, Vec<bool>>, drawn: &Known, object: &Known) -> f64 {
+    for k in [drawn, object] {
+        grids.entry(k.object).or_insert_with(|| aligned_occupancy(k.mesh, k.yaw));
+    }
+    let probabilities: Vec<f32> = grids[&drawn.object].iter().map(|&occupied| f32::from(u8::from(occupied))).collect();
+    grid_scores(&probabilities, &grids[&object.object], 0.5).1
 }
 
 /// The tallies of one episode: per observation count, and per class at the last count.
@@ -133,7 +135,6 @@ fn run_episode(config: &HouseholdConfig, dynamics: DynamicsParams, seed: u64, in
                 TruthEntry::Vector { .. } => None,
             })
             .collect();
-        let mut grid_of = |k: &Known| grids.entry(k.object).or_insert_with(|| aligned_occupancy(k.mesh, k.yaw)).clone();
         let mut tally = Tally::default();
         for s in score(&out.hypotheses, &step.truth) {
             let object = truth[&s.object];
@@ -144,7 +145,7 @@ fn run_episode(config: &HouseholdConfig, dynamics: DynamicsParams, seed: u64, in
                     objects: 1,
                     own_slot: 0,
                     class_right: usize::from(d.class == object.class),
-                    iou_sum: iou(&grid_of(&d), &grid_of(&object)),
+                    iou_sum: drawn_iou(&mut grids, &d, &object),
                 },
                 // A slot that stands for no object: the perfect head draws nothing.
                 None => Tally { objects: 1, ..Tally::default() },
