@@ -233,7 +233,7 @@ fn shape_quality<M: SlotFilter>(config: Configuration, kind: LearnedKind) -> Sha
     let (net, _, _) = checkpoint::load::<M>(&weights, &Device::Cpu).expect("the filter loads");
     let head = shape::load(&shape::head_beside(&weights), &Device::Cpu).expect("the head loads").0;
     let episodes = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, SEED, 0..8);
-    let report = evaluate_shapes(&net, &head, &episodes, &[50], &Device::Cpu).expect("evaluation runs");
+    let report = evaluate_shapes(&net, &head, &episodes, &[50], &Device::Cpu, |_| ()).expect("evaluation runs");
     let t = report.last();
     println!(
         "shape head of {kind} {config:?}, 8 test episodes, after 50 observations: voxel accuracy {:.4}, IoU {:.3} ({} objects)",

@@ -305,7 +305,8 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
     assert_eq!(head.config(), trained.config(), "the head returned is the head written, threshold included");
     assert_eq!(head.config().feature_dim, net.slot_feature_dim());
     assert_eq!(meta.training["iteration"], 60);
-    let report = evaluate_shapes(&net, &head, &short_episodes(2, 12, Split::Test), &[12], &Device::Cpu).unwrap();
+    let report =
+        evaluate_shapes(&net, &head, &short_episodes(2, 12, Split::Test), &[12], &Device::Cpu, |_| ()).unwrap();
     let tally = report.last();
     assert!(tally.objects > 0 && tally.accuracy().is_finite() && tally.iou().is_finite());
 
@@ -365,4 +366,32 @@ fn a_resumed_head_run_ends_where_the_uninterrupted_one_does_and_refuses_other_se
     let err = train_shape_head(&net, &filter_weights, &other, &cut, "other", true, |_| {}).unwrap_err();
     assert!(format!("{err:#}").contains("settings differ"), "{err:#}");
     assert_eq!(tensors_of(&cut), before);
+}
+
+#[test]
+fn the_shape_report_does_not_depend_on_the_thread_count() {
+    // Five episodes: one batch of five on one thread, batches of two, two and one on three threads.
+    let (net, _) = small_filter();
+    let config = ShapeHeadConfig {
+        hidden: 16,
+        layers: 1,
+        ..ShapeHeadConfig::for_filter(LearnedKind::Obm, net.slot_feature_dim())
+    }
+    .with_clouds(true);
+    let (head, _) = shape::build(config, 5, &Device::Cpu).unwrap();
+    let episodes = short_episodes(5, 8, Split::Test);
+    let on_threads = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let mut progress = Vec::new();
+        let report = pool
+            .install(|| evaluate_shapes(&net, &head, &episodes, &[4, 8], &Device::Cpu, |done| progress.push(done)))
+            .unwrap();
+        (report, progress)
+    };
+    let (one, one_progress) = on_threads(1);
+    let (three, three_progress) = on_threads(3);
+    assert!(one.last().objects > 0);
+    assert_eq!(one, three, "the same sums, in the same order");
+    assert_eq!(one_progress, vec![5]);
+    assert_eq!(three_progress, vec![2, 4, 5]);
 }

@@ -16,6 +16,7 @@
 use std::collections::BTreeMap;
 
 use std::path::Path;
+use std::sync::OnceLock;
 
 use anyhow::{Context, Result, bail};
 use obm_models::grasp::{
@@ -23,7 +24,7 @@ use obm_models::grasp::{
 };
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
-use obm_models::shape::eval::predict_matched;
+use obm_models::shape::eval::map_matched;
 use obm_models::shape::target::{class_template, turn};
 use obm_models::shape::{self, FilterFn};
 use obm_world::ObjectClass;
@@ -32,7 +33,7 @@ use obm_world::sim::occupancy::GRID_RESOLUTION;
 use obm_world::sim::shapes::ShapeLibrary;
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
-use super::eval::EvalArgs;
+use super::eval::{EvalArgs, episode_bar};
 
 /// How the top-ranked grasps of one class did.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -50,25 +51,35 @@ struct ClassTally {
     failures: BTreeMap<String, usize>,
 }
 
-impl ClassTally {
+/// How the top-ranked grasp of one reconstruction did on the true shape.
+#[derive(Debug, Clone, Copy)]
+enum Outcome {
+    NoGrasp,
+    Held,
+    Failed(GraspFailure),
+}
+
+impl Outcome {
     /// Checks the top of `ranked` (grasps planned on a reconstruction, best first) on `truth` (in the
-    /// reconstruction's frame). Returns whether it held.
-    fn add(&mut self, ranked: Vec<Grasp>, gripper: &Gripper, truth: &impl Solid) -> bool {
-        self.meshes += 1;
-        let Some(best) = ranked.into_iter().next() else {
-            self.no_grasp += 1;
-            return false;
-        };
-        match grasp::check(&best, gripper, truth) {
-            Ok(()) => {
-                self.held += 1;
-                true
-            }
-            Err(failure) => {
-                *self.failures.entry(failure_name(failure).into()).or_default() += 1;
-                false
-            }
+    /// reconstruction's frame).
+    fn of(ranked: Vec<Grasp>, gripper: &Gripper, truth: &impl Solid) -> Self {
+        match ranked.into_iter().next() {
+            None => Outcome::NoGrasp,
+            Some(best) => grasp::check(&best, gripper, truth).map_or_else(Outcome::Failed, |()| Outcome::Held),
         }
+    }
+}
+
+impl ClassTally {
+    /// Counts one top grasp's outcome; returns whether it held.
+    fn add(&mut self, outcome: Outcome) -> bool {
+        self.meshes += 1;
+        match outcome {
+            Outcome::NoGrasp => self.no_grasp += 1,
+            Outcome::Held => self.held += 1,
+            Outcome::Failed(failure) => *self.failures.entry(failure_name(failure).into()).or_default() += 1,
+        }
+        matches!(outcome, Outcome::Held)
     }
 }
 
@@ -82,6 +93,7 @@ struct Reconstructed<'a> {
     levels: &'a [f32],
     placements: PlacementRule,
     candidates: Candidates,
+    bar: indicatif::ProgressBar,
 }
 
 impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
@@ -89,38 +101,52 @@ impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
         let head = shape::load_for(self.head, M::KIND, net.slot_feature_dim())?;
         let threshold = head.config().threshold;
         let lib = ShapeLibrary::standard();
-        let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
-        let mut templates = BTreeMap::new();
+        // Each class's template, made the first time the class is met.
+        let templates: [OnceLock<Vec<f32>>; ObjectClass::ALL.len()] = Default::default();
         let device = candle_core::Device::Cpu;
-        predict_matched(net, &head, self.episodes, &[self.steps], &device, |m, grid| {
-            // Placed by the class the slot holds: the robot does not know the true one.
-            let reading = GridReading {
-                threshold,
-                levels: self.levels,
-                placement: self.placements.of(m.slot_class),
-                candidates: self.candidates,
-            };
-            let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &self.gripper);
-            let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
-            let tally = tallies.entry(m.class.to_string()).or_default();
-            let held = tally.add(ranked, &self.gripper, &truth);
-            if m.slot_class == Some(m.class) {
+        // Planned in parallel, one object at a time; counted below in episode order.
+        let outcomes = map_matched(
+            net,
+            &head,
+            self.episodes,
+            &[self.steps],
+            &device,
+            |m, grid| {
+                // Placed by the class the slot holds: the robot does not know the true one.
+                let reading = GridReading {
+                    threshold,
+                    levels: self.levels,
+                    placement: self.placements.of(m.slot_class),
+                    candidates: self.candidates,
+                };
+                let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &self.gripper);
+                let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
+                let outcome = Outcome::of(ranked, &self.gripper, &truth);
+                let template = templates[m.class.index()].get_or_init(|| class_template(m.class));
+                let on_true_class = GridReading {
+                    threshold: 0.5,
+                    levels: &[],
+                    placement: self.placements.of(Some(m.class)),
+                    candidates: Candidates::Threshold,
+                };
+                let (_, on_template) =
+                    grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, &on_true_class, &self.gripper);
+                let template_held = on_template.first().is_some_and(|g| grasp::check(g, &self.gripper, &truth).is_ok());
+                (m.class, m.slot_class == Some(m.class), outcome, template_held)
+            },
+            |done| self.bar.set_position(done as u64),
+        )?;
+        self.bar.finish_and_clear();
+        let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
+        for (class, slot_class_right, outcome, template_held) in outcomes {
+            let tally = tallies.entry(class.to_string()).or_default();
+            let held = tally.add(outcome);
+            if slot_class_right {
                 tally.slot_class_right += 1;
                 tally.held_where_the_slot_class_is_right += usize::from(held);
             }
-            let template = templates.entry(m.class).or_insert_with(|| class_template(m.class));
-            let on_true_class = GridReading {
-                threshold: 0.5,
-                levels: &[],
-                placement: self.placements.of(Some(m.class)),
-                candidates: Candidates::Threshold,
-            };
-            let (_, on_template) =
-                grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, &on_true_class, &self.gripper);
-            let top = on_template.into_iter().next();
-            tally.held_on_the_class_template +=
-                usize::from(top.is_some_and(|g| grasp::check(&g, &self.gripper, &truth).is_ok()));
-        })?;
+            tally.held_on_the_class_template += usize::from(template_held);
+        }
         Ok(tallies)
     }
 }
@@ -157,6 +183,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 levels: &args.grasp_levels.0,
                 placements: args.grasp_placement,
                 candidates: args.grasp_candidates,
+                bar: episode_bar(episodes.len(), &format!("grasp, {}", kind.name())),
             };
             let tallies = shape::with_filter(kind, &filter, job)?;
             let source = format!(
@@ -243,7 +270,7 @@ fn true_grid_tallies(gripper: &Gripper, placements: PlacementRule) -> BTreeMap<S
                 candidates: Candidates::Threshold,
             };
             let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, &reading, gripper);
-            tally.add(ranked, gripper, &TurnedShape { shape, yaw: 0.0 });
+            tally.add(Outcome::of(ranked, gripper, &TurnedShape { shape, yaw: 0.0 }));
         }
     }
     tallies

@@ -13,18 +13,23 @@ use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
-use super::eval::{EvalArgs, command_line, learned_weights, methods_among, write_runs};
+use super::eval::{EvalArgs, command_line, episode_bar, learned_weights, methods_among, write_runs};
 
 struct Evaluate<'a> {
     head: &'a std::path::Path,
     episodes: &'a [Episode],
     steps: &'a [usize],
+    bar: indicatif::ProgressBar,
 }
 
 impl FilterFn<ShapeReport> for Evaluate<'_> {
     fn call<M: SlotFilter>(self, net: &M) -> Result<ShapeReport> {
         let head = shape::load_for(self.head, M::KIND, net.slot_feature_dim())?;
-        evaluate_shapes(net, &head, self.episodes, self.steps, &candle_core::Device::Cpu)
+        let report = evaluate_shapes(net, &head, self.episodes, self.steps, &candle_core::Device::Cpu, |done| {
+            self.bar.set_position(done as u64)
+        });
+        self.bar.finish_and_clear();
+        report
     }
 }
 
@@ -51,7 +56,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             bail!("no {} weights at {} (train them: obm train / obm train-shape)", kind.title(), missing.display());
         }
         let started = Instant::now();
-        let report = shape::with_filter(kind, &filter, Evaluate { head: &head, episodes: &episodes, steps: &steps })?;
+        let bar = episode_bar(episodes.len(), &format!("shape, {}", kind.name()));
+        let report =
+            shape::with_filter(kind, &filter, Evaluate { head: &head, episodes: &episodes, steps: &steps, bar })?;
         print_report(kind, &report, started.elapsed().as_secs_f64());
         runs.push(serde_json::json!({
             "task": "shape",

@@ -9,10 +9,12 @@
 //! the instance; a head at the second has learnt the class and no more.
 
 use std::collections::{BTreeMap, HashMap};
+use std::sync::OnceLock;
 
 use candle_core::{DType, Device, Result, Tensor};
 use obm_world::episode::{Episode, TruthEntry};
 use obm_world::object::{MeshId, ObjectClass};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::ShapeHead;
@@ -287,38 +289,48 @@ impl ShapeReport {
     }
 }
 
-/// Scores `head` over `net`'s slots on `episodes` after each of `steps` observations.
+/// Scores `head` over `net`'s slots on `episodes` after each of `steps` observations; `progress` is
+/// told the episodes done. The grids and scores are computed in parallel and summed in episode order,
+/// so the report does not depend on the thread count.
 pub fn evaluate_shapes<M: SlotFilter>(
     net: &M,
     head: &ShapeHead,
     episodes: &[Episode],
     steps: &[usize],
     device: &Device,
+    progress: impl FnMut(usize),
 ) -> anyhow::Result<ShapeReport> {
     let last = steps.iter().copied().max().unwrap_or(0);
     let mut report = ShapeReport { episodes: episodes.len(), ..ShapeReport::default() };
-    let mut templates: HashMap<ObjectClass, (Vec<f32>, Vec<f32>)> = HashMap::new();
-    predict_matched(net, head, episodes, steps, device, |m, grid| {
-        let truth = aligned_occupancy(m.mesh, m.yaw);
-        let (template, any_pose) = templates.entry(m.class).or_insert_with(|| {
-            let template = class_template(m.class);
-            let any_pose = any_pose_template(&template);
-            (template, any_pose)
-        });
-        let head_scores = grid_scores(grid, &truth, head.config().threshold);
-        let template_scores = grid_scores(&turn(template, m.yaw, 0.0), &truth, 0.5);
-        let any_pose_scores = grid_scores(any_pose, &truth, 0.5);
-        let right = m.slot_class == Some(m.class);
-        report.at.entry(m.observations).or_default().add(head_scores, template_scores, any_pose_scores, right);
-        if m.observations == last {
-            report.per_class.entry(m.class.name()).or_default().add(
-                head_scores,
-                template_scores,
-                any_pose_scores,
-                right,
-            );
+    // Each class's template and its any-pose average, made the first time the class is met.
+    let templates: [OnceLock<(Vec<f32>, Vec<f32>)>; ObjectClass::ALL.len()] = Default::default();
+    let threshold = head.config().threshold;
+    let scored = map_matched(
+        net,
+        head,
+        episodes,
+        steps,
+        device,
+        |m, grid| {
+            let truth = aligned_occupancy(m.mesh, m.yaw);
+            let (template, any_pose) = templates[m.class.index()].get_or_init(|| {
+                let template = class_template(m.class);
+                let any_pose = any_pose_template(&template);
+                (template, any_pose)
+            });
+            let head_scores = grid_scores(grid, &truth, threshold);
+            let template_scores = grid_scores(&turn(template, m.yaw, 0.0), &truth, 0.5);
+            let any_pose_scores = grid_scores(any_pose, &truth, 0.5);
+            (m.observations, m.class, head_scores, template_scores, any_pose_scores, m.slot_class == Some(m.class))
+        },
+        progress,
+    )?;
+    for (observations, class, head_scores, template_scores, any_pose_scores, right) in scored {
+        report.at.entry(observations).or_default().add(head_scores, template_scores, any_pose_scores, right);
+        if observations == last {
+            report.per_class.entry(class.name()).or_default().add(head_scores, template_scores, any_pose_scores, right);
         }
-    })?;
+    }
     Ok(report)
 }
 
@@ -391,18 +403,26 @@ pub fn best_threshold<M: SlotFilter>(
     search.best()
 }
 
-/// Calls `visit` with every true object's match after `steps` and the head's grid for its slot.
-pub fn predict_matched<M: SlotFilter>(
-    net: &M,
-    head: &ShapeHead,
-    episodes: &[Episode],
-    steps: &[usize],
-    device: &Device,
-    mut visit: impl FnMut(&SlotMatch, &[f32]),
-) -> anyhow::Result<()> {
-    for chunk in episodes.chunks(64) {
+/// Episodes per filter batch of the shape metrics (as validation batches them).
+const CHUNK: usize = 64;
+
+/// One batch of episodes' matches and the head's grid of every matched slot.
+struct ChunkGrids {
+    matches: Vec<SlotMatch>,
+    /// Each distinct (episode, step, slot), sorted: several objects may share a slot.
+    keys: Vec<(usize, usize, usize)>,
+    grids: Vec<Vec<f32>>,
+}
+
+impl ChunkGrids {
+    fn new<M: SlotFilter>(
+        net: &M,
+        head: &ShapeHead,
+        chunk: &[Episode],
+        steps: &[usize],
+        device: &Device,
+    ) -> anyhow::Result<Self> {
         let matches = slot_matches(net, chunk, |t| steps.contains(&t), head.config().clouds, Pairing::Matched, device)?;
-        // One grid per distinct (episode, step, slot): several objects may share a slot.
         let mut keys: Vec<(usize, usize, usize)> =
             matches.iter().map(|m| (m.episode, m.observations, m.slot)).collect();
         keys.sort_unstable();
@@ -417,11 +437,79 @@ pub fn predict_matched<M: SlotFilter>(
                 .collect();
             grids.extend(head.grids(&feature_tensor(&firsts, device)?)?);
         }
-        for m in &matches {
-            visit(m, &grids[keys.binary_search(&(m.episode, m.observations, m.slot)).expect("a grid per key")]);
+        Ok(ChunkGrids { matches, keys, grids })
+    }
+
+    fn grid_of(&self, m: &SlotMatch) -> &[f32] {
+        &self.grids[self.keys.binary_search(&(m.episode, m.observations, m.slot)).expect("a grid per key")]
+    }
+}
+
+/// Runs [`ChunkGrids::new`] on the batches of `episodes`, as many at once as rayon has threads, and
+/// hands them to `each` in episode order, with the count of episodes done so far. The order, and so
+/// every sum taken over the matches, does not depend on the thread count, nor do the filter's outputs
+/// on how the episodes are batched (each episode is unrolled on its own row); at most one batch per
+/// thread is held (a batch of 64 episodes' grids is about 250 MB).
+fn for_each_chunk<M: SlotFilter>(
+    net: &M,
+    head: &ShapeHead,
+    episodes: &[Episode],
+    steps: &[usize],
+    device: &Device,
+    mut each: impl FnMut(ChunkGrids, usize),
+) -> anyhow::Result<()> {
+    let threads = rayon::current_num_threads().max(1);
+    // Fewer episodes than a batch per thread are split evenly, so every thread has a batch.
+    let batch = CHUNK.min(episodes.len().div_ceil(threads)).max(1);
+    let mut done = 0;
+    for part in episodes.chunks(batch * threads) {
+        let chunks: Vec<ChunkGrids> = part
+            .par_chunks(batch)
+            .map(|chunk| ChunkGrids::new(net, head, chunk, steps, device))
+            .collect::<anyhow::Result<_>>()?;
+        for (chunk, episodes) in chunks.into_iter().zip(part.chunks(batch)) {
+            done += episodes.len();
+            each(chunk, done);
         }
     }
     Ok(())
+}
+
+/// Calls `visit` with every true object's match after `steps` and the head's grid for its slot, in
+/// episode order. The grids are computed in parallel ([`for_each_chunk`]), the visits one at a time.
+pub fn predict_matched<M: SlotFilter>(
+    net: &M,
+    head: &ShapeHead,
+    episodes: &[Episode],
+    steps: &[usize],
+    device: &Device,
+    mut visit: impl FnMut(&SlotMatch, &[f32]),
+) -> anyhow::Result<()> {
+    for_each_chunk(net, head, episodes, steps, device, |chunk, _| {
+        for m in &chunk.matches {
+            visit(m, chunk.grid_of(m));
+        }
+    })
+}
+
+/// `f` of every true object's match after `steps` and the head's grid for its slot, in episode
+/// order; the grids and the calls of `f` run in parallel, so the result does not depend on the
+/// thread count. `progress` is told the episodes done after each batch.
+pub fn map_matched<M: SlotFilter, R: Send>(
+    net: &M,
+    head: &ShapeHead,
+    episodes: &[Episode],
+    steps: &[usize],
+    device: &Device,
+    f: impl Fn(&SlotMatch, &[f32]) -> R + Sync,
+    mut progress: impl FnMut(usize),
+) -> anyhow::Result<Vec<R>> {
+    let mut out = Vec::new();
+    for_each_chunk(net, head, episodes, steps, device, |chunk, done| {
+        out.extend(chunk.matches.par_iter().map(|m| f(m, chunk.grid_of(m))).collect::<Vec<R>>());
+        progress(done);
+    })?;
+    Ok(out)
 }
 
 /// Features [N, F] of matches, as a tensor.

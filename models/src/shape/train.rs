@@ -352,7 +352,7 @@ pub fn train_shape_head<M: SlotFilter>(
             head.set_threshold(chosen.0);
             progress.validation = Some(chosen);
             if last {
-                last_report = Some(evaluate_shapes(net, &head, &validation, at, &device)?);
+                last_report = Some(evaluate_shapes(net, &head, &validation, at, &device, |_| ())?);
             }
         }
         if iteration % config.checkpoint_every == 0 || last {
