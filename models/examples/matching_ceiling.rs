@@ -19,6 +19,11 @@
 //! on the objects matched to their own slot for the whole to reach .6 (if it drew the others as the
 //! perfect head does), with the same by class after the last count.
 //!
+//! The same for grasps, after the last count: the top grasp planned by the shipped planner
+//! (`obm_models::grasp`, placed by the slot's class) on the perfect head's grid of the matched slot,
+//! checked on the true object, beside the top grasp planned on the object's own true grid, which no
+//! matching spoils (the planner's ceiling on these objects in their poses). Issue 5's grasp bar is .8.
+//!
 //! `cargo run --release -p obm-models --example matching_ceiling -- [CONFIG] [EPISODES] [SEED]`
 //! (A, 200 and 1 by default: the episodes of the shape table).
 
@@ -27,6 +32,7 @@ mod common;
 use std::collections::{BTreeMap, HashMap};
 
 use obm_models::Estimator;
+use obm_models::grasp::{self, Candidates, GridReading, Gripper, PlacementRule, TurnedShape};
 use obm_models::metrics::score;
 use obm_models::oracle::Oracle;
 use obm_models::shape::eval::grid_scores;
@@ -36,6 +42,8 @@ use obm_world::object::MeshId;
 use obm_world::sim::Configuration;
 use obm_world::sim::dynamics::{DynamicsParams, TeleportSchedule};
 use obm_world::sim::household::{self, HouseholdConfig};
+use obm_world::sim::occupancy::GRID_RESOLUTION;
+use obm_world::sim::shapes::ShapeLibrary;
 use obm_world::{MAX_OBJECTS_SEEN, ObjectClass};
 use rayon::prelude::*;
 
@@ -51,6 +59,10 @@ struct Tally {
     own_slot: usize,
     class_right: usize,
     iou_sum: f64,
+    /// After the last count: top grasps that held, planned on the matched slot's perfect grid and on
+    /// the object's own true grid.
+    grasp_held: usize,
+    own_grid_grasp_held: usize,
 }
 
 /// The IoU a head on the memory's slots must reach on the objects matched to their own slot for the
@@ -67,6 +79,8 @@ impl Tally {
         self.own_slot += other.own_slot;
         self.class_right += other.class_right;
         self.iou_sum += other.iou_sum;
+        self.grasp_held += other.grasp_held;
+        self.own_grid_grasp_held += other.own_grid_grasp_held;
     }
 
     fn row(&self, what: &str) -> String {
@@ -82,6 +96,38 @@ impl Tally {
             needed_own_iou(self, BAR),
         )
     }
+
+    fn grasp_row(&self, what: &str) -> String {
+        let n = self.objects.max(1) as f64;
+        format!(
+            "| {what} | {} | {:.3} | {:.3} | {:.3} |",
+            self.objects,
+            self.own_slot as f64 / n,
+            self.grasp_held as f64 / n,
+            self.own_grid_grasp_held as f64 / n
+        )
+    }
+}
+
+/// Whether the top grasp planned on `drawn`'s true grid (placed by its class: the class the slot
+/// holds) holds on `object`, both in the table-aligned frame; `grids` caches true occupancies.
+fn grasp_holds(grids: &mut HashMap<u32, Vec<bool>>, drawn: &Known, object: &Known) -> bool {
+    let gripper = Gripper::default();
+    let grid: Vec<f32> = grids
+        .entry(drawn.object)
+        .or_insert_with(|| aligned_occupancy(drawn.mesh, drawn.yaw))
+        .iter()
+        .map(|&occupied| f32::from(u8::from(occupied)))
+        .collect();
+    let reading = GridReading {
+        threshold: 0.5,
+        levels: &[],
+        placement: PlacementRule::ByClass.of(Some(drawn.class)),
+        candidates: Candidates::Threshold,
+    };
+    let (_, ranked) = grasp::plan_on_grid(&grid, GRID_RESOLUTION, &reading, &gripper);
+    let truth = TurnedShape { shape: ShapeLibrary::standard().get(object.mesh), yaw: object.yaw as f32 };
+    ranked.first().is_some_and(|g| grasp::check(g, &gripper, &truth).is_ok())
 }
 
 /// What a slot of an identity-keeping memory stands for: the object, its class and its true shape.
@@ -139,17 +185,29 @@ fn run_episode(config: &HouseholdConfig, dynamics: DynamicsParams, seed: u64, in
         for s in score(&out.hypotheses, &step.truth) {
             let object = truth[&s.object];
             let drawn = slots.get(s.slot).and_then(|o| truth.get(o)).copied();
-            let one = match drawn {
-                Some(d) if d.object == object.object => Tally { objects: 1, own_slot: 1, class_right: 1, iou_sum: 1.0 },
+            let mut one = match drawn {
+                Some(d) if d.object == object.object => {
+                    Tally { objects: 1, own_slot: 1, class_right: 1, iou_sum: 1.0, ..Tally::default() }
+                }
                 Some(d) => Tally {
                     objects: 1,
                     own_slot: 0,
                     class_right: usize::from(d.class == object.class),
                     iou_sum: drawn_iou(&mut grids, &d, &object),
+                    ..Tally::default()
                 },
                 // A slot that stands for no object: the perfect head draws nothing.
                 None => Tally { objects: 1, ..Tally::default() },
             };
+            if observations == last {
+                let own = grasp_holds(&mut grids, &object, &object);
+                one.own_grid_grasp_held = usize::from(own);
+                one.grasp_held = match drawn {
+                    Some(d) if d.object == object.object => usize::from(own),
+                    Some(d) => usize::from(grasp_holds(&mut grids, &d, &object)),
+                    None => 0,
+                };
+            }
             tally.add(&one);
             if observations == last {
                 per_class.entry(object.class.name()).or_insert_with(Tally::default).add(&one);
@@ -193,6 +251,19 @@ fn main() -> anyhow::Result<()> {
         for (k, v) in &per_class {
             println!("{}", v.row(&format!("{k}, after {}", COUNTS[COUNTS.len() - 1])));
         }
+        println!(
+            "\n{name}, grasps after {}\n| class | objects | matched to its own slot | top grasp on the matched slot's perfect grid holds | on the object's own true grid |",
+            COUNTS[COUNTS.len() - 1]
+        );
+        println!("|---|---|---|---|---|");
+        for (k, v) in &per_class {
+            println!("{}", v.grasp_row(k));
+        }
+        let all = per_class.values().fold(Tally::default(), |mut sum, v| {
+            sum.add(v);
+            sum
+        });
+        println!("{}", all.grasp_row("all"));
     }
     Ok(())
 }
