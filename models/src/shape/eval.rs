@@ -467,8 +467,8 @@ fn for_each_chunk<M: SlotFilter>(
             .par_chunks(batch)
             .map(|chunk| ChunkGrids::new(net, head, chunk, steps, device))
             .collect::<anyhow::Result<_>>()?;
-        for (chunk, episodes) in chunks.into_iter().zip(part.chunks(batch)) {
-            done += episodes.len();
+        for (chunk, its_episodes) in chunks.into_iter().zip(part.chunks(batch)) {
+            done += its_episodes.len();
             each(chunk, done);
         }
     }
