@@ -507,15 +507,3 @@ fn write_report(dir: &Path, comparison: &HouseholdComparison) -> Result<()> {
     println!("wrote {}, {} and {}", md.display(), json.display(), png.display());
     Ok(())
 }
-
-/// A progress bar over the test episodes of a long evaluation (shape and grasp evaluations of 1,000
-/// episodes take tens of minutes); hidden when stderr is not a terminal.
-pub(super) fn episode_bar(episodes: usize, what: &str) -> indicatif::ProgressBar {
-    indicatif::ProgressBar::new(episodes as u64).with_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} episodes {{per_sec}} eta {{eta}}"
-        ))
-        .expect("valid template")
-        .progress_chars("=> "),
-    )
-}

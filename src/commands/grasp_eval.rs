@@ -33,7 +33,8 @@ use obm_world::sim::occupancy::GRID_RESOLUTION;
 use obm_world::sim::shapes::ShapeLibrary;
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
-use super::eval::{EvalArgs, episode_bar};
+use super::episode_bar;
+use super::eval::EvalArgs;
 
 /// How the top-ranked grasps of one class did.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -183,7 +184,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 levels: &args.grasp_levels.0,
                 placements: args.grasp_placement,
                 candidates: args.grasp_candidates,
-                bar: episode_bar(episodes.len(), &format!("grasp, {}", kind.name())),
+                bar: episode_bar(episodes.len() as u64, &format!("grasp, {}", kind.name())),
             };
             let tallies = shape::with_filter(kind, &filter, job)?;
             let source = format!(

@@ -36,6 +36,18 @@ pub fn accepted(mut response: ureq::http::Response<ureq::Body>) -> anyhow::Resul
     anyhow::bail!("the server answered {status}: {message}")
 }
 
+/// A progress bar over `episodes` episodes of `what` (simulating, or a shape or grasp evaluation, which
+/// take tens of minutes on 1,000 episodes); hidden when stderr is not a terminal.
+pub fn episode_bar(episodes: u64, what: &str) -> indicatif::ProgressBar {
+    indicatif::ProgressBar::new(episodes).with_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} episodes {{per_sec}} eta {{eta}}"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
+    )
+}
+
 /// The task a command works on, shared by simulate, train and eval.
 #[derive(Args, Debug, Clone, Copy)]
 pub struct TaskArgs {

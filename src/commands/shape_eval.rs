@@ -13,7 +13,8 @@ use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
-use super::eval::{EvalArgs, command_line, episode_bar, learned_weights, methods_among, write_runs};
+use super::episode_bar;
+use super::eval::{EvalArgs, command_line, learned_weights, methods_among, write_runs};
 
 struct Evaluate<'a> {
     head: &'a std::path::Path,
@@ -56,7 +57,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             bail!("no {} weights at {} (train them: obm train / obm train-shape)", kind.title(), missing.display());
         }
         let started = Instant::now();
-        let bar = episode_bar(episodes.len(), &format!("shape, {}", kind.name()));
+        let bar = episode_bar(episodes.len() as u64, &format!("shape, {}", kind.name()));
         let report =
             shape::with_filter(kind, &filter, Evaluate { head: &head, episodes: &episodes, steps: &steps, bar })?;
         print_report(kind, &report, started.elapsed().as_secs_f64());

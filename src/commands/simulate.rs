@@ -7,7 +7,6 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use obm_world::episode::{Split, Task};
 use obm_world::sim::{ClusteringConfig, HouseholdConfig, KitchenConfig, TaskSpec, TrackingConfig, household};
 use rayon::prelude::*;
@@ -85,11 +84,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     };
 
     let started = Instant::now();
-    let progress = ProgressBar::new(args.episodes).with_style(
-        ProgressStyle::with_template("{spinner} simulate [{bar:30}] {pos}/{len} episodes {per_sec} eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
+    let progress = super::episode_bar(args.episodes, "simulate");
     let (mut steps, mut empty, mut bytes) = (0usize, 0usize, 0usize);
     let mut start = 0;
     while start < args.episodes {
