@@ -16,6 +16,7 @@
 //! [`plan_on_grid`] reads a grid this way, planning on its isosurface at the threshold and at each
 //! level and pooling the grasps ([`Candidates`]).
 
+use parry3d::bounding_volume::Aabb;
 use parry3d::math::Vector;
 use parry3d::query::{PointQuery, Ray, RayCast};
 use parry3d::shape::{TriMesh, TriMeshFlags};
@@ -63,7 +64,12 @@ pub trait Solid {
 }
 
 /// A closed, outward-oriented mesh as a [`Solid`] (parry3d's triangle mesh with pseudo-normals).
-pub struct MeshSolid(TriMesh);
+pub struct MeshSolid {
+    mesh: TriMesh,
+    /// The mesh's bounding box: a point outside it is outside the solid, which spares the
+    /// pseudo-normal projection (half of the grasp planning's time went to it, docs/BENCHMARKS.md).
+    bounds: Aabb,
+}
 
 impl MeshSolid {
     /// `None` for an empty mesh, or one parry3d cannot orient.
@@ -72,17 +78,19 @@ impl MeshSolid {
             return None;
         }
         let vertices = mesh.vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
-        TriMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED).ok().map(MeshSolid)
+        let mesh = TriMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED).ok()?;
+        Some(MeshSolid { bounds: mesh.local_aabb(), mesh })
     }
 }
 
 impl Solid for MeshSolid {
     fn cast(&self, o: [f32; 3], d: [f32; 3], max: f32) -> Option<f32> {
-        self.0.cast_local_ray(&Ray::new(Vector::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2])), max, false)
+        self.mesh.cast_local_ray(&Ray::new(Vector::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2])), max, false)
     }
 
     fn contains(&self, p: [f32; 3]) -> bool {
-        self.0.contains_local_point(Vector::new(p[0], p[1], p[2]))
+        let p = Vector::new(p[0], p[1], p[2]);
+        self.bounds.contains_local_point(p) && self.mesh.contains_local_point(p)
     }
 }
 
