@@ -82,7 +82,7 @@ fn shape_grids(c: &mut Criterion) {
                     .unwrap()
                     .broadcast_as((slots, slab, 3))
                     .unwrap();
-                black_box(head.logits_by_copy(&features, &points.contiguous().unwrap()).unwrap());
+                black_box(head.logits_by_copy(&features, &points.contiguous().unwrap(), None).unwrap());
             }
         })
     });
@@ -109,7 +109,9 @@ fn shape_training(c: &mut Criterion) {
             b.iter(|| black_box(head.logits(&features, &at).unwrap().sum_all().unwrap().backward().unwrap()))
         });
         group.bench_function(format!("copied_{width}_wide"), |b| {
-            b.iter(|| black_box(head.logits_by_copy(&features, &at).unwrap().sum_all().unwrap().backward().unwrap()))
+            b.iter(|| {
+                black_box(head.logits_by_copy(&features, &at, None).unwrap().sum_all().unwrap().backward().unwrap())
+            })
         });
     }
     group.finish();

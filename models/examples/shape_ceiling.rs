@@ -14,8 +14,11 @@
 //! on 64 validation episodes, and scored after 50 observations on the 200 test episodes of the shape
 //! table in docs/RESULTS.md (unseen meshes, seed 1), also by how many clouds of the object there were.
 //!
-//! `cargo run --release -p obm-models --example shape_ceiling -- [ITERATIONS] [CONFIG] [CELLS]` (CELLS
-//! per axis of the feature, 8 by default, the cloud memory's; on B, 16 scored .434 against 8's .469).
+//! `cargo run --release -p obm-models --example shape_ceiling -- [ITERATIONS] [CONFIG] [CELLS] [global|local]`
+//! (CELLS per axis of the feature, 8 by default, the cloud memory's; on B, 16 scored .434 against 8's
+//! .469). With `local` the head also reads, at each voxel, the local evidence of every cloud of the
+//! object (`obm_models::shape::local`). A fifth argument, `true`, centres every cloud on the object's
+//! true offset instead of the detection's reported one (`reported`, the default).
 
 mod common;
 
@@ -25,40 +28,46 @@ use candle_core::Device;
 use obm_models::optim::AdamW;
 use obm_models::shape::clouds::{CLOUD_CELLS, voxelise_onto};
 use obm_models::shape::eval::{SlotMatch, THRESHOLD_CANDIDATES, ThresholdSearch, feature_tensor, grid_scores};
+use obm_models::shape::local::{self, Hit};
 use obm_models::shape::target::{aligned_occupancy, class_template, turn};
 use obm_models::shape::train::{bce_with_logits, sample_voxels};
 use obm_models::shape::{ShapeHead, ShapeHeadConfig, build};
 use obm_world::episode::{Episode, Split, TruthEntry};
 use obm_world::object::ObjectClass;
+use obm_world::observation::Detection;
 use obm_world::sim::Configuration;
 use obm_world::sim::household::{HouseholdConfig, generate};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-/// One object after some observations: its truth, its feature and how many clouds made the feature.
+/// One object after some observations: its truth, its feature, the voxels its clouds hit (the local
+/// evidence, [`local`]) and how many clouds made them.
 struct Sample {
     matched: SlotMatch,
+    hits: Vec<Hit>,
     views: usize,
 }
 
 /// Every true object of `episode` after each of `steps` observations, with its cloud feature on
 /// `cells`^3 cells: the union of every cloud of it so far, each voxelised as the slots' cloud memory
 /// voxelises it (`obm_models::shape::clouds`).
-fn samples(episode: &Episode, index: usize, steps: &[usize], cells: usize) -> Vec<Sample> {
+fn samples(episode: &Episode, index: usize, steps: &[usize], cells: usize, anchor: Anchor) -> Vec<Sample> {
     let mut out = Vec::new();
     for &t in steps.iter().filter(|&&t| t <= episode.steps.len()) {
         let last = t - 1;
         for entry in &episode.steps[last].truth {
             let TruthEntry::Object { object, class, mesh, yaw, .. } = *entry else { continue };
             let mut feature = vec![0f32; cells * cells * cells];
-            let mut views = 0;
+            let (mut views, mut hits) = (0, Vec::new());
             for step in &episode.steps[..=last] {
                 let Some(detection) = step.obs.detection() else { continue };
                 if step.observed != Some(object) {
                     continue;
                 }
                 views += 1;
+                let detection = &anchor.centre(detection, object, &step.truth);
+                hits = local::union(&hits, &local::hits(detection));
                 for (f, v) in feature.iter_mut().zip(voxelise_onto(detection, cells).unwrap_or_default()) {
                     *f = f.max(v);
                 }
@@ -74,7 +83,9 @@ fn samples(episode: &Episode, index: usize, steps: &[usize], cells: usize) -> Ve
                     slot: 0,
                     slot_class: None,
                     feature,
+                    hits: Vec::new(),
                 },
+                hits,
                 views,
             });
         }
@@ -82,12 +93,39 @@ fn samples(episode: &Episode, index: usize, steps: &[usize], cells: usize) -> Ve
     out
 }
 
+/// What each cloud is centred on before it is voxelised.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Anchor {
+    /// The detection's reported offset (what the robot knows; 5 mm of noise per axis).
+    Reported,
+    /// The object's true offset when the cloud was taken: how much the reported offset's noise costs.
+    True,
+}
+
+impl Anchor {
+    fn centre(self, detection: &Detection, object: u32, truth: &[TruthEntry]) -> Detection {
+        let mut centred = detection.clone();
+        if self == Anchor::True {
+            centred.offset = truth
+                .iter()
+                .find_map(|e| match e {
+                    TruthEntry::Object { object: o, offset, .. } if *o == object => Some(*offset),
+                    _ => None,
+                })
+                .expect("the observed object is in the truth");
+        }
+        centred
+    }
+}
+
 /// The head's occupancy probabilities for each sample (a 32^3 grid each), in chunks.
 fn grids(head: &ShapeHead, set: &[Sample], device: &Device) -> anyhow::Result<Vec<Vec<f32>>> {
     let mut out = Vec::with_capacity(set.len());
     for part in set.chunks(16) {
         let refs: Vec<&SlotMatch> = part.iter().map(|s| &s.matched).collect();
-        out.extend(head.grids(&feature_tensor(&refs, device)?)?);
+        let evidence: Option<Vec<Vec<f32>>> =
+            head.config().local.then(|| part.par_iter().map(|s| local::features(&s.hits)).collect());
+        out.extend(head.grids_with_local(&feature_tensor(&refs, device)?, evidence.as_deref())?);
     }
     Ok(out)
 }
@@ -123,23 +161,34 @@ fn main() -> anyhow::Result<()> {
     let configuration: Configuration = args.next_or("configuration", Configuration::A)?;
     let cells: usize = args.next_or("cells", CLOUD_CELLS)?;
     anyhow::ensure!((1..=32).contains(&cells), "cells per axis must be 1 to 32, not {cells}");
+    let reading: String = args.next_or("reading", "global".to_string())?;
+    anyhow::ensure!(
+        reading == "global" || reading == "local",
+        "the reading is global (the feature alone) or local (and the local evidence), not {reading}"
+    );
+    let with_local = reading == "local";
+    let anchor = match args.next_or("anchor", "reported".to_string())?.as_str() {
+        "reported" => Anchor::Reported,
+        "true" => Anchor::True,
+        other => anyhow::bail!("clouds are centred on the reported or the true offset, not {other}"),
+    };
     let config = HouseholdConfig::new(configuration);
     let device = Device::Cpu;
 
     let train: Vec<Sample> = episodes(&config, Split::Train, 0, 0..1500)
         .iter()
         .enumerate()
-        .flat_map(|(i, e)| samples(e, i, &[10, 25, 50], cells))
+        .flat_map(|(i, e)| samples(e, i, &[10, 25, 50], cells, anchor))
         .collect();
     let validation: Vec<Sample> = episodes(&config, Split::Test, 0x5EED_0BAD ^ 0x5A4E, 0..64)
         .iter()
         .enumerate()
-        .flat_map(|(i, e)| samples(e, i, &[50], cells))
+        .flat_map(|(i, e)| samples(e, i, &[50], cells, anchor))
         .collect();
     let test: Vec<Sample> = episodes(&config, Split::Test, 1, 0..200)
         .iter()
         .enumerate()
-        .flat_map(|(i, e)| samples(e, i, &[50], cells))
+        .flat_map(|(i, e)| samples(e, i, &[50], cells, anchor))
         .collect();
     println!(
         "configuration {configuration:?}: {} training objects, {} validation, {} test",
@@ -148,15 +197,23 @@ fn main() -> anyhow::Result<()> {
         test.len()
     );
 
-    let (mut head, varmap) =
-        build(ShapeHeadConfig::for_filter(obm_models::learned::LearnedKind::Obm, cells * cells * cells), 0, &device)?;
+    let (mut head, varmap) = build(
+        ShapeHeadConfig::for_filter(obm_models::learned::LearnedKind::Obm, cells * cells * cells)
+            .with_local(with_local),
+        0,
+        &device,
+    )?;
     let mut opt = AdamW::new(&varmap, 1e-3, 1e-4)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0x5A4E_0001);
     let mut truths = HashMap::new();
     for it in 1..=iterations {
-        let pairs: Vec<&SlotMatch> = (0..32).map(|_| &train[rng.random_range(0..train.len())].matched).collect();
+        let samples: Vec<&Sample> = (0..32).map(|_| &train[rng.random_range(0..train.len())]).collect();
+        let pairs: Vec<&SlotMatch> = samples.iter().map(|s| &s.matched).collect();
         let (points, labels, importance) = sample_voxels(&pairs, 512, &mut truths, &mut rng, &device)?;
-        let loss = bce_with_logits(&head.logits(&feature_tensor(&pairs, &device)?, &points)?, &labels, &importance)?;
+        let hits: Vec<&[Hit]> = samples.iter().map(|s| s.hits.as_slice()).collect();
+        let evidence = if with_local { Some(local::at_points(&hits, &points)?) } else { None };
+        let logits = head.logits_with_local(&feature_tensor(&pairs, &device)?, &points, evidence.as_ref())?;
+        let loss = bce_with_logits(&logits, &labels, &importance)?;
         opt.apply(&loss.backward()?)?;
         if it % 500 == 0 {
             println!("iteration {it}: loss {:.4}", loss.to_scalar::<f32>()?);

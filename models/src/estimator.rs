@@ -130,6 +130,12 @@ pub trait Estimator {
     fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
         None
     }
+
+    /// Each slot's fine hits (the same memory's, [`crate::shape::local`]), which shape heads that read
+    /// local evidence read: only filters with slot attention keep them.
+    fn slot_hits(&self) -> Option<&[Vec<crate::shape::local::Hit>]> {
+        None
+    }
 }
 
 /// A boxed estimator is an estimator (methods chosen by name at run time).
@@ -152,5 +158,9 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
 
     fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
         (**self).slot_clouds()
+    }
+
+    fn slot_hits(&self) -> Option<&[Vec<crate::shape::local::Hit>]> {
+        (**self).slot_hits()
     }
 }

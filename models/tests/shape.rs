@@ -5,7 +5,8 @@ use candle_core::{Device, Tensor};
 use obm_models::features::FeatureDims;
 use obm_models::learned::{LearnedKind, SlotFilter, build as build_filter};
 use obm_models::obm::{ObmConfig, ObmNet, checkpoint};
-use obm_models::shape::eval::{Pairing, evaluate_shapes, grid_scores, slot_matches};
+use obm_models::shape::eval::{MemoryReading, Pairing, evaluate_shapes, grid_scores, slot_matches};
+use obm_models::shape::local::LOCAL_WIDTH;
 use obm_models::shape::target::{CELLS, aligned_occupancy};
 use obm_models::shape::train::{ShapeTrainConfig, train_shape_head};
 use obm_models::shape::{self, ShapeHeadConfig};
@@ -39,13 +40,20 @@ fn the_head_gives_one_logit_per_voxel_and_whole_grids_of_probabilities() {
 
 #[test]
 fn the_split_input_layer_is_the_decoder_with_the_feature_copied_to_every_point_gradients_too() {
-    // With the cloud memory, as the shipped heads read: 48 + 512 input values.
-    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48).with_clouds(true);
+    for local in [false, true] {
+        split_input_layer_matches_the_copy(local);
+    }
+}
+
+fn split_input_layer_matches_the_copy(local: bool) {
+    // With the cloud memory, as the shipped heads read: 48 + 512 input values; and the local evidence.
+    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48).with_clouds(true).with_local(local);
     let (head, varmap) = shape::build(config, 3, &Device::Cpu).unwrap();
     let features = Tensor::randn(0f32, 1.0, (4, config.input_dim()), &Device::Cpu).unwrap();
     let points = (Tensor::rand(0f32, 1.0, (4, 7, 3), &Device::Cpu).unwrap() * 0.16).unwrap();
-    let split = head.logits(&features, &points).unwrap();
-    let copied = head.logits_by_copy(&features, &points).unwrap();
+    let evidence = local.then(|| Tensor::rand(0f32, 1.0, (4, 7, LOCAL_WIDTH), &Device::Cpu).unwrap());
+    let split = head.logits_with_local(&features, &points, evidence.as_ref()).unwrap();
+    let copied = head.logits_by_copy(&features, &points, evidence.as_ref()).unwrap();
     let difference = (&split - &copied).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
     assert!(difference < 1e-5, "logits differ by {difference}");
     // A loss that weighs every logit differently, so that no gradient is the same by symmetry.
@@ -64,11 +72,24 @@ fn the_split_input_layer_is_the_decoder_with_the_feature_copied_to_every_point_g
 
 #[test]
 fn whole_grids_are_the_heads_logits_at_the_voxel_centres() {
+    for local in [false, true] {
+        grids_match_the_logits(local);
+    }
+}
+
+fn grids_match_the_logits(local: bool) {
+    use obm_models::shape::local::{Hit, features as local_features};
     use obm_world::sim::occupancy::{GRID_RESOLUTION, OccupancyGrid};
-    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48);
+    let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 48).with_local(local);
     let (head, _) = shape::build(config, 5, &Device::Cpu).unwrap();
     let features = Tensor::randn(0f32, 1.0, (3, 48), &Device::Cpu).unwrap();
-    let grids = head.grids(&features).unwrap();
+    // Each grid's own hits, near some of the cells read below.
+    let hits: Vec<Vec<Hit>> = (0..3u8).map(|g| vec![([5 + g, 17, 3], 1.0), ([16, 16, 12 + g], 0.5)]).collect();
+    let evidence: Option<Vec<Vec<f32>>> = local.then(|| hits.iter().map(|h| local_features(h)).collect());
+    let grids = head.grids_with_local(&features, evidence.as_deref()).unwrap();
+    if local {
+        assert!(head.grids(&features).is_err(), "a head that reads local evidence refuses to decode without it");
+    }
     let r = GRID_RESOLUTION;
     // Cells in every slab of z, x fastest: (i, j, k) is cell (k r + j) r + i.
     let cells = [(0, 0, 0), (31, 0, 0), (5, 17, 3), (16, 16, 12), (2, 30, 20), (31, 31, 31)];
@@ -85,7 +106,20 @@ fn whole_grids_are_the_heads_logits_at_the_voxel_centres() {
         .unwrap()
         .contiguous()
         .unwrap();
-    let probs = candle_nn::ops::sigmoid(&head.logits(&features, &points).unwrap()).unwrap().to_vec2::<f32>().unwrap();
+    let at_cells = evidence.as_ref().map(|e| {
+        let rows: Vec<f32> = e
+            .iter()
+            .flat_map(|grid| {
+                cells.iter().flat_map(move |&(i, j, k)| {
+                    let cell = (k * r + j) * r + i;
+                    grid[cell * LOCAL_WIDTH..(cell + 1) * LOCAL_WIDTH].to_vec()
+                })
+            })
+            .collect();
+        Tensor::from_vec(rows, (3, cells.len(), LOCAL_WIDTH), &Device::Cpu).unwrap()
+    });
+    let logits = head.logits_with_local(&features, &points, at_cells.as_ref()).unwrap();
+    let probs = candle_nn::ops::sigmoid(&logits).unwrap().to_vec2::<f32>().unwrap();
     for (g, grid) in grids.iter().enumerate() {
         for (c, &(i, j, k)) in cells.iter().enumerate() {
             let cell = (k * r + j) * r + i;
@@ -128,7 +162,8 @@ fn grid_scores_count_voxels_and_overlap() {
 fn every_seen_object_gets_a_slot_and_a_feature_of_the_filters_width() {
     let (net, _) = small_filter();
     let episodes = short_episodes(2, 12, Split::Test);
-    let matches = slot_matches(&net, &episodes, |t| t == 12, false, Pairing::Matched, &Device::Cpu).unwrap();
+    let matches =
+        slot_matches(&net, &episodes, |t| t == 12, MemoryReading::NONE, Pairing::Matched, &Device::Cpu).unwrap();
     let seen: usize = episodes.iter().map(|e| e.steps[11].truth.len()).sum();
     assert_eq!(matches.len(), seen);
     assert!(matches.iter().all(|m| m.feature.len() == net.slot_feature_dim() && m.slot < 10 && m.observations == 12));
@@ -146,24 +181,33 @@ fn the_batched_cloud_memory_is_the_one_the_estimator_keeps() {
     use obm_models::shape::clouds::CLOUD_WIDTH;
     let (net, _) = small_filter();
     let episodes = short_episodes(2, 12, Split::Test);
-    let matches = slot_matches(&net, &episodes, |t| t == 12, true, Pairing::Matched, &Device::Cpu).unwrap();
+    let both = MemoryReading { clouds: true, local: true };
+    let matches = slot_matches(&net, &episodes, |t| t == 12, both, Pairing::Matched, &Device::Cpu).unwrap();
     let f = net.slot_feature_dim();
     assert!(matches.iter().all(|m| m.feature.len() == f + CLOUD_WIDTH));
-    let mut gathered = 0.0;
+    let coarse_only =
+        slot_matches(&net, &episodes, |t| t == 12, MemoryReading::CLOUDS, Pairing::Matched, &Device::Cpu).unwrap();
+    assert!(coarse_only.iter().all(|m| m.hits.is_empty()), "hits only for heads that read them");
+    let (mut gathered, mut fine) = (0.0, 0);
     for (e, episode) in episodes.iter().enumerate() {
         let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
         for step in &episode.steps {
             est.observe(&step.obs);
         }
         let clouds = est.slot_clouds().expect("OBM-Net keeps a cloud memory");
+        let hits = est.slot_hits().expect("and its fine hits");
         for m in matches.iter().filter(|m| m.episode == e) {
             let batched = &m.feature[f..];
             let single = &clouds[m.slot];
             assert!(batched.iter().zip(single).all(|(a, b)| (a - b).abs() < 1e-4), "episode {e} slot {}", m.slot);
             gathered += batched.iter().sum::<f32>();
+            let voxels = |h: &[obm_models::shape::local::Hit]| h.iter().map(|h| h.0).collect::<Vec<_>>();
+            assert_eq!(voxels(&m.hits), voxels(&hits[m.slot]), "episode {e} slot {}", m.slot);
+            assert!(m.hits.iter().zip(&hits[m.slot]).all(|(a, b)| (a.1 - b.1).abs() < 1e-4));
+            fine += m.hits.len();
         }
     }
-    assert!(gathered > 0.0, "the matched slots have seen some cloud");
+    assert!(gathered > 0.0 && fine > 0, "the matched slots have seen some cloud");
 }
 
 /// A holding pair's slot is, by the single-session estimator, the one the object's last detection went
@@ -174,7 +218,8 @@ fn a_holding_pair_is_the_slot_an_objects_last_detection_went_to_and_no_other_sin
     use obm_models::obm::estimator::ObmEstimator;
     let (net, _) = small_filter();
     let episodes = short_episodes(3, 12, Split::Test);
-    let holding = slot_matches(&net, &episodes, |t| t == 12, false, Pairing::Holding, &Device::Cpu).unwrap();
+    let holding =
+        slot_matches(&net, &episodes, |t| t == 12, MemoryReading::NONE, Pairing::Holding, &Device::Cpu).unwrap();
     let mut expected = Vec::new();
     for (e, episode) in episodes.iter().enumerate() {
         let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
@@ -198,7 +243,8 @@ fn a_holding_pair_is_the_slot_an_objects_last_detection_went_to_and_no_other_sin
     expected.sort_unstable();
     assert!(!expected.is_empty());
     assert_eq!(got, expected);
-    let matched = slot_matches(&net, &episodes, |t| t == 12, false, Pairing::Matched, &Device::Cpu).unwrap();
+    let matched =
+        slot_matches(&net, &episodes, |t| t == 12, MemoryReading::NONE, Pairing::Matched, &Device::Cpu).unwrap();
     assert!(holding.len() <= matched.len(), "holding pairs only objects whose slot is still theirs");
 }
 
@@ -216,9 +262,15 @@ fn a_memory_snapshot_keeps_the_cloud_memory_and_older_snapshots_restore_with_non
     let mut restored = ObmEstimator::on_cpu(net.clone()).unwrap();
     restored.restore(&snapshot).unwrap();
     assert_eq!(restored.snapshot().unwrap().clouds, snapshot.clouds);
+    assert_eq!(restored.snapshot().unwrap().hits, snapshot.hits);
     assert!(snapshot.clouds.iter().any(|&c| c > 0.0));
+    assert!(snapshot.hits.iter().any(|h| !h.is_empty()));
+    // Through JSON, as the server stores it, to the bit.
+    let through_json: obm_models::obm::estimator::MemorySnapshot =
+        serde_json::from_str(&serde_json::to_string(&snapshot).unwrap()).unwrap();
+    assert_eq!(through_json, snapshot);
 
-    let older = obm_models::obm::estimator::MemorySnapshot { clouds: Vec::new(), ..snapshot.clone() };
+    let older = obm_models::obm::estimator::MemorySnapshot { clouds: Vec::new(), hits: Vec::new(), ..snapshot.clone() };
     restored.restore(&older).unwrap();
     assert!(restored.snapshot().unwrap().clouds.iter().all(|&c| c == 0.0), "no clouds saved, none restored");
     let broken = obm_models::obm::estimator::MemorySnapshot { clouds: vec![0.5; 7], ..snapshot };
@@ -233,9 +285,11 @@ fn a_cloud_head_refuses_filters_without_slot_attention_and_slots_without_clouds(
     };
     let (net, _) = build_filter::<obm_models::learned::LstmNet>(lstm, 3, &Device::Cpu).unwrap();
     let episodes = short_episodes(1, 6, Split::Test);
-    let error = slot_matches(&net, &episodes, |t| t == 6, true, Pairing::Matched, &Device::Cpu).unwrap_err();
+    let error =
+        slot_matches(&net, &episodes, |t| t == 6, MemoryReading::CLOUDS, Pairing::Matched, &Device::Cpu).unwrap_err();
     assert!(format!("{error:#}").contains("no slot attention"), "{error:#}");
-    let error = slot_matches(&net, &episodes, |t| t == 6, false, Pairing::Holding, &Device::Cpu).unwrap_err();
+    let error =
+        slot_matches(&net, &episodes, |t| t == 6, MemoryReading::NONE, Pairing::Holding, &Device::Cpu).unwrap_err();
     assert!(format!("{error:#}").contains("no slot attention"), "{error:#}");
 
     let config = ShapeHeadConfig::for_filter(LearnedKind::Obm, 4).with_clouds(true);
@@ -370,14 +424,16 @@ fn a_resumed_head_run_ends_where_the_uninterrupted_one_does_and_refuses_other_se
 
 #[test]
 fn the_shape_report_does_not_depend_on_the_thread_count() {
-    // Five episodes: one batch of five on one thread, batches of two, two and one on three threads.
+    // Five episodes: one batch of five on one thread, batches of two, two and one on three threads; a
+    // head that reads the coarse cloud memory and the local evidence.
     let (net, _) = small_filter();
     let config = ShapeHeadConfig {
         hidden: 16,
         layers: 1,
         ..ShapeHeadConfig::for_filter(LearnedKind::Obm, net.slot_feature_dim())
     }
-    .with_clouds(true);
+    .with_clouds(true)
+    .with_local(true);
     let (head, _) = shape::build(config, 5, &Device::Cpu).unwrap();
     let episodes = short_episodes(5, 8, Split::Test);
     let on_threads = |threads: usize| {

@@ -11,7 +11,7 @@ use obm_models::Estimator;
 use obm_models::fetch;
 use obm_models::methods::{self, LearnedWeights, SimulatedContext};
 use obm_models::obm::train::TrainTask;
-use obm_models::shape;
+use obm_models::shape::{self, SlotReadings};
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
 use obm_viewer::{MemoryRecorder, memory_layout};
 use obm_world::episode::{Episode, Split, Task};
@@ -171,8 +171,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         for ((root, est), last) in roots.iter().zip(estimators.iter_mut()).zip(&mut last) {
             let out = est.observe(&step.obs);
             recorder.log_memory(root, &out, Some(&step.truth))?;
-            if let Some(features) = est.slot_features() {
-                recorder.log_shapes(root, &out, features, est.slot_clouds())?;
+            if let Some(slots) = SlotReadings::of(est) {
+                recorder.log_shapes(root, &out, slots)?;
             }
             *last = Some(out);
         }

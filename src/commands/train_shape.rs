@@ -43,6 +43,11 @@ pub struct TrainShapeArgs {
     /// gave the slot (OBM-Net only; an addition to the paper, see `obm_models::shape::clouds`).
     #[arg(long)]
     pub clouds: bool,
+    /// Let the head also read, at each voxel, the local evidence of the slot's fine hits: where its
+    /// clouds hit the 32^3 grid, near each voxel and above or below it (OBM-Net only; an addition to
+    /// the paper, see `obm_models::shape::local`).
+    #[arg(long)]
+    pub local: bool,
     /// Which slot each training object is paired with: `matched` (the slot the household metrics match
     /// to it, what the shape metrics score) or `holding` (the slot its last detection went to, while no
     /// other object's has gone there since: the head learns to draw what a slot holds; OBM-Net only).
@@ -120,11 +125,13 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
     {
         bail!("--lr-min must lie between 0 and --lr ({}), not {lr_min}", args.lr);
     }
-    if args.clouds && !args.model.has_slot_attention() {
-        bail!(
-            "--clouds needs slot attention to gather the clouds with, which only OBM-Net has (not the {})",
-            args.model.title()
-        );
+    for (set, flag) in [(args.clouds, "--clouds"), (args.local, "--local")] {
+        if set && !args.model.has_slot_attention() {
+            bail!(
+                "{flag} needs slot attention to gather the clouds with, which only OBM-Net has (not the {})",
+                args.model.title()
+            );
+        }
     }
     if args.pairing == Pairing::Holding && !args.model.has_slot_attention() {
         bail!(
@@ -158,6 +165,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
         lr_min: args.lr_min,
         seed: args.seed,
         clouds: args.clouds,
+        local: args.local,
         pairing: args.pairing,
         extra_meshes: args.extra_meshes,
         hidden: args.hidden as usize,

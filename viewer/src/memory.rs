@@ -38,6 +38,7 @@ use rerun::RecordingStream;
 use crate::shapes::SlotMeshes;
 use crate::simulation::log_house;
 use obm_models::shape::ShapeHead;
+use obm_models::shape::SlotReadings;
 
 /// Slots below this confidence are drawn grey and small: memory the filter has not used (yet).
 const UNUSED_CONFIDENCE: f64 = 0.02;
@@ -413,17 +414,11 @@ impl MemoryRecorder {
 
     /// The slots' meshes of `root` after the step, from the estimator's slot features and, for heads
     /// that read it, its cloud memory (nothing without a shape head for the root).
-    pub fn log_shapes(
-        &mut self,
-        root: &str,
-        step: &Step,
-        features: &[Vec<f32>],
-        clouds: Option<&[Vec<f32>]>,
-    ) -> Result<()> {
+    pub fn log_shapes(&mut self, root: &str, step: &Step, slots: SlotReadings) -> Result<()> {
         let Some(meshes) = self.meshes.get_mut(root) else { return Ok(()) };
         self.rec.set_time_sequence("step", self.now.0);
         self.rec.set_duration_secs("time", self.now.1);
-        meshes.log(&self.rec, &self.house, |p| under(root, p), step, features, clouds)
+        meshes.log(&self.rec, &self.house, |p| under(root, p), step, slots)
     }
 
     /// A fetch plan: the way on the floor (at knee height, so that it clears the tables' legs in the

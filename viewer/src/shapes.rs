@@ -20,6 +20,7 @@ use candle_core::{Device, Tensor};
 use obm_models::estimator::Step;
 use obm_models::mesh;
 use obm_models::shape::ShapeHead;
+use obm_models::shape::SlotReadings;
 use obm_models::shape::clouds::cell_centre;
 use obm_world::House;
 use obm_world::sim::occupancy::GRID_RESOLUTION;
@@ -73,10 +74,13 @@ impl SlotMeshes {
         house: &House,
         root_path: impl Fn(&str) -> String,
         step: &Step,
-        features: &[Vec<f32>],
-        clouds: Option<&[Vec<f32>]>,
+        slots: SlotReadings,
     ) -> Result<()> {
-        let features = self.head.inputs(features, clouds)?;
+        let features = self.head.inputs(slots.features, slots.clouds)?;
+        let hits = slots.hits;
+        if self.head.config().local && hits.is_none_or(|h| h.len() != features.len()) {
+            anyhow::bail!("this shape head reads the slots' fine hits, which only OBM-Net keeps");
+        }
         let mut decode = Vec::new();
         for h in &step.hypotheses {
             let path = root_path(&format!("world/slots/{}/mesh", h.slot));
@@ -115,7 +119,11 @@ impl SlotMeshes {
         }
         let width = self.head.config().input_dim();
         let rows: Vec<f32> = decode.iter().flat_map(|&k| features[k].iter().copied()).collect();
-        let grids = self.head.grids(&Tensor::from_vec(rows, (decode.len(), width), &Device::Cpu)?)?;
+        let evidence: Option<Vec<Vec<f32>>> = hits
+            .filter(|_| self.head.config().local)
+            .map(|hits| decode.iter().map(|&k| obm_models::shape::local::features(&hits[k])).collect());
+        let features_of_decoded = Tensor::from_vec(rows, (decode.len(), width), &Device::Cpu)?;
+        let grids = self.head.grids_with_local(&features_of_decoded, evidence.as_deref())?;
         let threshold = self.head.config().threshold;
         for (&k, grid) in decode.iter().zip(&grids) {
             let logged = self.logged.get_mut(&k).expect("a decoded slot is placed");

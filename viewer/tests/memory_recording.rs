@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use obm_models::Estimator;
 use obm_models::estimator::Step;
 use obm_models::obm::{ObmConfig, ObmEstimator, build};
+use obm_models::shape::SlotReadings;
 use obm_viewer::memory::{slot_position, slot_radius};
 use obm_viewer::recording::{self, Sinks};
 use obm_viewer::{MemoryRecorder, memory_layout};
@@ -243,8 +244,9 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
         recorder.begin_step(i as u64, i as f64 / 60.0);
         let step = est.observe(&s.obs);
         recorder.log_memory("", &step, Some(&s.truth)).unwrap();
-        let f = est.slot_features().expect("a learned model has slot features");
-        recorder.log_shapes("", &step, f, est.slot_clouds()).unwrap();
+        let slots = SlotReadings::of(&est).expect("a learned model has slot features");
+        recorder.log_shapes("", &step, slots).unwrap();
+        let f = slots.features;
         features.push(head.inputs(f, est.slot_clouds()).unwrap());
     }
     let logged = recorder.meshes_logged();

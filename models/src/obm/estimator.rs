@@ -86,6 +86,7 @@ impl LearnedEstimator<ObmNet> {
             s: self.state.s.flatten_all()?.to_vec1::<f32>()?,
             n: self.state.n.flatten_all()?.to_vec1::<f32>()?,
             clouds: self.clouds.to_flat(),
+            hits: self.clouds.hits().to_vec(),
             last: self.last.clone(),
         })
     }
@@ -101,7 +102,7 @@ impl LearnedEstimator<ObmNet> {
         let clouds = if snapshot.clouds.is_empty() {
             CloudMemory::new(k)
         } else {
-            CloudMemory::from_flat(&snapshot.clouds, k)
+            CloudMemory::from_flat(&snapshot.clouds, &snapshot.hits, k)
                 .ok_or_else(|| anyhow::anyhow!("the snapshot's cloud memory does not fit this model's {k} slots"))?
         };
         self.state = SlotState {
@@ -126,6 +127,9 @@ pub struct MemorySnapshot {
     /// snapshots from before it).
     #[serde(default)]
     pub clouds: Vec<f32>,
+    /// The slots' fine hits, K lists sorted by voxel (empty in snapshots from before them).
+    #[serde(default)]
+    pub hits: Vec<Vec<crate::shape::local::Hit>>,
     pub last: Option<Step>,
 }
 
@@ -148,6 +152,10 @@ impl<M: SlotFilter> Estimator for LearnedEstimator<M> {
 
     fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
         self.last.as_ref().filter(|s| !s.attention.is_empty()).map(|_| self.clouds.slots())
+    }
+
+    fn slot_hits(&self) -> Option<&[Vec<crate::shape::local::Hit>]> {
+        self.last.as_ref().filter(|s| !s.attention.is_empty()).map(|_| self.clouds.hits())
     }
 }
 

@@ -14,8 +14,15 @@
 //! a_k = w_k r: c_k <- c_k + a_k (v - c_k), the rule of the slot state (s_k <- s_k + a_k (u_k - s_k)).
 //! So a slot that is handed a new object forgets the old one as fast as its state does, and an empty
 //! look or a detection the filter ignores changes nothing.
+//!
+//! Beside the coarse grid each slot keeps, by the same rule, the voxels of the head's 32^3 grid that
+//! its clouds hit, with a belief for each ([`super::local`]: what heads reading local evidence read):
+//! b <- b + a (1 - b) for the voxels the new cloud hits and b <- (1 - a) b for the others, which is
+//! c <- c + a (v - c) on that fine grid kept sparse (beliefs below [`FORGOTTEN`] are dropped).
 
 use obm_world::Observation;
+
+use super::local::{self, Hit};
 use obm_world::observation::Detection;
 use obm_world::sim::occupancy::OccupancyGrid;
 
@@ -51,31 +58,77 @@ pub fn voxelise_onto(detection: &Detection, cells: usize) -> Option<Vec<f32>> {
     Some(grid)
 }
 
+/// A fine hit's belief below which the slot has forgotten it.
+pub const FORGOTTEN: f32 = 0.01;
+
 /// The cloud memory of one session's K slots.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CloudMemory {
     slots: Vec<Vec<f32>>,
+    /// Each slot's fine hits, sorted by voxel.
+    hits: Vec<Vec<Hit>>,
+}
+
+/// `memory` moved towards a cloud's `hits` by `a`: b <- b + a (v - b) voxel by voxel, v 1 on the
+/// cloud's hits and 0 elsewhere (both lists sorted by voxel; so is the result).
+fn blend(memory: &[Hit], hits: &[Hit], a: f32) -> Vec<Hit> {
+    let mut out = Vec::with_capacity(memory.len() + hits.len());
+    let (mut i, mut j) = (0, 0);
+    while i < memory.len() || j < hits.len() {
+        let (voxel, before, hit) = match (memory.get(i), hits.get(j)) {
+            (Some(m), Some(h)) if m.0 == h.0 => {
+                (i, j) = (i + 1, j + 1);
+                (m.0, m.1, true)
+            }
+            (Some(m), Some(h)) if h.0 < m.0 => {
+                j += 1;
+                (h.0, 0.0, true)
+            }
+            (Some(m), _) => {
+                i += 1;
+                (m.0, m.1, false)
+            }
+            (None, Some(h)) => {
+                j += 1;
+                (h.0, 0.0, true)
+            }
+            (None, None) => unreachable!("the loop runs while either list has voxels"),
+        };
+        let belief = before + a * (f32::from(u8::from(hit)) - before);
+        if belief >= FORGOTTEN {
+            out.push((voxel, belief));
+        }
+    }
+    out
 }
 
 impl CloudMemory {
     /// An empty memory (nothing seen) for `slots` slots.
     pub fn new(slots: usize) -> Self {
-        CloudMemory { slots: vec![vec![0.0; CLOUD_WIDTH]; slots] }
+        CloudMemory { slots: vec![vec![0.0; CLOUD_WIDTH]; slots], hits: vec![Vec::new(); slots] }
     }
 
     /// Takes the observation the filter just stepped on, with that step's attention over the slots
     /// ([`crate::estimator::Step::attention`]) and relevance. An empty attention (a filter without one) and observations
     /// without a cloud change nothing.
     pub fn update(&mut self, obs: &Observation, attention: &[f64], relevance: f64) {
-        let Some(cloud) = obs.detection().and_then(voxelise) else { return };
-        for (slot, &w) in self.slots.iter_mut().zip(attention) {
+        let Some(detection) = obs.detection() else { return };
+        let Some(cloud) = voxelise(detection) else { return };
+        let fine = local::hits(detection);
+        for ((slot, hits), &w) in self.slots.iter_mut().zip(&mut self.hits).zip(attention) {
             let a = (w * relevance).clamp(0.0, 1.0) as f32;
             if a > 0.0 {
                 for (c, v) in slot.iter_mut().zip(&cloud) {
                     *c += a * (v - *c);
                 }
+                *hits = blend(hits, &fine, a);
             }
         }
+    }
+
+    /// Each slot's fine hits ([`super::local`]), sorted by voxel.
+    pub fn hits(&self) -> &[Vec<Hit>] {
+        &self.hits
     }
 
     /// Each slot's memory, [`CLOUD_WIDTH`] values in [0, 1].
@@ -88,10 +141,12 @@ impl CloudMemory {
         self.slots.concat()
     }
 
-    /// A memory saved by [`CloudMemory::to_flat`]; `None` if it does not hold `slots` slots.
-    pub fn from_flat(flat: &[f32], slots: usize) -> Option<Self> {
-        (flat.len() == slots * CLOUD_WIDTH)
-            .then(|| CloudMemory { slots: flat.chunks(CLOUD_WIDTH).map(<[f32]>::to_vec).collect() })
+    /// A memory saved by [`CloudMemory::to_flat`] and [`CloudMemory::hits`]; `None` if it does not
+    /// hold `slots` slots. Without hits (snapshots from before them) the fine memory starts empty.
+    pub fn from_flat(flat: &[f32], hits: &[Vec<Hit>], slots: usize) -> Option<Self> {
+        let hits = if hits.is_empty() { vec![Vec::new(); slots] } else { hits.to_vec() };
+        (flat.len() == slots * CLOUD_WIDTH && hits.len() == slots)
+            .then(|| CloudMemory { slots: flat.chunks(CLOUD_WIDTH).map(<[f32]>::to_vec).collect(), hits })
     }
 }
 
@@ -141,6 +196,28 @@ mod tests {
     }
 
     #[test]
+    fn fine_hits_follow_the_same_rule_and_are_forgotten_below_the_floor() {
+        let mut memory = CloudMemory::new(2);
+        let (a, b) = ([0.3, -0.1, 0.01], [0.32, -0.1, 0.01]);
+        memory.update(&detection(vec![a]), &[0.75, 0.25], 0.8);
+        let voxel_a =
+            local::hits(&Detection { table: 0, offset: [0.3, -0.1], class: None, points: Some(vec![a]) })[0].0;
+        assert_eq!(memory.hits()[0], vec![(voxel_a, 0.6)]);
+        assert_eq!(memory.hits()[1], vec![(voxel_a, 0.2)]);
+        // A cloud hitting another voxel, written whole into slot 0: a is forgotten, b believed.
+        memory.update(&detection(vec![b]), &[1.0, 0.0], 1.0);
+        assert_eq!(memory.hits()[0].len(), 1);
+        assert_ne!(memory.hits()[0][0].0, voxel_a);
+        assert_eq!(memory.hits()[0][0].1, 1.0);
+        // Half of it: both are kept, sorted by voxel.
+        memory.update(&detection(vec![a]), &[0.5, 0.0], 1.0);
+        let beliefs: Vec<f32> = memory.hits()[0].iter().map(|h| h.1).collect();
+        assert!(memory.hits()[0].windows(2).all(|w| w[0].0 < w[1].0));
+        assert_eq!(beliefs.iter().sum::<f32>(), 1.0);
+        assert_eq!(memory.hits()[1], vec![(voxel_a, 0.2)], "a slot with no attention is unchanged");
+    }
+
+    #[test]
     fn empty_looks_irrelevant_detections_and_filters_without_attention_change_nothing() {
         let mut memory = CloudMemory::new(2);
         let before = memory.clone();
@@ -155,7 +232,11 @@ mod tests {
         let mut memory = CloudMemory::new(2);
         memory.update(&detection(vec![[0.3, -0.1, 0.01], [0.32, -0.1, 0.1]]), &[0.5, 0.5], 0.9);
         let flat = memory.to_flat();
-        assert_eq!(CloudMemory::from_flat(&flat, 2), Some(memory));
-        assert_eq!(CloudMemory::from_flat(&flat, 3), None);
+        assert!(memory.hits().iter().all(|h| !h.is_empty()));
+        assert_eq!(CloudMemory::from_flat(&flat, memory.hits(), 2), Some(memory.clone()));
+        assert_eq!(CloudMemory::from_flat(&flat, memory.hits(), 3), None);
+        assert_eq!(CloudMemory::from_flat(&flat, &memory.hits()[..1], 2), None);
+        let without_hits = CloudMemory::from_flat(&flat, &[], 2).unwrap();
+        assert_eq!((without_hits.slots(), without_hits.hits()), (memory.slots(), &[vec![], vec![]][..]));
     }
 }

@@ -17,9 +17,10 @@ use obm_world::object::{MeshId, ObjectClass};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::ShapeHead;
 use super::clouds::CloudMemory;
+use super::local::Hit;
 use super::target::{aligned_occupancy, class_template, turn};
+use super::{ShapeHead, ShapeHeadConfig};
 use crate::estimator::argmax;
 use crate::features::EpisodeBatch;
 use crate::learned::{BatchTensors, SlotFilter, StepOutput};
@@ -42,6 +43,34 @@ pub struct SlotMatch {
     pub slot_class: Option<ObjectClass>,
     /// What the head is conditioned on: the slot's feature (and its cloud memory, for heads that read it).
     pub feature: Vec<f32>,
+    /// The slot's fine hits, for heads that read local evidence ([`super::local`]; empty otherwise).
+    pub hits: Vec<Hit>,
+}
+
+/// What of a slot's cloud memory ([`CloudMemory`], which needs the filter's slot attention) the
+/// matches carry beside the slot's feature: what a head reads.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MemoryReading {
+    /// The coarse cloud memory, appended to the feature.
+    pub clouds: bool,
+    /// The fine hits ([`SlotMatch::hits`]).
+    pub local: bool,
+}
+
+impl MemoryReading {
+    /// The slot's feature alone.
+    pub const NONE: MemoryReading = MemoryReading { clouds: false, local: false };
+    /// The feature and the coarse cloud memory.
+    pub const CLOUDS: MemoryReading = MemoryReading { clouds: true, local: false };
+
+    /// What `head` reads.
+    pub fn of(head: &ShapeHeadConfig) -> Self {
+        MemoryReading { clouds: head.clouds, local: head.local }
+    }
+
+    fn any(self) -> bool {
+        self.clouds || self.local
+    }
 }
 
 /// Which slot each true object is paired with.
@@ -62,13 +91,13 @@ pub enum Pairing {
 obm_world::named_enum!(Pairing, "pairing", { Matched => "matched", Holding => "holding" });
 
 /// Runs `net` over `episodes` (in batches, as validation does) and pairs every true object with a slot
-/// after each observation count `at` accepts, by `pairing`. With `clouds`, each match's feature is
-/// followed by its slot's cloud memory ([`CloudMemory`], which needs the filter's slot attention).
+/// after each observation count `at` accepts, by `pairing`, each match carrying what `reading` names
+/// of its slot's cloud memory.
 pub fn slot_matches<M: SlotFilter>(
     net: &M,
     episodes: &[Episode],
     at: impl Fn(usize) -> bool,
-    clouds: bool,
+    reading: MemoryReading,
     pairing: Pairing,
     device: &Device,
 ) -> anyhow::Result<Vec<SlotMatch>> {
@@ -78,14 +107,15 @@ pub fn slot_matches<M: SlotFilter>(
         let tensors = BatchTensors::new(&batch, device)?;
         let outputs = net.unroll(&tensors, |_| None)?;
         // Each step's update weights, read once for the whole batch, when the clouds or the pairing need them.
-        let weights = if clouds || pairing == Pairing::Holding { Some(update_weights::<M>(&outputs)?) } else { None };
+        let weights =
+            if reading.any() || pairing == Pairing::Holding { Some(update_weights::<M>(&outputs)?) } else { None };
         for (b, episode) in chunk.iter().enumerate() {
             let mut memory = CloudMemory::new(net.slots());
             // Holding: each object's slot, and each slot's last object.
             let (mut written_to, mut last_writer) = (HashMap::new(), HashMap::new());
             for (t, (out, step)) in outputs.iter().zip(&episode.steps).enumerate() {
                 if let Some(weights) = &weights {
-                    if clouds {
+                    if reading.any() {
                         memory.update(&step.obs, &weights[t].attention[b], weights[t].relevance[b]);
                     }
                     if let Some(object) = step.observed {
@@ -117,9 +147,10 @@ pub fn slot_matches<M: SlotFilter>(
                 };
                 for (slot, (object, class, mesh, yaw)) in pairs {
                     let mut feature = features[slot].clone();
-                    if clouds {
+                    if reading.clouds {
                         feature.extend_from_slice(&memory.slots()[slot]);
                     }
+                    let hits = if reading.local { memory.hits()[slot].clone() } else { Vec::new() };
                     matches.push(SlotMatch {
                         episode: c * 64 + b,
                         observations,
@@ -130,6 +161,7 @@ pub fn slot_matches<M: SlotFilter>(
                         slot,
                         slot_class: hypotheses[slot].class(),
                         feature,
+                        hits,
                     });
                 }
             }
@@ -422,7 +454,8 @@ impl ChunkGrids {
         steps: &[usize],
         device: &Device,
     ) -> anyhow::Result<Self> {
-        let matches = slot_matches(net, chunk, |t| steps.contains(&t), head.config().clouds, Pairing::Matched, device)?;
+        let reading = MemoryReading::of(head.config());
+        let matches = slot_matches(net, chunk, |t| steps.contains(&t), reading, Pairing::Matched, device)?;
         let mut keys: Vec<(usize, usize, usize)> =
             matches.iter().map(|m| (m.episode, m.observations, m.slot)).collect();
         keys.sort_unstable();
@@ -435,7 +468,7 @@ impl ChunkGrids {
                     matches.iter().find(|m| (m.episode, m.observations, m.slot) == *key).expect("a match per key")
                 })
                 .collect();
-            grids.extend(head.grids(&feature_tensor(&firsts, device)?)?);
+            grids.extend(match_grids(head, &firsts, device)?);
         }
         Ok(ChunkGrids { matches, keys, grids })
     }
@@ -513,6 +546,25 @@ pub fn map_matched<M: SlotFilter, R: Send>(
 }
 
 /// Features [N, F] of matches, as a tensor.
+/// The head's grids of `matches`' slots, with their local evidence when the head reads it.
+pub fn match_grids(head: &ShapeHead, matches: &[&SlotMatch], device: &Device) -> Result<Vec<Vec<f32>>> {
+    let evidence: Option<Vec<Vec<f32>>> =
+        head.config().local.then(|| matches.iter().map(|m| super::local::features(&m.hits)).collect());
+    head.grids_with_local(&feature_tensor(matches, device)?, evidence.as_deref())
+}
+
+/// The head's logits at `points` [N, P, 3] of `matches`' slots, with their local evidence there when the
+/// head reads it: training's path.
+pub fn match_logits(head: &ShapeHead, matches: &[&SlotMatch], points: &Tensor, device: &Device) -> Result<Tensor> {
+    let evidence = if head.config().local {
+        let hits: Vec<&[Hit]> = matches.iter().map(|m| m.hits.as_slice()).collect();
+        Some(super::local::at_points(&hits, points)?)
+    } else {
+        None
+    };
+    head.logits_with_local(&feature_tensor(matches, device)?, points, evidence.as_ref())
+}
+
 pub fn feature_tensor(matches: &[&SlotMatch], device: &Device) -> Result<Tensor> {
     let width = matches.first().map_or(0, |m| m.feature.len());
     let data: Vec<f32> = matches.iter().flat_map(|m| m.feature.iter().copied()).collect();

@@ -18,6 +18,7 @@
 
 pub mod clouds;
 pub mod eval;
+pub mod local;
 pub mod target;
 pub mod train;
 
@@ -58,6 +59,11 @@ pub struct ShapeHeadConfig {
     /// values. Heads from before it have none.
     #[serde(default)]
     pub clouds: bool,
+    /// Whether the head also reads, at each voxel, the local cloud evidence of [`local`] (an addition to
+    /// the paper): [`local::LOCAL_WIDTH`] values per voxel joining the encoded point. Heads from before
+    /// it have none.
+    #[serde(default)]
+    pub local: bool,
 }
 
 fn half() -> f32 {
@@ -67,7 +73,7 @@ fn half() -> f32 {
 impl ShapeHeadConfig {
     /// The default head for a filter with `feature_dim`-wide slot features.
     pub fn for_filter(filter: LearnedKind, feature_dim: usize) -> Self {
-        ShapeHeadConfig { filter, feature_dim, hidden: 64, layers: 3, threshold: 0.5, clouds: false }
+        ShapeHeadConfig { filter, feature_dim, hidden: 64, layers: 3, threshold: 0.5, clouds: false, local: false }
     }
 
     /// The same head reading the slots' cloud memory too.
@@ -75,9 +81,19 @@ impl ShapeHeadConfig {
         ShapeHeadConfig { clouds, ..self }
     }
 
+    /// The same head reading the local cloud evidence at each voxel too.
+    pub fn with_local(self, local: bool) -> Self {
+        ShapeHeadConfig { local, ..self }
+    }
+
     /// The width of what the head is conditioned on: the slot's feature, then its cloud memory if read.
     pub fn input_dim(&self) -> usize {
         self.feature_dim + if self.clouds { clouds::CLOUD_WIDTH } else { 0 }
+    }
+
+    /// The width of what the head reads at each voxel: the encoded point, then its local evidence if read.
+    fn point_dim(&self) -> usize {
+        ENCODED_POINT + if self.local { local::LOCAL_WIDTH } else { 0 }
     }
 }
 
@@ -115,7 +131,7 @@ impl ShapeHead {
     pub fn new(config: ShapeHeadConfig, vb: VarBuilder) -> Result<Self> {
         let h = config.hidden;
         Ok(ShapeHead {
-            input: Dense::new(ENCODED_POINT + config.input_dim(), h, vb.pp("input"))?,
+            input: Dense::new(config.point_dim() + config.input_dim(), h, vb.pp("input"))?,
             layers: (0..config.layers)
                 .map(|i| Dense::new(h, h, vb.pp(format!("layers.{i}"))))
                 .collect::<Result<_>>()?,
@@ -162,12 +178,31 @@ impl ShapeHead {
     /// a broadcast, so that its gradient is a product too and not a fold over a middle dimension
     /// (PITFALLS.md). `cargo bench -p obm-models --bench layers -- shape_head_training` compares them.
     pub fn logits(&self, features: &Tensor, points: &Tensor) -> Result<Tensor> {
+        self.logits_with_local(features, points, None)
+    }
+
+    /// [`Self::logits`] for a head that reads the local evidence ([`local`]) too: `local` [N, P,
+    /// [`local::LOCAL_WIDTH`]], the values at each point (an error if the head reads it and none is
+    /// given, or the reverse).
+    pub fn logits_with_local(&self, features: &Tensor, points: &Tensor, local: Option<&Tensor>) -> Result<Tensor> {
         let (n, p, _) = points.dims3()?;
         let h = self.config.hidden;
-        let (point_columns, feature_columns) = self.input_columns()?;
-        let per_point = encode_points(points)?.reshape((n * p, ENCODED_POINT))?.matmul(&point_columns)?;
+        let columns = self.input_columns()?;
+        let feature_columns = &columns.feature;
+        let mut per_point = encode_points(points)?.reshape((n * p, ENCODED_POINT))?.matmul(&columns.point)?;
+        match (local, &columns.local) {
+            (Some(values), Some(local_columns)) => {
+                per_point = (per_point + values.reshape((n * p, local::LOCAL_WIDTH))?.matmul(local_columns)?)?;
+            }
+            (None, None) => {}
+            _ => candle_core::bail!(
+                "the head reads local evidence: {}, and it was given: {}",
+                self.config.local,
+                local.is_some()
+            ),
+        }
         // [N, 1, h]: each feature through its columns, with the bias.
-        let per_feature = features.detach().matmul(&feature_columns)?.broadcast_add(self.input.bias())?.unsqueeze(1)?;
+        let per_feature = features.detach().matmul(feature_columns)?.broadcast_add(self.input.bias())?.unsqueeze(1)?;
         let to_points = Tensor::ones((n, p, 1), per_feature.dtype(), per_feature.device())?;
         let pre_activation = (per_point + to_points.matmul(&per_feature)?.reshape((n * p, h))?)?;
         self.after_input(&pre_activation)?.reshape((n, p))
@@ -176,23 +211,26 @@ impl ShapeHead {
     /// [`Self::logits`] written as the decoder reads: the feature copied to every point and joined to
     /// its encoding before one dense layer. The same function (a test holds them together, with their
     /// gradients); kept as the reference the split path is tested and benchmarked against.
-    pub fn logits_by_copy(&self, features: &Tensor, points: &Tensor) -> Result<Tensor> {
+    pub fn logits_by_copy(&self, features: &Tensor, points: &Tensor, local: Option<&Tensor>) -> Result<Tensor> {
         let (n, p, _) = points.dims3()?;
         let f = self.config.input_dim();
         let per_point = features.detach().unsqueeze(1)?.broadcast_as((n, p, f))?;
-        let x =
-            Tensor::cat(&[encode_points(points)?, per_point.contiguous()?], 2)?.reshape((n * p, ENCODED_POINT + f))?;
+        let mut parts = vec![encode_points(points)?];
+        parts.extend(local.cloned());
+        parts.push(per_point.contiguous()?);
+        let x = Tensor::cat(&parts, 2)?.reshape((n * p, self.config.point_dim() + f))?;
         self.after_input(&self.input.forward(&x)?)?.reshape((n, p))
     }
 
-    /// The input layer's weight split by what it reads, transposed for right products: the encoded
-    /// point's columns [E, h] and the feature's [F, h].
-    fn input_columns(&self) -> Result<(Tensor, Tensor)> {
+    /// The input layer's weight split by what it reads, transposed for right products.
+    fn input_columns(&self) -> Result<InputColumns> {
         let weight = self.input.weight();
-        Ok((
-            weight.narrow(1, 0, ENCODED_POINT)?.t()?.contiguous()?,
-            weight.narrow(1, ENCODED_POINT, self.config.input_dim())?.t()?.contiguous()?,
-        ))
+        let columns = |start: usize, width: usize| weight.narrow(1, start, width)?.t()?.contiguous();
+        Ok(InputColumns {
+            point: columns(0, ENCODED_POINT)?,
+            local: if self.config.local { Some(columns(ENCODED_POINT, local::LOCAL_WIDTH)?) } else { None },
+            feature: columns(self.config.point_dim(), self.config.input_dim())?,
+        })
     }
 
     /// The rest of the network from the input layer's pre-activations [rows, h]: one logit per row.
@@ -211,20 +249,40 @@ impl ShapeHead {
     /// points, so each point's share of the split input layer is computed once for all grids, and no
     /// graph is kept (`cargo bench -p obm-models --bench layers -- shape_head`).
     pub fn grids(&self, features: &Tensor) -> Result<Vec<Vec<f32>>> {
+        self.grids_with_local(features, None)
+    }
+
+    /// [`Self::grids`] for a head that reads the local evidence too: for each grid, its
+    /// [`local::features`] (voxel-major, [`local::CELLS`] x [`local::LOCAL_WIDTH`]).
+    pub fn grids_with_local(&self, features: &Tensor, local: Option<&[Vec<f32>]>) -> Result<Vec<Vec<f32>>> {
         let n = features.dim(0)?;
         let r = GRID_RESOLUTION;
         let h = self.config.hidden;
         let centres = voxel_centres(features.device())?;
-        let (point_columns, feature_columns) = self.input_columns()?;
+        let columns = self.input_columns()?;
+        if self.config.local != local.is_some() || local.is_some_and(|l| l.len() != n) {
+            candle_core::bail!(
+                "the head reads local evidence: {}, and it was given it for {n} grids: {}",
+                self.config.local,
+                local.is_some()
+            );
+        }
         // [N, h]: each grid's feature through the input layer, with the bias.
-        let per_feature = features.detach().matmul(&feature_columns)?.broadcast_add(self.input.bias())?;
+        let per_feature = features.detach().matmul(&columns.feature)?.broadcast_add(self.input.bias())?;
         let mut grids = vec![Vec::with_capacity(r * r * r); n];
         let slab = r * r * 8;
         for start in (0..r * r * r).step_by(slab) {
             // [P, h]: each point's share, the same for every grid.
-            let per_point = encode_points(&centres.narrow(0, start, slab)?)?.matmul(&point_columns)?;
-            let pre_activation =
-                per_point.unsqueeze(0)?.broadcast_add(&per_feature.unsqueeze(1)?)?.reshape((n * slab, h))?;
+            let per_point = encode_points(&centres.narrow(0, start, slab)?)?.matmul(&columns.point)?;
+            let mut pre_activation = per_point.unsqueeze(0)?.broadcast_add(&per_feature.unsqueeze(1)?)?;
+            if let (Some(values), Some(local_columns)) = (local, &columns.local) {
+                let w = local::LOCAL_WIDTH;
+                let rows: Vec<f32> =
+                    values.iter().flat_map(|v| v[start * w..(start + slab) * w].iter().copied()).collect();
+                let per_local = Tensor::from_vec(rows, (n * slab, w), features.device())?.matmul(local_columns)?;
+                pre_activation = (pre_activation + per_local.reshape((n, slab, h))?)?;
+            }
+            let pre_activation = pre_activation.reshape((n * slab, h))?;
             let logits = self.after_input(&pre_activation)?.reshape((n, slab))?;
             let probs = candle_nn::ops::sigmoid(&logits)?.to_vec2::<f32>()?;
             for (grid, row) in grids.iter_mut().zip(probs) {
@@ -232,6 +290,34 @@ impl ShapeHead {
             }
         }
         Ok(grids)
+    }
+}
+
+/// The input layer's weight split by what it reads, transposed for right products: the encoded
+/// point's columns [E, h], the local evidence's [L, h] (heads that read it) and the feature's [F, h].
+struct InputColumns {
+    point: Tensor,
+    local: Option<Tensor>,
+    feature: Tensor,
+}
+
+/// What a shape head may read of one session's slots after a step: their features and, from filters
+/// with slot attention, the cloud memory's coarse grids and fine hits ([`clouds::CloudMemory`]).
+#[derive(Debug, Clone, Copy)]
+pub struct SlotReadings<'a> {
+    pub features: &'a [Vec<f32>],
+    pub clouds: Option<&'a [Vec<f32>]>,
+    pub hits: Option<&'a [Vec<local::Hit>]>,
+}
+
+impl<'a> SlotReadings<'a> {
+    /// What `estimator` offers after its last step (`None` before the first, or without slot features).
+    pub fn of<E: crate::estimator::Estimator + ?Sized>(estimator: &'a E) -> Option<Self> {
+        Some(SlotReadings {
+            features: estimator.slot_features()?,
+            clouds: estimator.slot_clouds(),
+            hits: estimator.slot_hits(),
+        })
     }
 }
 

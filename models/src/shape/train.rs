@@ -32,8 +32,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::eval::{
-    Pairing, ShapeReport, SlotMatch, THRESHOLD_CANDIDATES, best_threshold, evaluate_shapes, feature_tensor,
-    slot_matches,
+    MemoryReading, Pairing, ShapeReport, SlotMatch, THRESHOLD_CANDIDATES, best_threshold, evaluate_shapes,
+    match_logits, slot_matches,
 };
 use super::target::{CELLS, aligned_occupancy};
 use super::{ShapeHead, ShapeHeadConfig, build, meta, voxel_centre};
@@ -67,6 +67,10 @@ pub struct ShapeTrainConfig {
     /// Whether the head also reads the slots' cloud memory ([`super::clouds`]; OBM-Net only).
     #[serde(default)]
     pub clouds: bool,
+    /// Whether the head also reads the local evidence of the slots' fine hits at each voxel
+    /// ([`super::local`]; OBM-Net only).
+    #[serde(default)]
+    pub local: bool,
     /// Which slot each training object is paired with ([`Pairing`]); validation always scores the
     /// matched slot, as the shape metrics do.
     #[serde(default)]
@@ -103,6 +107,7 @@ impl Default for ShapeTrainConfig {
             weight_decay: 1e-4,
             seed: 0,
             clouds: false,
+            local: false,
             pairing: Pairing::Matched,
             extra_meshes: false,
             hidden: default_hidden(),
@@ -284,7 +289,9 @@ pub fn train_shape_head<M: SlotFilter>(
     let device = Device::Cpu;
     let head_config = ShapeHeadConfig {
         hidden: config.hidden,
-        ..ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim()).with_clouds(config.clouds)
+        ..ShapeHeadConfig::for_filter(M::KIND, net.slot_feature_dim())
+            .with_clouds(config.clouds)
+            .with_local(config.local)
     };
     let (mut head, mut varmap) = build(head_config, config.seed, &device)?;
     let parameters = parameter_count(&varmap);
@@ -319,13 +326,14 @@ pub fn train_shape_head<M: SlotFilter>(
             let episodes: Vec<_> =
                 (round * n..(round + 1) * n).map(|i| training_spec.generate(Split::Train, config.seed, i)).collect();
             let every = config.match_every.max(1);
-            pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, config.clouds, config.pairing, &device)?;
+            let reading = MemoryReading::of(&head_config);
+            pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, reading, config.pairing, &device)?;
             truths.clear();
         }
         anyhow::ensure!(!pool.is_empty(), "the training episodes have no objects to learn shapes from");
         let pairs: Vec<&SlotMatch> = (0..config.pairs).map(|_| &pool[rng.random_range(0..pool.len())]).collect();
         let (points, labels, importance) = sample_voxels(&pairs, config.points, &mut truths, &mut rng, &device)?;
-        let logits = head.logits(&feature_tensor(&pairs, &device)?, &points)?;
+        let logits = match_logits(&head, &pairs, &points, &device)?;
         let loss = bce_with_logits(&logits, &labels, &importance)?;
         let grads = loss.backward()?;
         opt.lr = config.learning_rate(it);
