@@ -61,6 +61,11 @@ pub fn voxelise_onto(detection: &Detection, cells: usize) -> Option<Vec<f32>> {
 /// A fine hit's belief below which the slot has forgotten it.
 pub const FORGOTTEN: f32 = 0.01;
 
+/// The most fine hits a slot keeps (the most believed): a session's memory and snapshots stay bounded
+/// however long it runs. After 50 observations a slot of the shipped A filter holds 471 on average,
+/// 1,394 at most (`cargo run --release -p obm-models --example memory_size`).
+pub const MAX_HITS: usize = 2048;
+
 /// The cloud memory of one session's K slots.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CloudMemory {
@@ -98,6 +103,11 @@ fn blend(memory: &[Hit], hits: &[Hit], a: f32) -> Vec<Hit> {
         if belief >= FORGOTTEN {
             out.push((voxel, belief));
         }
+    }
+    if out.len() > MAX_HITS {
+        out.sort_by(|(p, u), (q, v)| v.total_cmp(u).then(p.cmp(q)));
+        out.truncate(MAX_HITS);
+        out.sort_by_key(|h| h.0);
     }
     out
 }
@@ -215,6 +225,30 @@ mod tests {
         assert!(memory.hits()[0].windows(2).all(|w| w[0].0 < w[1].0));
         assert_eq!(beliefs.iter().sum::<f32>(), 1.0);
         assert_eq!(memory.hits()[1], vec![(voxel_a, 0.2)], "a slot with no attention is unchanged");
+    }
+
+    #[test]
+    fn a_slot_keeps_its_most_believed_hits_up_to_the_cap() {
+        // Clouds of 128 points, each in voxels of its own, written into slot 0 by 0.05: a hit stays above
+        // the floor for about 30 writes, so 40 clouds hold more than the cap.
+        let centre = |i: usize| -0.08 + 0.005 * (i as f32 + 0.5);
+        let cloud = |i: usize| -> Vec<[f32; 3]> {
+            (0..128)
+                .map(|j| [0.3 + centre(j % 32), -0.1 + centre((4 * i + j / 32) % 32), 0.08 + centre(i / 8)])
+                .collect()
+        };
+        let mut memory = CloudMemory::new(1);
+        for i in 0..40 {
+            memory.update(&detection(cloud(i)), &[0.05], 1.0);
+        }
+        let hits = &memory.hits()[0];
+        assert_eq!(hits.len(), MAX_HITS);
+        assert!(hits.windows(2).all(|w| w[0].0 < w[1].0), "sorted by voxel, each once");
+        // The newest clouds are the most believed: the last one is kept whole.
+        let Observation::Detection { detection: last, .. } = detection(cloud(39)) else { unreachable!() };
+        let newest = local::hits(&last);
+        assert_eq!(newest.len(), 128);
+        assert!(newest.iter().all(|(v, _)| hits.binary_search_by_key(v, |h| h.0).is_ok()));
     }
 
     #[test]
