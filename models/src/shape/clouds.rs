@@ -63,7 +63,8 @@ pub const FORGOTTEN: f32 = 0.01;
 
 /// The most fine hits a slot keeps (the most believed): a session's memory and snapshots stay bounded
 /// however long it runs. After 50 observations a slot of the shipped A filter holds 471 on average,
-/// 1,394 at most (`cargo run --release -p obm-models --example memory_size`).
+/// 1,394 at most (20 test episodes of seed 1: `cargo run --release -p obm-models --example memory_size --
+/// models/weights/household-a.safetensors 20 1`).
 pub const MAX_HITS: usize = 2048;
 
 /// The cloud memory of one session's K slots.
