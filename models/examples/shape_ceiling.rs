@@ -27,8 +27,10 @@ use std::collections::{BTreeMap, HashMap};
 use candle_core::Device;
 use obm_models::optim::AdamW;
 use obm_models::shape::clouds::{CLOUD_CELLS, voxelise_onto};
-use obm_models::shape::eval::{SlotMatch, THRESHOLD_CANDIDATES, ThresholdSearch, feature_tensor, grid_scores};
-use obm_models::shape::local::{self, Hit};
+use obm_models::shape::eval::{
+    SlotMatch, THRESHOLD_CANDIDATES, ThresholdSearch, grid_scores, match_grids, match_logits,
+};
+use obm_models::shape::local;
 use obm_models::shape::target::{aligned_occupancy, class_template, turn};
 use obm_models::shape::train::{bce_with_logits, sample_voxels};
 use obm_models::shape::{ShapeHead, ShapeHeadConfig, build};
@@ -41,11 +43,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-/// One object after some observations: its truth, its feature, the voxels its clouds hit (the local
-/// evidence, [`local`]) and how many clouds made them.
+/// One object after some observations: its truth, its feature and the voxels its clouds hit (the
+/// local evidence, [`local`], in `matched.hits`), and how many clouds made them.
 struct Sample {
     matched: SlotMatch,
-    hits: Vec<Hit>,
     views: usize,
 }
 
@@ -83,9 +84,8 @@ fn samples(episode: &Episode, index: usize, steps: &[usize], cells: usize, ancho
                     slot: 0,
                     slot_class: None,
                     feature,
-                    hits: Vec::new(),
+                    hits,
                 },
-                hits,
                 views,
             });
         }
@@ -123,9 +123,7 @@ fn grids(head: &ShapeHead, set: &[Sample], device: &Device) -> anyhow::Result<Ve
     let mut out = Vec::with_capacity(set.len());
     for part in set.chunks(16) {
         let refs: Vec<&SlotMatch> = part.iter().map(|s| &s.matched).collect();
-        let evidence: Option<Vec<Vec<f32>>> =
-            head.config().local.then(|| part.par_iter().map(|s| local::features(&s.hits)).collect());
-        out.extend(head.grids_with_local(&feature_tensor(&refs, device)?, evidence.as_deref())?);
+        out.extend(match_grids(head, &refs, device)?);
     }
     Ok(out)
 }
@@ -207,12 +205,9 @@ fn main() -> anyhow::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(0x5A4E_0001);
     let mut truths = HashMap::new();
     for it in 1..=iterations {
-        let samples: Vec<&Sample> = (0..32).map(|_| &train[rng.random_range(0..train.len())]).collect();
-        let pairs: Vec<&SlotMatch> = samples.iter().map(|s| &s.matched).collect();
+        let pairs: Vec<&SlotMatch> = (0..32).map(|_| &train[rng.random_range(0..train.len())].matched).collect();
         let (points, labels, importance) = sample_voxels(&pairs, 512, &mut truths, &mut rng, &device)?;
-        let hits: Vec<&[Hit]> = samples.iter().map(|s| s.hits.as_slice()).collect();
-        let evidence = if with_local { Some(local::at_points(&hits, &points)?) } else { None };
-        let logits = head.logits_with_local(&feature_tensor(&pairs, &device)?, &points, evidence.as_ref())?;
+        let logits = match_logits(&head, &pairs, &points, &device)?;
         let loss = bce_with_logits(&logits, &labels, &importance)?;
         opt.apply(&loss.backward()?)?;
         if it % 500 == 0 {

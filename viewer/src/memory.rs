@@ -37,8 +37,7 @@ use rerun::RecordingStream;
 
 use crate::shapes::SlotMeshes;
 use crate::simulation::log_house;
-use obm_models::shape::ShapeHead;
-use obm_models::shape::SlotReadings;
+use obm_models::shape::{ShapeHead, SlotReadings};
 
 /// Slots below this confidence are drawn grey and small: memory the filter has not used (yet).
 const UNUSED_CONFIDENCE: f64 = 0.02;

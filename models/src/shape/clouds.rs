@@ -20,11 +20,13 @@
 //! b <- b + a (1 - b) for the voxels the new cloud hits and b <- (1 - a) b for the others, which is
 //! c <- c + a (v - c) on that fine grid kept sparse (beliefs below [`FORGOTTEN`] are dropped).
 
-use obm_world::Observation;
+use std::cmp::Ordering;
 
-use super::local::{self, Hit};
+use obm_world::Observation;
 use obm_world::observation::Detection;
 use obm_world::sim::occupancy::OccupancyGrid;
+
+use super::local::{self, Hit};
 
 /// Cells per axis of a slot's cloud memory.
 pub const CLOUD_CELLS: usize = 8;
@@ -81,24 +83,25 @@ fn blend(memory: &[Hit], hits: &[Hit], a: f32) -> Vec<Hit> {
     let mut out = Vec::with_capacity(memory.len() + hits.len());
     let (mut i, mut j) = (0, 0);
     while i < memory.len() || j < hits.len() {
-        let (voxel, before, hit) = match (memory.get(i), hits.get(j)) {
-            (Some(m), Some(h)) if m.0 == h.0 => {
+        // Which list's next voxel comes first (a list that has run out comes last).
+        let order = match (memory.get(i), hits.get(j)) {
+            (Some(m), Some(h)) => m.0.cmp(&h.0),
+            (Some(_), None) => Ordering::Less,
+            (None, _) => Ordering::Greater,
+        };
+        let (voxel, before, hit) = match order {
+            Ordering::Equal => {
                 (i, j) = (i + 1, j + 1);
-                (m.0, m.1, true)
+                (memory[i - 1].0, memory[i - 1].1, true)
             }
-            (Some(m), Some(h)) if h.0 < m.0 => {
-                j += 1;
-                (h.0, 0.0, true)
-            }
-            (Some(m), _) => {
+            Ordering::Less => {
                 i += 1;
-                (m.0, m.1, false)
+                (memory[i - 1].0, memory[i - 1].1, false)
             }
-            (None, Some(h)) => {
+            Ordering::Greater => {
                 j += 1;
-                (h.0, 0.0, true)
+                (hits[j - 1].0, 0.0, true)
             }
-            (None, None) => unreachable!("the loop runs while either list has voxels"),
         };
         let belief = before + a * (f32::from(u8::from(hit)) - before);
         if belief >= FORGOTTEN {

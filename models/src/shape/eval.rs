@@ -545,11 +545,10 @@ pub fn map_matched<M: SlotFilter, R: Send>(
     Ok(out)
 }
 
-/// Features [N, F] of matches, as a tensor.
 /// The head's grids of `matches`' slots, with their local evidence when the head reads it.
 pub fn match_grids(head: &ShapeHead, matches: &[&SlotMatch], device: &Device) -> Result<Vec<Vec<f32>>> {
     let evidence: Option<Vec<Vec<f32>>> =
-        head.config().local.then(|| matches.iter().map(|m| super::local::features(&m.hits)).collect());
+        head.config().local.then(|| matches.par_iter().map(|m| super::local::features(&m.hits)).collect());
     head.grids_with_local(&feature_tensor(matches, device)?, evidence.as_deref())
 }
 
@@ -565,6 +564,7 @@ pub fn match_logits(head: &ShapeHead, matches: &[&SlotMatch], points: &Tensor, d
     head.logits_with_local(&feature_tensor(matches, device)?, points, evidence.as_ref())
 }
 
+/// Features [N, F] of matches, as a tensor.
 pub fn feature_tensor(matches: &[&SlotMatch], device: &Device) -> Result<Tensor> {
     let width = matches.first().map_or(0, |m| m.feature.len());
     let data: Vec<f32> = matches.iter().flat_map(|m| m.feature.iter().copied()).collect();
