@@ -9,7 +9,7 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use obm_models::grasp::{self, Candidates, Grasp, GridReading, Gripper, PlacementRule, TurnedShape};
+use obm_models::grasp::{self, Grasp, Gripper, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
@@ -64,12 +64,7 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
         let gripper = Gripper::default();
         let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
         predict_matched(net, &head, self.episodes, &[50], &candle_core::Device::Cpu, |m, grid| {
-            let reading = GridReading {
-                threshold,
-                levels: &grasp::AGREEMENT_LEVELS,
-                placement: PlacementRule::ByClass.of(m.slot_class),
-                candidates: Candidates::EveryReading,
-            };
+            let reading = common::shipped_grasp_reading(threshold, m.slot_class);
             let (reconstruction, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &gripper);
             let shape = lib.get(m.mesh);
             let truth = TurnedShape { shape, yaw: m.yaw as f32 };

@@ -11,7 +11,7 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use obm_models::grasp::{self, Candidates, Grasp, GridReading, Gripper, PlacementRule, TurnedShape};
+use obm_models::grasp::{self, Grasp, Gripper, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::{MemoryReading, Pairing, SlotMatch, match_grids, slot_matches};
@@ -48,6 +48,14 @@ struct Tally {
     top_error: Vec<f32>,
 }
 
+impl Tally {
+    /// "objects | rate | rate | ...": the count and each variant's rate, as table cells.
+    fn rates(&self) -> String {
+        let rates = self.held.map(|h| format!("{:.3}", h as f64 / self.objects.max(1) as f64));
+        format!("{} | {}", self.objects, rates.join(" | "))
+    }
+}
+
 struct Job<'a> {
     episodes: &'a [Episode],
     head: std::path::PathBuf,
@@ -73,12 +81,7 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
                 .par_iter()
                 .zip(&grids)
                 .map(|(m, grid)| {
-                    let reading = GridReading {
-                        threshold,
-                        levels: &grasp::AGREEMENT_LEVELS,
-                        placement: PlacementRule::ByClass.of(m.slot_class),
-                        candidates: Candidates::EveryReading,
-                    };
+                    let reading = common::shipped_grasp_reading(threshold, m.slot_class);
                     let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &gripper);
                     let shape = lib.get(m.mesh);
                     let truth = TurnedShape { shape, yaw: m.yaw as f32 };
@@ -136,30 +139,14 @@ fn main() -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|");
     let mut all = Tally::default();
     for (key, t) in &tallies {
-        let rate = |h: usize| h as f64 / t.objects.max(1) as f64;
         let mean = t.top_error.iter().sum::<f32>() / t.top_error.len().max(1) as f32;
         let abs = t.top_error.iter().map(|e| e.abs()).sum::<f32>() / t.top_error.len().max(1) as f32;
-        println!(
-            "| {key} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {mean:.1}, {abs:.1} |",
-            t.objects,
-            rate(t.held[0]),
-            rate(t.held[1]),
-            rate(t.held[2]),
-            rate(t.held[3])
-        );
+        println!("| {key} | {} | {mean:.1}, {abs:.1} |", t.rates());
         all.objects += t.objects;
         for (a, b) in all.held.iter_mut().zip(&t.held) {
             *a += b;
         }
     }
-    let rate = |h: usize| h as f64 / all.objects.max(1) as f64;
-    println!(
-        "| all | {} | {:.3} | {:.3} | {:.3} | {:.3} | |",
-        all.objects,
-        rate(all.held[0]),
-        rate(all.held[1]),
-        rate(all.held[2]),
-        rate(all.held[3])
-    );
+    println!("| all | {} | |", all.rates());
     Ok(())
 }

@@ -36,3 +36,18 @@ impl Positional {
         self.0.next().map(|arg| arg.parse().map_err(|e| anyhow::anyhow!("argument {name} ({arg:?}): {e}"))).transpose()
     }
 }
+
+/// How `obm eval --task grasp` reads a head's grid by default, for an object whose slot holds
+/// `slot_class` most likely: planned on every reading, ranked by agreement, placed by class.
+pub fn shipped_grasp_reading(
+    threshold: f32,
+    slot_class: Option<obm_world::ObjectClass>,
+) -> obm_models::grasp::GridReading<'static> {
+    use obm_models::grasp::{AGREEMENT_LEVELS, Candidates, GridReading, PlacementRule};
+    GridReading {
+        threshold,
+        levels: &AGREEMENT_LEVELS,
+        placement: PlacementRule::ByClass.of(slot_class),
+        candidates: Candidates::EveryReading,
+    }
+}
