@@ -11,12 +11,10 @@ mod common;
 use std::collections::BTreeMap;
 
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::{ThresholdSearch, grid_scores, predict_matched};
 use obm_models::shape::target::aligned_occupancy;
 use obm_models::shape::{self, FilterFn};
 use obm_world::episode::Episode;
-use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec};
 
 const CANDIDATES: [f32; 13] = [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7];
 
@@ -47,16 +45,11 @@ impl FilterFn<(f32, Bins)> for Job<'_> {
 
 fn main() -> anyhow::Result<()> {
     let mut args = common::Positional::from_env();
-    let episodes: u64 = args.next_or("episodes", 50)?;
-    let seed: u64 = args.next_or("seed", 2)?;
-    let config: Configuration = args.next_or("configuration", Configuration::A)?;
-    let filter = TrainTask::Household(config).shipped_weights_of(LearnedKind::Obm);
+    let selection = common::Selection::read(&mut args)?;
+    let filter = selection.shipped_filter();
     let head = args.next::<std::path::PathBuf>("head")?.unwrap_or_else(|| shape::head_beside(&filter));
-    let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(
-        obm_world::episode::Split::Test,
-        seed,
-        0..episodes,
-    );
+    let eps = selection.generate(obm_world::episode::Split::Test);
+    let common::Selection { episodes, seed, config } = selection;
     let (own, bins) = shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head: head.clone() })?;
     println!(
         "{episodes} test episodes of seed {seed}, configuration {config:?}, head {} (threshold {own:.2})",

@@ -11,13 +11,11 @@ use std::collections::BTreeMap;
 
 use obm_models::grasp::{self, Grasp, Gripper, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
 use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::occupancy::GRID_RESOLUTION;
 use obm_world::sim::shapes::ShapeLibrary;
-use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec};
 
 /// The grasp with its centre raised by `dz` and its axis turned by `turn` about z.
 fn moved(g: &Grasp, dz: f32, turn: f32) -> Grasp {
@@ -110,14 +108,11 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
 
 fn main() -> anyhow::Result<()> {
     let mut args = common::Positional::from_env();
-    let episodes: u64 = args.next_or("episodes", 50)?;
-    let seed: u64 = args.next_or("seed", 2)?;
-    let config: Configuration = args.next_or("configuration", Configuration::A)?;
+    let selection = common::Selection::read(&mut args)?;
     let plan_level: Option<f32> = args.next("plan level")?;
-    let task = TrainTask::Household(config);
-    let filter = task.shipped_weights_of(LearnedKind::Obm);
+    let filter = selection.shipped_filter();
     let head = args.next::<std::path::PathBuf>("head")?.unwrap_or_else(|| shape::head_beside(&filter));
-    let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, seed, 0..episodes);
+    let eps = selection.generate(Split::Test);
     let tallies = shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head, plan_level })?;
     for (class, t) in &tallies {
         let failed = t.objects - t.held;

@@ -13,13 +13,11 @@ use std::collections::BTreeMap;
 
 use obm_models::grasp::{self, Grasp, Gripper, TurnedShape};
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::{MemoryReading, Pairing, SlotMatch, match_grids, slot_matches};
 use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::occupancy::{GRID_HALF_EXTENT, GRID_RESOLUTION};
 use obm_world::sim::shapes::ShapeLibrary;
-use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec};
 use rayon::prelude::*;
 
 /// The top of the highest voxel (metres) the slot's fine hits hold with at least `belief`, on a
@@ -119,19 +117,16 @@ impl FilterFn<BTreeMap<String, Tally>> for Job<'_> {
 
 fn main() -> anyhow::Result<()> {
     let mut args = common::Positional::from_env();
-    let episodes: u64 = args.next_or("episodes", 50)?;
-    let seed: u64 = args.next_or("seed", 2)?;
-    let config: Configuration = args.next_or("configuration", Configuration::A)?;
+    let selection = common::Selection::read(&mut args)?;
     let classes: String = args.next_or("slot classes", "cushion".to_string())?;
     let classes = if classes == "all" {
         Vec::new()
     } else {
         classes.split(',').map(|c| c.parse().map_err(|e| anyhow::anyhow!("{e}"))).collect::<anyhow::Result<_>>()?
     };
-    let task = TrainTask::Household(config);
-    let filter = task.shipped_weights_of(LearnedKind::Obm);
+    let filter = selection.shipped_filter();
     let head = shape::head_beside(&filter);
-    let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, seed, 0..episodes);
+    let eps = selection.generate(Split::Test);
     let tallies = shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head, classes })?;
     println!(
         "| objects (true class, slot's class) | n | shipped | at half the seen top | the same, 3 hits a level | at half the true height | seen top (3 hits) - true height (mm): mean, mean abs |"

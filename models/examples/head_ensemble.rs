@@ -8,12 +8,10 @@
 mod common;
 
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::{ThresholdSearch, grid_scores, predict_matched};
 use obm_models::shape::target::aligned_occupancy;
 use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
-use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec};
 
 const CANDIDATES: [f32; 7] = [0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55];
 
@@ -42,11 +40,10 @@ fn main() -> anyhow::Result<()> {
     let (Some(a), Some(b)) = (args.next::<String>("head a")?, args.next::<String>("head b")?) else {
         anyhow::bail!("usage: head_ensemble HEAD_A HEAD_B [EPISODES] [SEED] [CONFIG]");
     };
-    let episodes: u64 = args.next_or("episodes", 50)?;
-    let seed: u64 = args.next_or("seed", 2)?;
-    let config: Configuration = args.next_or("configuration", Configuration::A)?;
-    let filter = TrainTask::Household(config).shipped_weights_of(LearnedKind::Obm);
-    let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(Split::Test, seed, 0..episodes);
+    let selection = common::Selection::read(&mut args)?;
+    let filter = selection.shipped_filter();
+    let eps = selection.generate(Split::Test);
+    let common::Selection { episodes, seed, config } = selection;
     let run = |head: &str| shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head: head.into() });
     let (ta, da) = run(&a)?;
     let (tb, db) = run(&b)?;

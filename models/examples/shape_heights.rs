@@ -13,13 +13,11 @@ mod common;
 use std::collections::BTreeMap;
 
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::predict_matched;
 use obm_models::shape::target::aligned_occupancy;
 use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::occupancy::{GRID_HALF_EXTENT, GRID_RESOLUTION};
-use obm_world::sim::{Configuration, HouseholdConfig, TaskSpec};
 
 /// The occupancy levels the tops are read at; the bottoms, share and highest voxel use the second.
 const LEVELS: [f32; 4] = [0.3, 0.4, 0.5, 0.6];
@@ -102,13 +100,12 @@ impl FilterFn<BTreeMap<(String, bool), Bin>> for Job<'_> {
 
 fn main() -> anyhow::Result<()> {
     let mut args = common::Positional::from_env();
-    let episodes: u64 = args.next_or("episodes", 50)?;
-    let seed: u64 = args.next_or("seed", 2)?;
-    let config: Configuration = args.next_or("configuration", Configuration::A)?;
-    let filter = TrainTask::Household(config).shipped_weights_of(LearnedKind::Obm);
+    let selection = common::Selection::read(&mut args)?;
+    let filter = selection.shipped_filter();
     let head = args.next::<std::path::PathBuf>("head")?.unwrap_or_else(|| shape::head_beside(&filter));
     let split: Split = args.next_or("split", Split::Test)?;
-    let eps = TaskSpec::Household(HouseholdConfig::new(config)).generate_range(split, seed, 0..episodes);
+    let eps = selection.generate(split);
+    let common::Selection { episodes, seed, config } = selection;
     let bins = shape::with_filter(LearnedKind::Obm, &filter, Job { episodes: &eps, head: head.clone() })?;
     println!("{episodes} {split:?} episodes of seed {seed}, configuration {config:?}, head {}", head.display());
     println!(

@@ -51,3 +51,34 @@ pub fn shipped_grasp_reading(
         candidates: Candidates::EveryReading,
     }
 }
+
+/// The episodes most probes measure on, read from the next three arguments `[EPISODES] [SEED]
+/// [CONFIG]`: by default the selection seed (50 test episodes of seed 2, configuration A), on
+/// which the shipped choices were made, with OBM-Net's shipped filter for the configuration.
+pub struct Selection {
+    pub episodes: u64,
+    pub seed: u64,
+    pub config: obm_world::sim::Configuration,
+}
+
+impl Selection {
+    pub fn read(args: &mut Positional) -> anyhow::Result<Self> {
+        Ok(Selection {
+            episodes: args.next_or("episodes", 50)?,
+            seed: args.next_or("seed", 2)?,
+            config: args.next_or("configuration", obm_world::sim::Configuration::A)?,
+        })
+    }
+
+    /// OBM-Net's shipped weights for the configuration.
+    pub fn shipped_filter(&self) -> std::path::PathBuf {
+        obm_models::obm::train::TrainTask::Household(self.config)
+            .shipped_weights_of(obm_models::learned::LearnedKind::Obm)
+    }
+
+    /// The episodes of `split`.
+    pub fn generate(&self, split: obm_world::episode::Split) -> Vec<obm_world::episode::Episode> {
+        use obm_world::sim::{HouseholdConfig, TaskSpec};
+        TaskSpec::Household(HouseholdConfig::new(self.config)).generate_range(split, self.seed, 0..self.episodes)
+    }
+}
