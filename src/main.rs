@@ -56,9 +56,18 @@ fn set_thread_count(command: &Command) {
     unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.to_string()) };
 }
 
+/// The library crates log with `tracing` (the server's warnings and errors); they go to stderr, at the
+/// level `RUST_LOG` asks for (default: warnings and errors).
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     set_thread_count(&cli.command);
+    init_logging();
     match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Train(args) => commands::train::run(&args),

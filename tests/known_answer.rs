@@ -1,6 +1,6 @@
 //! The shipped memories on the hand-made episodes whose answer is known (`obm_models::known_answer`),
 //! played in the first 100 test houses through `obm eval --task known-answer --model all` (the
-//! command docs/RESULTS.md, "Known answers", quotes over 1,000 houses): how often the J most
+//! command lab/NOTEBOOK.md, "Known answers", quotes over 1,000 houses): how often the J most
 //! confident slots hold the episode's J objects. The binary, not the library in-process, so that
 //! candle's thread count is set as `obm` sets it (src/main.rs, `set_thread_count`): in a test
 //! harness it would read /proc/cpuinfo on every matrix product, six times the time.
@@ -100,7 +100,7 @@ fn obm_net_on_a_keeps_two_objects_on_one_table_apart_in_a_third_of_houses() {
 }
 
 /// A lawful jump (to the next table, at the same offset): OBM-Net on B believes the new sighting above
-/// the old place (.997 of 1,000 houses); on A and C it does not (docs/RESULTS.md, Known answers).
+/// the old place (.997 of 1,000 houses); on A and C it does not (lab/NOTEBOOK.md, Known answers).
 #[test]
 fn obm_net_on_b_believes_a_jumper_on_the_next_table() {
     let s = share(Configuration::B, "obm", "jump");

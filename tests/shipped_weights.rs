@@ -6,9 +6,9 @@
 
 use candle_core::Device;
 use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter, parameter_count};
+use obm_models::learned::{ObmNet, checkpoint};
+use obm_models::learned::{TrainTask, Validation, validate};
 use obm_models::metrics::VectorReport;
-use obm_models::obm::train::{TrainTask, Validation, validate};
-use obm_models::obm::{ObmNet, checkpoint};
 use obm_models::shape::eval::ShapeTally;
 use obm_world::episode::Split;
 use obm_world::sim::{ClusteringVariant, Configuration, HouseholdConfig, TaskSpec};
@@ -48,7 +48,7 @@ fn assert_household_floor(config: Configuration, floor: [f64; 3]) {
 /// Every shipped household filter must write a detection where it reads it back: the slot a detection
 /// goes to shows the detection's table at least this often right after the update. The committed
 /// weights measure .960 / .943 / .956 (A / B / C) on this set; a memory that stops listening and parks a slot on every table
-/// (B's 15,000-iteration run in models/weights/runs/) measures about .13 (chance: .125) while its table
+/// (B's 15,000-iteration run in lab/runs/) measures about .13 (chance: .125) while its table
 /// accuracy at 25 and 50 observations still passes, so this is the check that catches it.
 const WRITTEN_FLOOR: f64 = 0.75;
 
@@ -180,7 +180,7 @@ fn assert_clustering_ceilings(kind: LearnedKind, ceilings: &[(ClusteringVariant,
 /// .131 / .195 (the 48-wide weights before them: .149 / .232; an untrained model scores about .76),
 /// elongated .187 / .271, mixed .135 / .152, noise .277 / .295, angular .864 / 2.141 (seed 2 of
 /// the recipe, level with the LSTM; seed 1's weights before them: 1.170 / 2.399, seed 0's: 1.747 /
-/// 2.727; docs/RESULTS.md).
+/// 2.727; lab/NOTEBOOK.md).
 const CLUSTERING_CEILINGS: [(ClusteringVariant, f64, f64); 5] = [
     (ClusteringVariant::Normal, 0.15, 0.22),
     (ClusteringVariant::Elongated, 0.21, 0.29),
@@ -281,7 +281,7 @@ fn shipped_shape_head_b_keeps_its_quality() {
 /// matched slots, `runs/shape-household-b-clouds`, .339 and .9768; the paper's head on the slot state alone .334 and
 /// .9787; the head of the filter's first
 /// 4,500 iterations: .284 and .9776; of the unbounded 20,000-iteration filter: .250 and .9638). B's
-/// slots often lack their object's class, so its heads blend the classes' shapes (docs/RESULTS.md,
+/// slots often lack their object's class, so its heads blend the classes' shapes (lab/NOTEBOOK.md,
 /// Shapes).
 const SHAPE_IOU_FLOOR_B: f64 = 0.295;
 

@@ -1,4 +1,7 @@
 //! End-to-end: `obm train` writes a resumable checkpoint that `obm eval` reads; the oracle evaluates.
+//!
+//! Over 600 lines on purpose: one test binary for every round trip of training and evaluation through
+//! the CLI, so that they share one scratch-directory helper and one link of the test harness.
 
 use std::process::{Command, Output};
 
@@ -377,7 +380,7 @@ fn grasp_eval_accounts_for_every_test_mesh_and_refuses_models_without_shapes() {
         "invalid value 'lowest'",
     );
     assert_eq!(report["meshes"], 70, "10 unseen meshes of each of 7 classes");
-    // The planner's floor on the true grids (0.63 measured, docs/RESULTS.md; 0.29 before the
+    // The planner's floor on the true grids (0.63 measured, lab/NOTEBOOK.md; 0.29 before the
     // ray-cast planner): a regression in planning or checking shows here.
     let rate = report["success_rate"].as_f64().unwrap();
     assert!(rate >= 0.55, "top grasps holding on the true grids: {rate}");

@@ -13,7 +13,7 @@ use linfa_clustering::{GaussianMixtureModel, KMeans};
 use ndarray::{Array2, Axis};
 use obm_world::Observation;
 
-use crate::estimator::{Estimator, Hypothesis, Step, pad_slots};
+use crate::estimator::{Estimator, EstimatorError, Hypothesis, Step, pad_slots};
 
 /// Which batch method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -22,17 +22,20 @@ pub enum BatchKind {
     GaussianMixture,
 }
 
+#[derive(Clone)]
 pub struct BatchClustering {
     kind: BatchKind,
     /// The true number of components seen after each observation.
     counts: Vec<usize>,
     points: Vec<Vec<f64>>,
     slots: usize,
+    /// The hypotheses after the last observation ([`Estimator::hypotheses`]).
+    last: Vec<Hypothesis>,
 }
 
 impl BatchClustering {
     pub fn new(kind: BatchKind, counts: Vec<usize>, slots: usize) -> Self {
-        BatchClustering { kind, counts, points: Vec::new(), slots }
+        BatchClustering { kind, counts, points: Vec::new(), slots, last: Vec::new() }
     }
 
     /// (mean, weight) of each cluster of the points so far.
@@ -75,7 +78,7 @@ impl BatchClustering {
 }
 
 impl Estimator for BatchClustering {
-    fn observe(&mut self, obs: &Observation) -> Step {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         if let Observation::Vector { value, .. } = obs {
             self.points.push(value.clone());
         }
@@ -95,7 +98,8 @@ impl Estimator for BatchClustering {
             })
             .collect();
         pad_slots(&mut hypotheses, self.slots, None);
-        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        self.last = hypotheses.clone();
+        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
     }
 
     fn name(&self) -> &str {
@@ -103,6 +107,10 @@ impl Estimator for BatchClustering {
             BatchKind::KMeans => "k-means++",
             BatchKind::GaussianMixture => "gmm",
         }
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        &self.last
     }
 }
 
@@ -127,7 +135,7 @@ mod tests {
                     .map(|s| s.truth.iter().filter(|t| matches!(t, TruthEntry::Vector { .. })).count())
                     .collect();
                 let mut est = BatchClustering::new(kind, counts, 10);
-                let last = ep.steps.iter().map(|s| est.observe(&s.obs)).last().unwrap();
+                let last = ep.steps.iter().map(|s| est.observe(&s.obs).unwrap()).last().unwrap();
                 let truth = &ep.steps.last().unwrap().truth;
                 error += vector_score(&last.hypotheses, truth).nearest_sum / truth.len() as f64;
             }

@@ -14,9 +14,10 @@ use linfa_clustering::KMeans;
 use ndarray::Array2;
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, by_table_id, most_likely_position, pad_slots};
+use crate::estimator::{Estimator, EstimatorError, Hypothesis, Step, by_table_id, most_likely_position, pad_slots};
 use crate::segment::Segment;
 
+#[derive(Clone)]
 pub struct Clustering {
     house: House,
     slots: usize,
@@ -24,12 +25,14 @@ pub struct Clustering {
     object_counts: Vec<usize>,
     segments: Vec<Segment>,
     step: usize,
+    /// The hypotheses after the last observation ([`Estimator::hypotheses`]).
+    last: Vec<Hypothesis>,
 }
 
 impl Clustering {
     /// `object_counts[t]`: how many distinct objects the episode has shown after observation t.
     pub fn new(house: &House, object_counts: Vec<usize>, slots: usize) -> Clustering {
-        Clustering { house: house.clone(), slots, object_counts, segments: Vec::new(), step: 0 }
+        Clustering { house: house.clone(), slots, object_counts, segments: Vec::new(), step: 0, last: Vec::new() }
     }
 
     fn clusters(&self, k: usize) -> Vec<Hypothesis> {
@@ -83,7 +86,7 @@ impl Clustering {
 }
 
 impl Estimator for Clustering {
-    fn observe(&mut self, obs: &Observation) -> Step {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         if let Some(s) = Segment::of(obs, &self.house) {
             self.segments.push(s);
         }
@@ -95,10 +98,15 @@ impl Estimator for Clustering {
             h.slot = slot;
         }
         pad_slots(&mut hypotheses, self.slots, Some(&self.house));
-        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        self.last = hypotheses.clone();
+        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
     }
 
     fn name(&self) -> &str {
         "clustering"
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        &self.last
     }
 }

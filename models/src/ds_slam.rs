@@ -13,11 +13,11 @@
 
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, pad_slots, shares};
+use crate::estimator::{Estimator, EstimatorError, Hypothesis, Step, pad_slots, shares};
 use crate::segment::Segment;
 
 /// The tuning. The defaults won a grid search on 200 training episodes of configuration A
-/// (`cargo run --release -p obm-models --example tune_baselines`, docs/results/tuning-A.txt); the
+/// (`cargo run --release -p obm-lab --example tune_baselines`, docs/results/tuning-A.txt); the
 /// threshold only orders slots, so it does not change the paper's metrics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DsSlamParams {
@@ -56,16 +56,19 @@ struct Landmark {
     log_odds: f64,
 }
 
+#[derive(Clone)]
 pub struct DsSlam {
     house: House,
     params: DsSlamParams,
     landmarks: Vec<Landmark>,
     slots: usize,
+    /// The hypotheses after the last observation ([`Estimator::hypotheses`]).
+    last: Vec<Hypothesis>,
 }
 
 impl DsSlam {
     pub fn new(house: &House, params: DsSlamParams, slots: usize) -> DsSlam {
-        DsSlam { house: house.clone(), params, landmarks: Vec::new(), slots }
+        DsSlam { house: house.clone(), params, landmarks: Vec::new(), slots, last: Vec::new() }
     }
 
     fn integrate(&mut self, s: Segment) {
@@ -101,7 +104,7 @@ impl DsSlam {
 }
 
 impl Estimator for DsSlam {
-    fn observe(&mut self, obs: &Observation) -> Step {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         if let Some(s) = Segment::of(obs, &self.house) {
             self.integrate(s);
         }
@@ -125,10 +128,15 @@ impl Estimator for DsSlam {
             })
             .collect();
         pad_slots(&mut hypotheses, self.slots, Some(&self.house));
-        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        self.last = hypotheses.clone();
+        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
     }
 
     fn name(&self) -> &str {
         "ds-slam"
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        &self.last
     }
 }

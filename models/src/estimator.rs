@@ -1,7 +1,12 @@
 //! The one seam between methods and everything that uses them (evaluation, server, viewer).
 
+use dyn_clone::DynClone;
 use obm_world::{House, ObjectClass, Observation, TableId};
 use serde::{Deserialize, Serialize};
+
+use crate::features::FeatureError;
+pub use crate::learned::MemorySnapshot;
+use crate::shape::ShapeSource;
 
 /// One memory slot's belief: an object hypothesis.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -105,62 +110,94 @@ pub struct Step {
     pub relevance: f64,
 }
 
-/// An online estimator of the objects of one household.
-pub trait Estimator {
-    /// Takes one observation (and lets time pass to the next) and returns the memory after it.
-    fn observe(&mut self, obs: &Observation) -> Step;
+/// Why an estimator refused an observation, or a snapshot. The memory is unchanged after any of
+/// them: a caller may go on with the next observation.
+#[derive(Debug, thiserror::Error)]
+pub enum EstimatorError {
+    /// The observation does not fit the method (a table the model has no channel for, a cloud of the
+    /// wrong shape, a vector where a detection belongs).
+    #[error(transparent)]
+    Input(#[from] FeatureError),
+    /// The method's own computation failed (a tensor operation of a learned model).
+    #[error("the model failed: {0}")]
+    Model(String),
+    /// The method keeps no snapshots, or a snapshot does not fit it.
+    #[error("{0}")]
+    Snapshot(String),
+}
+
+impl From<candle_core::Error> for EstimatorError {
+    fn from(e: candle_core::Error) -> Self {
+        EstimatorError::Model(e.to_string())
+    }
+}
+
+/// An online estimator of the objects of one household: the one seam between methods and everything
+/// that uses them (evaluation, the server, the viewer). Cloning a boxed estimator (it is
+/// [`DynClone`]) copies its memory, which lets a caller step a copy and keep it only if all went well.
+pub trait Estimator: DynClone + Send {
+    /// Takes one observation (and lets time pass to the next) and returns the memory after it. On an
+    /// error the memory is as it was.
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError>;
+
+    /// Whether [`Estimator::observe`] would take `obs`, without stepping.
+    fn check(&self, _obs: &Observation) -> Result<(), EstimatorError> {
+        Ok(())
+    }
 
     /// A short name for reports ("obm", "oracle", ...).
     fn name(&self) -> &str;
 
-    /// Each slot's feature after the last observation, what a shape head ([`crate::shape`]) decodes:
-    /// the learned models have them, the hand-built methods do not.
-    fn slot_features(&self) -> Option<&[Vec<f32>]> {
-        None
+    /// The hypotheses after the last observation (none before the first).
+    fn hypotheses(&self) -> &[Hypothesis];
+
+    /// The whole memory as numbers, to store and [`Estimator::restore`] bit for bit; `None` for a
+    /// method that keeps no snapshots (its log is replayed instead).
+    fn snapshot(&self) -> Result<Option<MemorySnapshot>, EstimatorError> {
+        Ok(None)
     }
 
-    /// The width of [`Estimator::slot_features`], known before the first observation (so that a
-    /// shape head can be checked against it up front).
-    fn slot_feature_dim(&self) -> Option<usize> {
-        None
+    /// Puts back a memory saved by [`Estimator::snapshot`].
+    fn restore(&mut self, _snapshot: &MemorySnapshot) -> Result<(), EstimatorError> {
+        Err(EstimatorError::Snapshot(format!("{} keeps no snapshots", self.name())))
     }
 
-    /// Each slot's cloud memory ([`crate::shape::clouds::CloudMemory`]), which shape heads trained
-    /// with it read beside the slot's feature: only filters with slot attention keep one.
-    fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
-        None
-    }
-
-    /// Each slot's fine hits (the same memory's, [`crate::shape::local`]), which shape heads that read
-    /// local evidence read: only filters with slot attention keep them.
-    fn slot_hits(&self) -> Option<&[Vec<crate::shape::local::Hit>]> {
+    /// What a shape head can read of the slots: the learned filters offer it, the hand-built methods
+    /// do not.
+    fn shape_source(&self) -> Option<&dyn ShapeSource> {
         None
     }
 }
 
+dyn_clone::clone_trait_object!(Estimator);
+
 /// A boxed estimator is an estimator (methods chosen by name at run time).
-impl<E: Estimator + ?Sized> Estimator for Box<E> {
-    fn observe(&mut self, obs: &Observation) -> Step {
+impl Estimator for Box<dyn Estimator> {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         (**self).observe(obs)
+    }
+
+    fn check(&self, obs: &Observation) -> Result<(), EstimatorError> {
+        (**self).check(obs)
     }
 
     fn name(&self) -> &str {
         (**self).name()
     }
 
-    fn slot_features(&self) -> Option<&[Vec<f32>]> {
-        (**self).slot_features()
+    fn hypotheses(&self) -> &[Hypothesis] {
+        (**self).hypotheses()
     }
 
-    fn slot_feature_dim(&self) -> Option<usize> {
-        (**self).slot_feature_dim()
+    fn snapshot(&self) -> Result<Option<MemorySnapshot>, EstimatorError> {
+        (**self).snapshot()
     }
 
-    fn slot_clouds(&self) -> Option<&[Vec<f32>]> {
-        (**self).slot_clouds()
+    fn restore(&mut self, snapshot: &MemorySnapshot) -> Result<(), EstimatorError> {
+        (**self).restore(snapshot)
     }
 
-    fn slot_hits(&self) -> Option<&[Vec<crate::shape::local::Hit>]> {
-        (**self).slot_hits()
+    fn shape_source(&self) -> Option<&dyn ShapeSource> {
+        (**self).shape_source()
     }
 }

@@ -25,7 +25,7 @@ use obm_world::sim::{Configuration, HouseholdConfig, household};
 use obm_world::{House, ObjectClass, Observation, Point3, TableId};
 use serde::Serialize;
 
-use crate::estimator::{Estimator, Hypothesis};
+use crate::estimator::{Estimator, EstimatorError, Hypothesis};
 
 /// One object of an episode and where the right answer has it after the last observation.
 #[derive(Debug, Clone, Serialize)]
@@ -258,9 +258,11 @@ pub fn holds(slot: &Hypothesis, object: &Expected) -> bool {
 }
 
 /// Runs `memory`, fresh, over `episode` and reads its answer from the J most confident slots.
-pub fn check(episode: &KnownAnswer, memory: &mut dyn Estimator) -> Outcome {
-    let last = episode.observations.iter().map(|o| memory.observe(o)).last();
-    let mut slots = last.map(|s| s.hypotheses).unwrap_or_default();
+pub fn check(episode: &KnownAnswer, memory: &mut dyn Estimator) -> Result<Outcome, EstimatorError> {
+    for o in &episode.observations {
+        memory.observe(o)?;
+    }
+    let mut slots = memory.hypotheses().to_vec();
     slots.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
     let top: Vec<Hypothesis> = slots.iter().take(episode.objects.len()).cloned().collect();
     let passed = episode.objects.iter().all(|o| top.iter().any(|h| holds(h, o)));
@@ -270,7 +272,7 @@ pub fn check(episode: &KnownAnswer, memory: &mut dyn Estimator) -> Outcome {
         .map(|o| (o.label.clone(), slots.iter().find(|h| holds(h, o)).map_or(0.0, |h| h.confidence)))
         .collect();
     let best_other = slots.iter().find(|h| !episode.objects.iter().any(|o| holds(h, o))).map_or(0.0, |h| h.confidence);
-    Outcome { episode: episode.name, passed, held, best_other, top }
+    Ok(Outcome { episode: episode.name, passed, held, best_other, top })
 }
 
 /// The episodes of `config` in each of `count` houses: the first `count` test episodes of `seed`
@@ -313,7 +315,7 @@ pub fn play<E: Estimator>(
     use rayon::prelude::*;
     houses
         .par_iter()
-        .map(|episodes| episodes.iter().map(|e| Ok(check(e, &mut memory(e)?))).collect::<Result<Vec<_>>>())
+        .map(|episodes| episodes.iter().map(|e| Ok(check(e, &mut memory(e)?)?)).collect::<Result<Vec<_>>>())
         .collect()
 }
 
@@ -341,11 +343,16 @@ mod tests {
     use crate::estimator::Step;
 
     /// A memory that ignores what it sees and always believes `slots`.
+    #[derive(Clone)]
     struct Fixed(Vec<Hypothesis>);
 
     impl Estimator for Fixed {
-        fn observe(&mut self, _: &Observation) -> Step {
-            Step { hypotheses: self.0.clone(), attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        fn observe(&mut self, _: &Observation) -> Result<Step, EstimatorError> {
+            Ok(Step { hypotheses: self.0.clone(), attention_raw: vec![], attention: vec![], relevance: 1.0 })
+        }
+
+        fn hypotheses(&self) -> &[Hypothesis] {
+            &self.0
         }
 
         fn name(&self) -> &str {
@@ -374,13 +381,14 @@ mod tests {
         let memory = |p_b: f64, p_stale: f64| {
             Fixed(vec![slot(house, 0, 0.5, a, 0.0), slot(house, 1, p_b, b, 0.01), slot(house, 2, p_stale, &stale, 0.0)])
         };
-        let right = check(jump, &mut memory(0.3, 0.2));
+        let right = check(jump, &mut memory(0.3, 0.2)).expect("a fixed memory takes anything");
         assert!(right.passed && (right.margin() - 0.1).abs() < 1e-12, "{right:?}");
         // The stale slot above the fresh sighting: B is not among the two most confident.
-        let stale_first = check(jump, &mut memory(0.2, 0.3));
+        let stale_first = check(jump, &mut memory(0.2, 0.3)).expect("a fixed memory takes anything");
         assert!(!stale_first.passed && (stale_first.margin() + 0.1).abs() < 1e-12, "{stale_first:?}");
         // A slot on B's table but too far from where B was seen does not hold it.
-        let far = check(jump, &mut Fixed(vec![slot(house, 0, 0.5, a, 0.0), slot(house, 1, 0.5, b, NEAR + 0.01)]));
+        let far = check(jump, &mut Fixed(vec![slot(house, 0, 0.5, a, 0.0), slot(house, 1, 0.5, b, NEAR + 0.01)]))
+            .expect("a fixed memory takes anything");
         assert!(!far.passed, "{far:?}");
     }
 

@@ -1,9 +1,9 @@
 //! Estimators of the object-based memory, their training, metrics and evaluation.
 //!
 //! Every method implements [`Estimator`]: observations in, hypotheses (slots) out, with the
-//! introspection the debugger shows. [`obm`] is OBM-Net in candle (with the training, losses and
-//! checkpoints every learned model shares); [`learned`] the paper's learned baselines (LSTM, online Set
-//! Transformer) behind the same `SlotFilter` step; [`oracle`] the upper bound that knows identities,
+//! introspection the debugger shows. [`learned`] is the family of learned filters in candle: OBM-Net
+//! and the paper's learned baselines (LSTM, online Set Transformer) behind one `SlotFilter` step, with
+//! the training, losses and checkpoints they share; [`oracle`] the upper bound that knows identities,
 //! dynamics and classes; [`clustering`], [`strands`], [`ds_slam`] and the data-association filters of
 //! [`tracker`] the hand-built baselines of the paper's comparison, all reachable by name through
 //! [`methods`]; [`metrics`] the paper's measures and [`known_answer`] hand-made episodes whose answer is known; [`fetch`] plans where to look for an object and
@@ -25,7 +25,6 @@ pub mod mesh;
 pub mod methods;
 pub mod metrics;
 pub mod nn;
-pub mod obm;
 pub mod optim;
 pub mod oracle;
 pub mod report;

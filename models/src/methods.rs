@@ -17,8 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::clustering::Clustering;
 use crate::ds_slam::{DsSlam, DsSlamParams};
 use crate::estimator::Estimator;
-use crate::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter};
-use crate::obm::{LearnedEstimator, ObmNet, checkpoint};
+use crate::learned::{LearnedKind, LearnedNet};
 use crate::oracle::Oracle;
 use crate::strands::{Strands, StrandsParams};
 use crate::tracker::{Association, Tracker, TrackerParams};
@@ -78,38 +77,22 @@ pub fn object_counts(episode: &Episode) -> Vec<usize> {
 /// The learned models' weights, loaded once and shared by every episode's fresh memory.
 #[derive(Debug, Clone, Default)]
 pub struct LearnedWeights {
-    pub obm: Option<ObmNet>,
-    pub lstm: Option<LstmNet>,
-    pub set_transformer: Option<SetTransformerNet>,
+    nets: Vec<LearnedNet>,
 }
 
 impl LearnedWeights {
-    /// Loads the checkpoint of a `kind` model.
+    /// Loads the checkpoint of a `kind` model (in place of one loaded before).
     pub fn load(&mut self, kind: LearnedKind, weights: &Path) -> Result<()> {
-        fn read<M: SlotFilter>(weights: &Path) -> Result<M> {
-            let (net, _, _) = checkpoint::load::<M>(weights, &candle_core::Device::Cpu)
-                .with_context(|| format!("cannot load {} from {}", M::KIND.title(), weights.display()))?;
-            Ok(net)
-        }
-        match kind {
-            LearnedKind::Obm => self.obm = Some(read(weights)?),
-            LearnedKind::Lstm => self.lstm = Some(read(weights)?),
-            LearnedKind::SetTransformer => self.set_transformer = Some(read(weights)?),
-        }
+        let net = LearnedNet::load(kind, weights)?;
+        self.nets.retain(|n| n.kind() != kind);
+        self.nets.push(net);
         Ok(())
     }
 
     /// A fresh memory over the loaded weights of `kind`.
-    pub fn estimator(&self, kind: LearnedKind) -> Result<Box<dyn Estimator + Send>> {
-        fn fresh<M: SlotFilter>(net: &Option<M>) -> Result<Box<dyn Estimator + Send>> {
-            let Some(net) = net else { bail!("{} needs weights", M::KIND.title()) };
-            Ok(Box::new(LearnedEstimator::on_cpu(net.clone())?))
-        }
-        match kind {
-            LearnedKind::Obm => fresh(&self.obm),
-            LearnedKind::Lstm => fresh(&self.lstm),
-            LearnedKind::SetTransformer => fresh(&self.set_transformer),
-        }
+    pub fn estimator(&self, kind: LearnedKind) -> Result<Box<dyn Estimator>> {
+        let Some(net) = self.nets.iter().find(|n| n.kind() == kind) else { bail!("{} needs weights", kind.title()) };
+        net.estimator()
     }
 }
 
@@ -119,7 +102,7 @@ pub fn household_estimator(
     method: Method,
     sim: &SimulatedContext<'_>,
     weights: &LearnedWeights,
-) -> Result<Box<dyn Estimator + Send>> {
+) -> Result<Box<dyn Estimator>> {
     let house = sim.episode.house.as_ref().context("a household episode has a house")?;
     Ok(match method {
         Method::Oracle => Box::new(Oracle::new(sim.episode, sim.frames, sim.config.dynamics, MAX_OBJECTS_SEEN)),
@@ -136,7 +119,7 @@ pub fn untraced_household_estimator(
     house: &House,
     config: &HouseholdConfig,
     weights: &LearnedWeights,
-) -> Result<Box<dyn Estimator + Send>> {
+) -> Result<Box<dyn Estimator>> {
     let tracker = |association| {
         Box::new(Tracker::household(association, house, config, TrackerParams::default(), MAX_OBJECTS_SEEN))
     };
@@ -152,12 +135,12 @@ pub fn untraced_household_estimator(
 
 /// Builds one of the methods that need nothing but the house and the observations (and their weights
 /// when learned): OBM-Net, the LSTM, the Set Transformer, STRANDS and DS-SLAM.
-fn from_observations(method: Method, house: &House, weights: &LearnedWeights) -> Result<Box<dyn Estimator + Send>> {
+fn from_observations(method: Method, house: &House, weights: &LearnedWeights) -> Result<Box<dyn Estimator>> {
     let slots = MAX_OBJECTS_SEEN;
     Ok(match method {
-        Method::Obm => weights.estimator(LearnedKind::Obm)?,
-        Method::Lstm => weights.estimator(LearnedKind::Lstm)?,
-        Method::SetTransformer => weights.estimator(LearnedKind::SetTransformer)?,
+        Method::Obm | Method::Lstm | Method::SetTransformer => {
+            weights.estimator(method.learned().expect("a learned method"))?
+        }
         Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),
         Method::DsSlam => Box::new(DsSlam::new(house, DsSlamParams::default(), slots)),
         Method::Oracle | Method::Clustering | Method::Daf | Method::Jpda => {
@@ -168,11 +151,7 @@ fn from_observations(method: Method, house: &House, weights: &LearnedWeights) ->
 
 /// Builds `method` for a kitchen episode (no household simulation behind it: the methods that need the
 /// true household models or the simulation trace do not run here).
-pub fn kitchen_estimator(
-    method: Method,
-    episode: &Episode,
-    weights: &LearnedWeights,
-) -> Result<Box<dyn Estimator + Send>> {
+pub fn kitchen_estimator(method: Method, episode: &Episode, weights: &LearnedWeights) -> Result<Box<dyn Estimator>> {
     let house = episode.house.as_ref().context("a kitchen episode has a house")?;
     Ok(match method {
         Method::Clustering => Box::new(Clustering::new(house, object_counts(episode), MAX_OBJECTS_SEEN)),

@@ -11,7 +11,7 @@ use obm_world::sim::dynamics::{DynamicsParams, TeleportSchedule};
 use obm_world::sim::household::Frame;
 use obm_world::{House, ObjectClass, ObjectId, Observation, TableId};
 
-use crate::estimator::{Estimator, Hypothesis, Step, pad_slots};
+use crate::estimator::{Estimator, EstimatorError, Hypothesis, Step, pad_slots};
 use crate::tracker::predictor::bounce;
 
 /// What the oracle remembers of one object.
@@ -31,6 +31,7 @@ struct Belief {
 /// frame, its footprint radius, whether its class teleports, and its class.
 type Identity = (ObjectId, [f64; 2], f64, bool, ObjectClass);
 
+#[derive(Clone)]
 pub struct Oracle {
     house: House,
     dynamics: DynamicsParams,
@@ -39,6 +40,8 @@ pub struct Oracle {
     beliefs: Vec<Belief>,
     step: u64,
     slots: usize,
+    /// The hypotheses after the last observation ([`Estimator::hypotheses`]).
+    last: Vec<Hypothesis>,
 }
 
 impl Oracle {
@@ -66,6 +69,7 @@ impl Oracle {
             beliefs: Vec::new(),
             step: 0,
             slots,
+            last: Vec::new(),
         }
     }
 
@@ -98,7 +102,7 @@ impl Oracle {
 }
 
 impl Estimator for Oracle {
-    fn observe(&mut self, obs: &Observation) -> Step {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         let t = self.step;
         if let (Some(d), Some(Some((id, velocity, radius, teleports, class)))) =
             (obs.detection(), self.identities.get(t as usize).copied())
@@ -125,10 +129,15 @@ impl Estimator for Oracle {
             })
             .collect();
         pad_slots(&mut hypotheses, self.slots, Some(&self.house));
-        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        self.last = hypotheses.clone();
+        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
     }
 
     fn name(&self) -> &str {
         "oracle"
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        &self.last
     }
 }

@@ -11,11 +11,11 @@
 
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, pad_slots, shares};
+use crate::estimator::{Estimator, EstimatorError, Hypothesis, Step, pad_slots, shares};
 use crate::segment::Segment;
 
 /// The tuning of the clustering. The defaults won a grid search on 200 training episodes of
-/// configuration A (`cargo run --release -p obm-models --example tune_baselines`,
+/// configuration A (`cargo run --release -p obm-lab --example tune_baselines`,
 /// docs/results/tuning-A.txt).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StrandsParams {
@@ -46,16 +46,19 @@ struct Cluster {
     missed: usize,
 }
 
+#[derive(Clone)]
 pub struct Strands {
     house: House,
     params: StrandsParams,
     clusters: Vec<Cluster>,
     slots: usize,
+    /// The hypotheses after the last observation ([`Estimator::hypotheses`]).
+    last: Vec<Hypothesis>,
 }
 
 impl Strands {
     pub fn new(house: &House, params: StrandsParams, slots: usize) -> Strands {
-        Strands { house: house.clone(), params, clusters: Vec::new(), slots }
+        Strands { house: house.clone(), params, clusters: Vec::new(), slots, last: Vec::new() }
     }
 
     /// The cluster a segment seen at `t` belongs to, if any.
@@ -94,7 +97,7 @@ impl Strands {
 }
 
 impl Estimator for Strands {
-    fn observe(&mut self, obs: &Observation) -> Step {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         let t = obs.t();
         if let Some(s) = Segment::of(obs, &self.house) {
             let chosen = self.associate(&s, t).or_else(|| {
@@ -131,10 +134,15 @@ impl Estimator for Strands {
             })
             .collect();
         pad_slots(&mut hypotheses, self.slots, Some(&self.house));
-        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        self.last = hypotheses.clone();
+        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
     }
 
     fn name(&self) -> &str {
         "strands"
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        &self.last
     }
 }

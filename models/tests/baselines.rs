@@ -65,7 +65,7 @@ fn episode() -> Vec<Observation> {
 const OBJECT_COUNTS: [usize; 10] = [1, 2, 2, 2, 2, 2, 2, 2, 2, 2];
 
 fn run(estimator: &mut dyn Estimator) -> Step {
-    episode().iter().map(|o| estimator.observe(o)).last().expect("observations")
+    episode().iter().map(|o| estimator.observe(o).unwrap()).last().expect("observations")
 }
 
 /// The two most confident slots (the paper's matching uses J = 2 here), most confident first.
@@ -112,7 +112,7 @@ fn jpda_and_the_maximum_likelihood_filter_agree_when_nothing_is_ambiguous() {
     let mut daf = Tracker::household(Association::MaximumLikelihood, &house(), &world, TrackerParams::default(), 10);
     let mut jpda = Tracker::household(Association::JointProbabilistic, &house(), &world, TrackerParams::default(), 10);
     for obs in observations {
-        let (a, b) = (daf.observe(&obs), jpda.observe(&obs));
+        let (a, b) = (daf.observe(&obs).unwrap(), jpda.observe(&obs).unwrap());
         for (x, y) in a.hypotheses.iter().zip(&b.hypotheses) {
             assert_eq!(x.table(), y.table(), "t = {}", obs.t());
             assert!(near(x.offset, y.offset, 1e-3), "t = {}: {:?} vs {:?}", obs.t(), x.offset, y.offset);
@@ -174,13 +174,13 @@ fn ds_slam_keeps_the_confirmed_object_where_it_was_confirmed() {
 fn ds_slam_replaces_an_object_that_moved_on_its_table() {
     let mut slam = DsSlam::new(&house(), DsSlamParams::default(), 10);
     for t in 0..3 {
-        slam.observe(&seen(t, 0, [-0.1, 0.0], true));
+        slam.observe(&seen(t, 0, [-0.1, 0.0], true)).unwrap();
     }
     // The same-looking object, far from the landmark: each such detection contradicts the landmark,
     // which loses its confirmation while the new one gains it.
     let mut last = None;
     for t in 3..6 {
-        last = Some(slam.observe(&seen(t, 0, [0.1, 0.05], true)));
+        last = Some(slam.observe(&seen(t, 0, [0.1, 0.05], true)).unwrap());
     }
     let mut used: Vec<_> = last.unwrap().hypotheses.into_iter().filter(|h| h.confidence > 0.0).collect();
     used.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
@@ -227,7 +227,7 @@ fn table_distributions_are_indexed_by_table_id_whatever_the_ids() {
     for (name, build) in methods {
         let (mut plain, mut renamed_memory) = (build(&house()), build(&renamed_house()));
         for obs in episode() {
-            let (a, b) = (plain.observe(&obs), renamed_memory.observe(&renamed(&obs)));
+            let (a, b) = (plain.observe(&obs).unwrap(), renamed_memory.observe(&renamed(&obs)).unwrap());
             for (x, y) in a.hypotheses.iter().zip(&b.hypotheses) {
                 assert_eq!(y.table_probs.len(), 13, "{name}: one entry per id up to the largest");
                 for (position, id) in RENAMED.iter().enumerate() {

@@ -8,7 +8,7 @@ use obm_models::learned::{
     BatchTensors, EncodedStep, LstmConfig, LstmNet, SetTransformerConfig, SetTransformerNet, SlotFilter, build,
     parameter_count,
 };
-use obm_models::obm::{LearnedEstimator, ObmNet, checkpoint};
+use obm_models::learned::{LearnedEstimator, ObmNet, checkpoint};
 use obm_models::optim::AdamW;
 use obm_world::Episode;
 use obm_world::episode::Split;
@@ -123,8 +123,8 @@ fn assert_batched_and_single_session_agree<M: SlotFilter>(config: M::Config) {
         let mut single = LearnedEstimator::new(net.clone(), Device::Cpu).unwrap();
         assert_eq!(single.name(), M::KIND.name());
         for (t, step) in ep.steps.iter().enumerate() {
-            let s = single.observe(&step.obs);
-            let expected = obm_models::obm::estimator::step_of(&batched[t], i).unwrap();
+            let s = single.observe(&step.obs).unwrap();
+            let expected = obm_models::learned::estimator::step_of(&batched[t], i).unwrap();
             assert_eq!(s.relevance, if step.observed.is_some() { 1.0 } else { 0.0 });
             assert!(s.attention.is_empty());
             for (h, e) in s.hypotheses.iter().zip(&expected.hypotheses) {

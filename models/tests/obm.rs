@@ -5,10 +5,10 @@ use candle_core::{D, DType, Device, Tensor};
 use obm_models::Estimator;
 use obm_models::features::{EpisodeBatch, FeatureDims, observation_features};
 use obm_models::learned::DetectionPlace;
-use obm_models::obm::train::load_warm_start;
-use obm_models::obm::{
-    BatchTensors, EncodedStep, GEOMETRY_SCALE, ObmConfig, ObmEstimator, ObmNet, SlotFilter, VECTOR_GEOMETRY_SCALE,
-    build, checkpoint, parameter_count, suppress,
+use obm_models::learned::obm_net::{GEOMETRY_SCALE, VECTOR_GEOMETRY_SCALE, build, suppress};
+use obm_models::learned::train::load_warm_start;
+use obm_models::learned::{
+    BatchTensors, EncodedStep, ObmConfig, ObmEstimator, ObmNet, SlotFilter, checkpoint, parameter_count,
 };
 use obm_models::optim::AdamW;
 use obm_world::Episode;
@@ -36,7 +36,7 @@ fn geometry_config() -> ObmConfig {
 }
 
 /// 40 AdamW steps on one fixed batch must cut the loss by at least 20%.
-fn assert_training_lowers_the_loss(net: &obm_models::obm::ObmNet, varmap: &candle_nn::VarMap, b: &BatchTensors) {
+fn assert_training_lowers_the_loss(net: &obm_models::learned::ObmNet, varmap: &candle_nn::VarMap, b: &BatchTensors) {
     let mut opt = AdamW::new(varmap, 3e-3, 0.0).unwrap();
     let before = mean_loss(net, b).to_scalar::<f32>().unwrap();
     for _ in 0..40 {
@@ -178,8 +178,8 @@ fn batched_and_single_session_agree(c: ObmConfig) {
     for (i, ep) in eps.iter().enumerate() {
         let mut single = ObmEstimator::new(net.clone(), Device::Cpu).unwrap();
         for (t, step) in ep.steps.iter().enumerate() {
-            let s = single.observe(&step.obs);
-            let expected = obm_models::obm::estimator::step_of(&batched[t], i).unwrap();
+            let s = single.observe(&step.obs).unwrap();
+            let expected = obm_models::learned::estimator::step_of(&batched[t], i).unwrap();
             assert!((s.relevance - expected.relevance).abs() < 1e-5);
             for (h, e) in s.hypotheses.iter().zip(&expected.hypotheses) {
                 assert!((h.confidence - e.confidence).abs() < 1e-5, "episode {i} step {t}");
@@ -206,13 +206,13 @@ fn vector_tasks_train_through_the_same_step() {
     assert_training_lowers_the_loss(&net, &varmap, &b);
     // And the single-session estimator takes vector observations.
     let mut est = ObmEstimator::new(net, Device::Cpu).unwrap();
-    let step = est.observe(&eps[0].steps[0].obs);
+    let step = est.observe(&eps[0].steps[0].obs).unwrap();
     assert!(step.hypotheses.iter().all(|h| h.table_probs.is_empty()));
 }
 
 #[test]
 fn the_per_detection_class_loss_reaches_the_point_mlp_and_counts_only_detections() {
-    use obm_models::obm::train::detection_class_loss;
+    use obm_models::learned::loss::detection_class_loss;
     let c = small_config();
     let (net, varmap) = build(c, 6, &Device::Cpu).unwrap();
     let eps = episodes(3, 10);
@@ -233,7 +233,7 @@ fn the_per_detection_class_loss_reaches_the_point_mlp_and_counts_only_detections
 
 #[test]
 fn the_per_detection_place_loss_trains_the_slots_and_ignores_empty_looks() {
-    use obm_models::obm::train::{PlaceTarget, detection_place_loss};
+    use obm_models::learned::loss::{PlaceTarget, detection_place_loss};
     let c = small_config();
     let (net, varmap) = build(c, 6, &Device::Cpu).unwrap();
     let eps = episodes(3, 10);
@@ -260,7 +260,7 @@ fn the_per_detection_place_loss_trains_the_slots_and_ignores_empty_looks() {
 
 #[test]
 fn the_place_loss_on_the_most_attended_slot_is_that_slots_table_cross_entropy_and_offset_distance() {
-    use obm_models::obm::train::{PlaceTarget, detection_place_loss};
+    use obm_models::learned::loss::{PlaceTarget, detection_place_loss};
     let c = small_config();
     let (net, _) = build(c, 7, &Device::Cpu).unwrap();
     let eps = episodes(3, 10);
@@ -304,7 +304,7 @@ fn the_place_loss_on_the_most_attended_slot_is_that_slots_table_cross_entropy_an
 
 #[test]
 fn the_commitment_loss_is_minus_log_the_share_the_most_attended_slot_takes_and_trains_where_it_goes() {
-    use obm_models::obm::train::detection_commit_loss;
+    use obm_models::learned::loss::detection_commit_loss;
     let c = small_config();
     let (net, varmap) = build(c, 8, &Device::Cpu).unwrap();
     let eps = episodes(3, 10);
@@ -354,11 +354,11 @@ fn gradient_reaches(varmap: &candle_nn::VarMap, grads: &candle_core::backprop::G
 
 /// A step's outputs with the given attention (before and after suppression alike) over K slots, for
 /// one session; the other outputs are zeros (the association loss reads the attention alone).
-fn attention_only(weights: &[f32]) -> obm_models::obm::StepOutput {
+fn attention_only(weights: &[f32]) -> obm_models::learned::StepOutput {
     let k = weights.len();
     let zeros = |shape: &[usize]| Tensor::zeros(shape, DType::F32, &Device::Cpu).unwrap();
     let attention = Tensor::from_slice(weights, (1, k), &Device::Cpu).unwrap();
-    obm_models::obm::StepOutput {
+    obm_models::learned::StepOutput {
         table_logits: zeros(&[1, k, 8]),
         offset: zeros(&[1, k, 2]),
         class_logits: zeros(&[1, k, 7]),
@@ -372,7 +372,7 @@ fn attention_only(weights: &[f32]) -> obm_models::obm::StepOutput {
 
 #[test]
 fn the_association_loss_sends_an_object_back_to_its_slot_and_a_new_one_to_a_free_slot() {
-    use obm_models::obm::train::{association_targets, detection_association_loss};
+    use obm_models::learned::loss::{association_targets, detection_association_loss};
     // One session of six steps over three slots: objects A, B, A, (empty look), C, B, written to the
     // slots the attention below peaks at: 0, 0 (B over A's slot), 1, -, 2, 0.
     let c = small_config();
@@ -401,7 +401,7 @@ fn the_association_loss_sends_an_object_back_to_its_slot_and_a_new_one_to_a_free
 
 #[test]
 fn the_association_loss_trains_the_attention_of_the_filter() {
-    use obm_models::obm::train::detection_association_loss;
+    use obm_models::learned::loss::detection_association_loss;
     let c = small_config();
     let (net, varmap) = build(c, 9, &Device::Cpu).unwrap();
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(3, 10), &c.dims).unwrap(), &Device::Cpu).unwrap();
@@ -415,7 +415,7 @@ fn the_association_loss_trains_the_attention_of_the_filter() {
 
 #[test]
 fn the_place_warm_up_fades_to_zero_at_its_share_and_a_constant_weight_stays() {
-    use obm_models::obm::train::TrainConfig;
+    use obm_models::learned::train::TrainConfig;
     let mut c = TrainConfig::household(Configuration::B);
     c.iterations = 1000;
     c.detection_place_weight = 0.3;
@@ -465,12 +465,12 @@ fn geometry_features_and_decoded_memory(
     c: ObmConfig,
     seed: u64,
     place: DetectionPlace,
-) -> (ObmNet, Vec<Vec<f32>>, obm_models::obm::StepOutput) {
+) -> (ObmNet, Vec<Vec<f32>>, obm_models::learned::StepOutput) {
     let device = Device::Cpu;
     let (net, _) = build(c, seed, &device).unwrap();
     let s = Tensor::randn(0f32, 0.5, (1, c.slots, c.slot_dim), &device).unwrap();
     let state =
-        obm_models::obm::SlotState { s: s.clone(), n: Tensor::ones((1, c.slots), DType::F32, &device).unwrap() };
+        obm_models::learned::SlotState { s: s.clone(), n: Tensor::ones((1, c.slots), DType::F32, &device).unwrap() };
     let features = net.geometry_features(&s, &place).unwrap().to_vec2::<f32>().unwrap();
     let empty = EncodedStep {
         e: Tensor::zeros((1, c.hidden), DType::F32, &device).unwrap(),
@@ -539,7 +539,7 @@ fn a_warm_start_adds_the_geometric_term_switched_off_and_keeps_the_checkpoints_o
     let b = BatchTensors::new(&EpisodeBatch::from_episodes(&episodes(2, 8), &c.dims).unwrap(), &Device::Cpu).unwrap();
     let (x, y) = (plain.unroll(&b, |_| None).unwrap(), geometric.unroll(&b, |_| None).unwrap());
     for (x, y) in x.iter().zip(&y) {
-        let attention = |o: &obm_models::obm::StepOutput| o.attention.as_ref().unwrap().to_vec2::<f32>().unwrap();
+        let attention = |o: &obm_models::learned::StepOutput| o.attention.as_ref().unwrap().to_vec2::<f32>().unwrap();
         assert_eq!(attention(x), attention(y));
         assert_eq!(x.offset.to_vec3::<f32>().unwrap(), y.offset.to_vec3::<f32>().unwrap());
     }

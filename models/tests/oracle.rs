@@ -12,6 +12,7 @@ fn oracle_report(teleport: TeleportSchedule, n: u64) -> obm_models::metrics::Hou
         .map(|i| {
             let sim = household::generate(&c, Split::Test, 9, i);
             evaluate_household(std::slice::from_ref(&sim.episode), |ep| Oracle::new(ep, &sim.frames, c.dynamics, 10))
+                .expect("the oracle takes every household observation")
         })
         .fold(obm_models::metrics::HouseholdReport::new(), |a, b| a.merge(&b))
 }

@@ -4,7 +4,7 @@
 use candle_core::{Device, Tensor};
 use obm_models::features::FeatureDims;
 use obm_models::learned::{LearnedKind, SlotFilter, build as build_filter};
-use obm_models::obm::{ObmConfig, ObmNet, checkpoint};
+use obm_models::learned::{ObmConfig, ObmNet, checkpoint};
 use obm_models::shape::eval::{MemoryReading, Pairing, evaluate_shapes, grid_scores, slot_matches};
 use obm_models::shape::local::LOCAL_WIDTH;
 use obm_models::shape::target::{CELLS, aligned_occupancy};
@@ -177,7 +177,7 @@ fn every_seen_object_gets_a_slot_and_a_feature_of_the_filters_width() {
 #[test]
 fn the_batched_cloud_memory_is_the_one_the_estimator_keeps() {
     use obm_models::estimator::Estimator;
-    use obm_models::obm::estimator::ObmEstimator;
+    use obm_models::learned::estimator::ObmEstimator;
     use obm_models::shape::clouds::CLOUD_WIDTH;
     let (net, _) = small_filter();
     let episodes = short_episodes(2, 12, Split::Test);
@@ -192,10 +192,11 @@ fn the_batched_cloud_memory_is_the_one_the_estimator_keeps() {
     for (e, episode) in episodes.iter().enumerate() {
         let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
         for step in &episode.steps {
-            est.observe(&step.obs);
+            est.observe(&step.obs).unwrap();
         }
-        let clouds = est.slot_clouds().expect("OBM-Net keeps a cloud memory");
-        let hits = est.slot_hits().expect("and its fine hits");
+        let readings = est.shape_source().and_then(|s| s.slot_readings()).expect("OBM-Net's slots can be read");
+        let clouds = readings.clouds.expect("OBM-Net keeps a cloud memory");
+        let hits = readings.hits.expect("and its fine hits");
         for m in matches.iter().filter(|m| m.episode == e) {
             let batched = &m.feature[f..];
             let single = &clouds[m.slot];
@@ -215,7 +216,7 @@ fn the_batched_cloud_memory_is_the_one_the_estimator_keeps() {
 #[test]
 fn a_holding_pair_is_the_slot_an_objects_last_detection_went_to_and_no_other_since() {
     use obm_models::estimator::Estimator;
-    use obm_models::obm::estimator::ObmEstimator;
+    use obm_models::learned::estimator::ObmEstimator;
     let (net, _) = small_filter();
     let episodes = short_episodes(3, 12, Split::Test);
     let holding =
@@ -225,7 +226,7 @@ fn a_holding_pair_is_the_slot_an_objects_last_detection_went_to_and_no_other_sin
         let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
         let (mut own, mut writer) = (std::collections::HashMap::new(), std::collections::HashMap::new());
         for step in &episode.steps {
-            let out = est.observe(&step.obs);
+            let out = est.observe(&step.obs).unwrap();
             if let Some(object) = step.observed {
                 let slot = obm_models::estimator::argmax(&out.attention);
                 own.insert(object, slot);
@@ -251,29 +252,30 @@ fn a_holding_pair_is_the_slot_an_objects_last_detection_went_to_and_no_other_sin
 #[test]
 fn a_memory_snapshot_keeps_the_cloud_memory_and_older_snapshots_restore_with_none() {
     use obm_models::estimator::Estimator;
-    use obm_models::obm::estimator::ObmEstimator;
+    use obm_models::learned::estimator::ObmEstimator;
     let (net, _) = small_filter();
     let episode = &short_episodes(1, 8, Split::Test)[0];
     let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
     for step in &episode.steps {
-        est.observe(&step.obs);
+        est.observe(&step.obs).unwrap();
     }
-    let snapshot = est.snapshot().unwrap();
+    let snapshot = est.snapshot().unwrap().unwrap();
     let mut restored = ObmEstimator::on_cpu(net.clone()).unwrap();
     restored.restore(&snapshot).unwrap();
-    assert_eq!(restored.snapshot().unwrap().clouds, snapshot.clouds);
-    assert_eq!(restored.snapshot().unwrap().hits, snapshot.hits);
+    assert_eq!(restored.snapshot().unwrap().unwrap().clouds, snapshot.clouds);
+    assert_eq!(restored.snapshot().unwrap().unwrap().hits, snapshot.hits);
     assert!(snapshot.clouds.iter().any(|&c| c > 0.0));
     assert!(snapshot.hits.iter().any(|h| !h.is_empty()));
     // Through JSON, as the server stores it, to the bit.
-    let through_json: obm_models::obm::estimator::MemorySnapshot =
+    let through_json: obm_models::learned::estimator::MemorySnapshot =
         serde_json::from_str(&serde_json::to_string(&snapshot).unwrap()).unwrap();
     assert_eq!(through_json, snapshot);
 
-    let older = obm_models::obm::estimator::MemorySnapshot { clouds: Vec::new(), hits: Vec::new(), ..snapshot.clone() };
+    let older =
+        obm_models::learned::estimator::MemorySnapshot { clouds: Vec::new(), hits: Vec::new(), ..snapshot.clone() };
     restored.restore(&older).unwrap();
-    assert!(restored.snapshot().unwrap().clouds.iter().all(|&c| c == 0.0), "no clouds saved, none restored");
-    let broken = obm_models::obm::estimator::MemorySnapshot { clouds: vec![0.5; 7], ..snapshot };
+    assert!(restored.snapshot().unwrap().unwrap().clouds.iter().all(|&c| c == 0.0), "no clouds saved, none restored");
+    let broken = obm_models::learned::estimator::MemorySnapshot { clouds: vec![0.5; 7], ..snapshot };
     assert!(restored.restore(&broken).is_err(), "a cloud memory of the wrong size is refused");
 }
 
@@ -341,7 +343,7 @@ fn second_stage_training_lowers_the_loss_and_writes_a_loadable_head() {
         seed: 5,
         ..ShapeTrainConfig::default()
     };
-    config.task = obm_models::obm::train::TrainTask::Household(Configuration::A);
+    config.task = obm_models::learned::TrainTask::Household(Configuration::A);
     let out = dir.join("shape.safetensors");
     let mut losses = Vec::new();
     let (trained, _) =

@@ -6,6 +6,8 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde_json::json;
 
+use crate::session::SessionError;
+
 /// An error answer. `code` is stable and machine-readable; `message` says what to fix.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ApiError {
@@ -30,7 +32,7 @@ impl ApiError {
 
     /// 500: our fault; the message is logged and kept short for the client.
     pub fn internal(err: impl std::fmt::Display) -> Self {
-        eprintln!("obm serve: internal error: {err}");
+        tracing::error!("internal error: {err}");
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", format!("internal error: {err}"))
     }
 
@@ -44,6 +46,19 @@ impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let body = Json(json!({ "error": { "code": self.code, "message": self.message } }));
         (self.status, body).into_response()
+    }
+}
+
+/// A session's refusal, as its answer: 422 for what the batch got wrong, 409 for time going
+/// backwards, 500 for our own failures.
+impl From<SessionError> for ApiError {
+    fn from(e: SessionError) -> Self {
+        let message = e.to_string();
+        match e {
+            SessionError::Invalid { code, .. } => Self::invalid(code, message),
+            SessionError::TimeWentBackwards { .. } => Self::new(StatusCode::CONFLICT, "time_went_backwards", message),
+            SessionError::Internal(_) => Self::internal(message),
+        }
     }
 }
 

@@ -19,7 +19,7 @@ pub mod store;
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::ops::Deref;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex, RwLock};
 
 use anyhow::{Context, Result};
@@ -29,15 +29,13 @@ use axum::http::StatusCode;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
-use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::checkpoint;
-use obm_models::obm::train::TrainTask;
+use obm_models::learned::{LearnedKind, LearnedNet, TrainTask, checkpoint};
 use obm_world::sim::Configuration;
 use rand::Rng;
 use tokio::sync::Semaphore;
 
 use crate::error::ApiError;
-use crate::session::{ServedModel, Session, SessionSpec};
+use crate::session::{Session, SessionSpec};
 use crate::store::{Durability, Store};
 
 /// Largest request body accepted (413 beyond).
@@ -94,7 +92,7 @@ pub struct Inner {
     pub metrics: metrics::Metrics,
     pub work: Arc<Semaphore>,
     sessions: RwLock<HashMap<String, SessionHandle>>,
-    nets: Mutex<HashMap<(LearnedKind, Configuration), ServedModel>>,
+    nets: Mutex<HashMap<(LearnedKind, Configuration), LearnedNet>>,
 }
 
 /// The server's state, shared by every handler.
@@ -129,14 +127,14 @@ impl AppState {
                 .and_then(|spec| {
                     let kind = spec.model.parse::<LearnedKind>().map_err(anyhow::Error::msg)?;
                     let net = app.net(kind, spec.config).map_err(|e| anyhow::anyhow!(e.message))?;
-                    Session::restore(stored.id.clone(), spec, net, &app.store, app.recording_path(&stored.id))
+                    Session::restore(stored.id.clone(), spec, &net, &app.store, app.recording_path(&stored.id))
                 });
             match restored {
                 Ok(s) => {
                     app.sessions_mut().insert(stored.id, Arc::new(Mutex::new(Some(s))));
                 }
                 // One unreadable session must not keep the others down; its log stays in the database.
-                Err(e) => eprintln!("obm serve: session {} not restored: {e:#}", stored.id),
+                Err(e) => tracing::error!(session = %stored.id, "not restored (its log stays in the database): {e:#}"),
             }
         }
         app.metrics.sessions.set(app.session_count() as i64);
@@ -161,7 +159,7 @@ impl AppState {
     }
 
     /// The weights of a model and configuration, loaded once and shared by their sessions.
-    pub fn net(&self, kind: LearnedKind, config: Configuration) -> Result<ServedModel, ApiError> {
+    pub fn net(&self, kind: LearnedKind, config: Configuration) -> Result<LearnedNet, ApiError> {
         let mut nets = self.nets.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(net) = nets.get(&(kind, config)) {
             return Ok(net.clone());
@@ -179,16 +177,7 @@ impl AppState {
                 ),
             ));
         }
-        fn load<M: SlotFilter>(path: &Path) -> Result<M, ApiError> {
-            let (net, _, _) = checkpoint::load::<M>(path, &candle_core::Device::Cpu)
-                .map_err(|e| ApiError::internal(format!("cannot load {}: {e:#}", path.display())))?;
-            Ok(net)
-        }
-        let net = match kind {
-            LearnedKind::Obm => ServedModel::Obm(load(&path)?),
-            LearnedKind::Lstm => ServedModel::Lstm(load(&path)?),
-            LearnedKind::SetTransformer => ServedModel::SetTransformer(load(&path)?),
-        };
+        let net = LearnedNet::load(kind, &path).map_err(|e| ApiError::internal(format!("{e:#}")))?;
         nets.insert((kind, config), net.clone());
         Ok(net)
     }
@@ -199,7 +188,7 @@ impl AppState {
         let net = self.net(kind, spec.config)?;
         let id: String = format!("{:032x}", rand::rng().random::<u128>());
         let json = serde_json::to_string(&spec).map_err(ApiError::internal)?;
-        let session = Session::new(id.clone(), spec, net, self.recording_path(&id))
+        let session = Session::new(id.clone(), spec, &net, self.recording_path(&id))
             .map_err(|e| ApiError::invalid("invalid_session", format!("{e:#}")))?;
         if let Err(e) = self.store.create_session(&id, &json) {
             session.close();

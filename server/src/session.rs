@@ -1,5 +1,5 @@
-//! One household's live memory: its house, its learned filter (OBM-Net by default, or one of the
-//! paper's learned baselines), its log position and its recording.
+//! One household's live memory: its house, its estimator (OBM-Net by default, or one of the paper's
+//! learned baselines, behind the [`Estimator`] seam), its log position and its recording.
 //!
 //! A batch of observations is checked against the house first (bad input changes nothing), stepped
 //! on a *copy* of the memory, written to the durable log, and only then does the copy replace the
@@ -11,19 +11,15 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use obm_models::estimator::{Hypothesis, Step};
-use obm_models::features::FeatureError;
+use obm_models::estimator::{Estimator, Hypothesis, MemorySnapshot, Step};
 use obm_models::fetch::{self, FetchPlan};
-use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet};
-use obm_models::obm::estimator::MemorySnapshot;
-use obm_models::obm::{LearnedEstimator, ObmEstimator, ObmNet};
+use obm_models::learned::LearnedNet;
 use obm_viewer::recording::{self, Sinks};
 use obm_viewer::{MemoryRecorder, memory_layout};
 use obm_world::sim::{Configuration, HouseholdConfig};
 use obm_world::{House, ObjectClass, Observation};
 use serde::{Deserialize, Serialize};
 
-use crate::error::ApiError;
 use crate::metrics::{Metrics, Phase};
 use crate::store::Store;
 
@@ -44,80 +40,24 @@ pub struct SessionSpec {
     pub house: House,
 }
 
-/// The weights a session runs on (shared by every session of the same model and configuration).
-#[derive(Debug, Clone)]
-pub enum ServedModel {
-    Obm(ObmNet),
-    Lstm(LstmNet),
-    SetTransformer(SetTransformerNet),
+/// Why a session refused a batch (nothing changed), in the domain's terms: the routes turn each
+/// into its HTTP answer.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SessionError {
+    /// Observation `at` (within a batch of several) is not one this session can take.
+    #[error("{}{message}", at.map(|i| format!("observation {i}: ")).unwrap_or_default())]
+    Invalid { code: &'static str, message: String, at: Option<usize> },
+    /// Observation `at` comes before the session's last one.
+    #[error("{}{message}", at.map(|i| format!("observation {i}: ")).unwrap_or_default())]
+    TimeWentBackwards { message: String, at: Option<usize> },
+    /// The model, the log or the recording failed: our fault, and the session is unchanged.
+    #[error("{0}")]
+    Internal(String),
 }
 
-impl ServedModel {
-    pub fn kind(&self) -> LearnedKind {
-        match self {
-            ServedModel::Obm(_) => LearnedKind::Obm,
-            ServedModel::Lstm(_) => LearnedKind::Lstm,
-            ServedModel::SetTransformer(_) => LearnedKind::SetTransformer,
-        }
-    }
-}
-
-/// A session's memory: the estimator of its model.
-#[derive(Clone)]
-enum Memory {
-    Obm(ObmEstimator),
-    Lstm(LearnedEstimator<LstmNet>),
-    SetTransformer(LearnedEstimator<SetTransformerNet>),
-}
-
-impl Memory {
-    fn new(model: ServedModel) -> anyhow::Result<Memory> {
-        Ok(match model {
-            ServedModel::Obm(net) => Memory::Obm(ObmEstimator::on_cpu(net)?),
-            ServedModel::Lstm(net) => Memory::Lstm(LearnedEstimator::on_cpu(net)?),
-            ServedModel::SetTransformer(net) => Memory::SetTransformer(LearnedEstimator::on_cpu(net)?),
-        })
-    }
-
-    fn check(&self, obs: &Observation) -> Result<(), FeatureError> {
-        match self {
-            Memory::Obm(m) => m.check(obs),
-            Memory::Lstm(m) => m.check(obs),
-            Memory::SetTransformer(m) => m.check(obs),
-        }
-    }
-
-    fn try_observe(&mut self, obs: &Observation) -> anyhow::Result<Step> {
-        match self {
-            Memory::Obm(m) => m.try_observe(obs),
-            Memory::Lstm(m) => m.try_observe(obs),
-            Memory::SetTransformer(m) => m.try_observe(obs),
-        }
-    }
-
-    fn hypotheses(&self) -> &[Hypothesis] {
-        match self {
-            Memory::Obm(m) => m.hypotheses(),
-            Memory::Lstm(m) => m.hypotheses(),
-            Memory::SetTransformer(m) => m.hypotheses(),
-        }
-    }
-
-    /// OBM-Net's memory as numbers; the baselines keep no snapshots (a restart replays their whole log).
-    fn snapshot(&self) -> anyhow::Result<Option<MemorySnapshot>> {
-        match self {
-            Memory::Obm(m) => m.snapshot().map(Some),
-            Memory::Lstm(_) | Memory::SetTransformer(_) => Ok(None),
-        }
-    }
-
-    fn restore(&mut self, snapshot: &MemorySnapshot) -> anyhow::Result<()> {
-        match self {
-            Memory::Obm(m) => m.restore(snapshot),
-            Memory::Lstm(_) | Memory::SetTransformer(_) => {
-                anyhow::bail!("only OBM-Net sessions have snapshots")
-            }
-        }
+impl SessionError {
+    fn invalid(code: &'static str, message: String, at: Option<usize>) -> Self {
+        SessionError::Invalid { code, message, at }
     }
 }
 
@@ -131,7 +71,7 @@ struct StoredSnapshot {
 pub struct Session {
     pub id: String,
     pub spec: SessionSpec,
-    memory: Memory,
+    memory: Box<dyn Estimator>,
     last_t: Option<u64>,
     /// Observations accepted so far (the next one's sequence number in the log).
     accepted: u64,
@@ -141,17 +81,13 @@ pub struct Session {
 
 impl Session {
     /// A new, empty session. `recording` is the .rrd file its steps go to, if any.
-    pub fn new(id: String, spec: SessionSpec, net: ServedModel, recording: Option<PathBuf>) -> anyhow::Result<Session> {
-        let tables = match &net {
-            ServedModel::Obm(n) => n.config.dims.tables,
-            ServedModel::Lstm(n) => obm_models::learned::SlotFilter::dims(n).tables,
-            ServedModel::SetTransformer(n) => obm_models::learned::SlotFilter::dims(n).tables,
-        };
+    pub fn new(id: String, spec: SessionSpec, net: &LearnedNet, recording: Option<PathBuf>) -> anyhow::Result<Session> {
+        let tables = net.dims().tables;
         anyhow::ensure!(
             spec.house.tables.iter().all(|t| (t.id as usize) < tables),
             "the model knows tables 0..{tables}"
         );
-        let memory = Memory::new(net)?;
+        let memory = net.estimator()?;
         let recorder = match &recording {
             Some(path) => {
                 let sinks = Sinks { file: Some(path.clone()), connect: None };
@@ -171,7 +107,7 @@ impl Session {
     pub fn restore(
         id: String,
         spec: SessionSpec,
-        net: ServedModel,
+        net: &LearnedNet,
         store: &Store,
         recording: Option<PathBuf>,
     ) -> anyhow::Result<Session> {
@@ -191,8 +127,7 @@ impl Session {
         }
         for json in store.observations(&session.id, session.accepted)? {
             let obs: Observation = serde_json::from_str(&json).context("a logged observation does not parse")?;
-            let (memory, steps) =
-                session.step_copy(std::slice::from_ref(&obs)).map_err(|e| anyhow::anyhow!(e.message))?;
+            let (memory, steps) = session.step_copy(std::slice::from_ref(&obs))?;
             session.commit_in_memory(memory, std::slice::from_ref(&obs), &steps);
         }
         Ok(session)
@@ -215,83 +150,76 @@ impl Session {
     }
 
     /// Checks a batch against the house, the model and the session's clock, without changing anything.
-    pub fn check(&self, batch: &[Observation]) -> Result<(), ApiError> {
+    pub fn check(&self, batch: &[Observation]) -> Result<(), SessionError> {
         let mut last = self.last_t;
         for (i, obs) in batch.iter().enumerate() {
-            let at = |m: String| if batch.len() > 1 { format!("observation {i}: {m}") } else { m };
+            let at = (batch.len() > 1).then_some(i);
             if let Some(prev) = last
                 && obs.t() < prev
             {
-                return Err(ApiError::new(
-                    axum::http::StatusCode::CONFLICT,
-                    "time_went_backwards",
-                    at(format!("t = {} comes before the session's last observation (t = {prev})", obs.t())),
-                ));
+                let message = format!("t = {} comes before the session's last observation (t = {prev})", obs.t());
+                return Err(SessionError::TimeWentBackwards { message, at });
             }
             last = Some(obs.t());
-            match obs {
-                Observation::Empty { .. } => {}
-                Observation::Vector { .. } => {
-                    return Err(ApiError::invalid(
-                        "wrong_kind",
-                        at("a household session takes detections or empty looks".into()),
-                    ));
-                }
-                Observation::Detection { detection: d, .. } => {
-                    let Some(table) = self.spec.house.table(d.table) else {
-                        let known: Vec<String> = self.spec.house.tables.iter().map(|t| t.id.to_string()).collect();
-                        return Err(ApiError::invalid(
-                            "unknown_table",
-                            at(format!("table {} is not in this house (tables: {})", d.table, known.join(", "))),
-                        ));
-                    };
-                    if !table.contains_offset(d.offset, TABLE_MARGIN) {
-                        let [hx, hy] = table.half_size();
-                        return Err(ApiError::invalid(
-                            "offset_off_table",
-                            at(format!(
-                                "offset [{}, {}] is off table {} (half size {hx} x {hy} m, {TABLE_MARGIN} m margin)",
-                                d.offset[0], d.offset[1], d.table
-                            )),
-                        ));
-                    }
-                    match &d.points {
-                        None => {
-                            return Err(ApiError::invalid(
-                                "missing_points",
-                                at("the model needs the detection's point cloud".into()),
-                            ));
-                        }
-                        Some(p) if p.len() > MAX_POINTS => {
-                            return Err(ApiError::invalid(
-                                "too_many_points",
-                                at(format!("{} points; at most {MAX_POINTS} per detection", p.len())),
-                            ));
-                        }
-                        Some(_) => {}
-                    }
-                }
-            }
-            self.memory.check(obs).map_err(|e| ApiError::invalid("model_input", at(e.to_string())))?;
+            self.check_one(obs).map_err(|(code, message)| SessionError::invalid(code, message, at))?;
         }
         Ok(())
     }
 
+    /// Whether this house and model take `obs`: the error's code and message if not.
+    fn check_one(&self, obs: &Observation) -> Result<(), (&'static str, String)> {
+        match obs {
+            Observation::Empty { .. } => {}
+            Observation::Vector { .. } => {
+                return Err(("wrong_kind", "a household session takes detections or empty looks".into()));
+            }
+            Observation::Detection { detection: d, .. } => {
+                let Some(table) = self.spec.house.table(d.table) else {
+                    let known: Vec<String> = self.spec.house.tables.iter().map(|t| t.id.to_string()).collect();
+                    return Err((
+                        "unknown_table",
+                        format!("table {} is not in this house (tables: {})", d.table, known.join(", ")),
+                    ));
+                };
+                if !table.contains_offset(d.offset, TABLE_MARGIN) {
+                    let [hx, hy] = table.half_size();
+                    return Err((
+                        "offset_off_table",
+                        format!(
+                            "offset [{}, {}] is off table {} (half size {hx} x {hy} m, {TABLE_MARGIN} m margin)",
+                            d.offset[0], d.offset[1], d.table
+                        ),
+                    ));
+                }
+                match &d.points {
+                    None => return Err(("missing_points", "the model needs the detection's point cloud".into())),
+                    Some(p) if p.len() > MAX_POINTS => {
+                        return Err((
+                            "too_many_points",
+                            format!("{} points; at most {MAX_POINTS} per detection", p.len()),
+                        ));
+                    }
+                    Some(_) => {}
+                }
+            }
+        }
+        self.memory.check(obs).map_err(|e| ("model_input", e.to_string()))
+    }
+
     /// Steps a copy of the memory through `batch`; a panic in the model is caught and reported.
-    fn step_copy(&self, batch: &[Observation]) -> Result<(Memory, Vec<Step>), ApiError> {
+    fn step_copy(&self, batch: &[Observation]) -> Result<(Box<dyn Estimator>, Vec<Step>), SessionError> {
         let mut copy = self.memory.clone();
-        let stepped = catch_unwind(AssertUnwindSafe(|| {
-            batch.iter().map(|obs| copy.try_observe(obs)).collect::<anyhow::Result<Vec<Step>>>()
-        }));
+        let stepped =
+            catch_unwind(AssertUnwindSafe(|| batch.iter().map(|obs| copy.observe(obs)).collect::<Result<Vec<_>, _>>()));
         match stepped {
             Ok(Ok(steps)) => Ok((copy, steps)),
-            Ok(Err(e)) => Err(ApiError::internal(format!("the model failed: {e:#}"))),
-            Err(_) => Err(ApiError::internal("the model panicked; the session is unchanged")),
+            Ok(Err(e)) => Err(SessionError::Internal(format!("the model refused the batch: {e}"))),
+            Err(_) => Err(SessionError::Internal("the model panicked; the session is unchanged".into())),
         }
     }
 
     /// Makes a stepped copy the session's memory and records the steps.
-    fn commit_in_memory(&mut self, memory: Memory, batch: &[Observation], steps: &[Step]) {
+    fn commit_in_memory(&mut self, memory: Box<dyn Estimator>, batch: &[Observation], steps: &[Step]) {
         self.memory = memory;
         for (obs, step) in batch.iter().zip(steps) {
             if let Some(rec) = &mut self.recorder {
@@ -301,7 +229,7 @@ impl Session {
                 // A recording that cannot be written never costs an observation.
                 let logged = rec.log_observation(obs).and_then(|_| rec.log_memory("", step, None));
                 if let Err(e) = logged {
-                    eprintln!("obm serve: session {}: recording step {} failed: {e:#}", self.id, self.accepted);
+                    tracing::warn!(session = %self.id, step = self.accepted, "recording a step failed: {e:#}");
                 }
             }
             self.accepted += 1;
@@ -311,17 +239,25 @@ impl Session {
 
     /// Takes a batch: checked, stepped, logged durably, then applied. On any error nothing changes.
     /// The time of each phase goes to `metrics`.
-    pub fn observe(&mut self, batch: &[Observation], store: &Store, metrics: &Metrics) -> Result<Vec<Step>, ApiError> {
+    pub fn observe(
+        &mut self,
+        batch: &[Observation],
+        store: &Store,
+        metrics: &Metrics,
+    ) -> Result<Vec<Step>, SessionError> {
         self.check(batch)?;
         let started = Instant::now();
         let (memory, steps) = self.step_copy(batch)?;
         let stepped = Instant::now();
         metrics.observe_phase(Phase::Step, (stepped - started).as_secs_f64());
-        let lines =
-            batch.iter().map(serde_json::to_string).collect::<Result<Vec<_>, _>>().map_err(ApiError::internal)?;
+        let lines = batch
+            .iter()
+            .map(serde_json::to_string)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| SessionError::Internal(e.to_string()))?;
         store
             .append(&self.id, self.accepted, &lines)
-            .map_err(|e| ApiError::internal(format!("the log refused the batch: {e:#}")))?;
+            .map_err(|e| SessionError::Internal(format!("the log refused the batch: {e:#}")))?;
         let logged = Instant::now();
         metrics.observe_phase(Phase::Log, (logged - stepped).as_secs_f64());
         let before = self.accepted;
@@ -337,13 +273,13 @@ impl Session {
 
     /// A snapshot failure is not an error of the request: the log still holds everything.
     fn save_snapshot(&self, store: &Store) {
-        let saved = self.memory.snapshot().and_then(|memory| {
+        let saved = self.memory.snapshot().map_err(anyhow::Error::from).and_then(|memory| {
             let Some(memory) = memory else { return Ok(()) };
             let json = serde_json::to_string(&StoredSnapshot { memory, last_t: self.last_t })?;
             store.save_snapshot(&self.id, self.accepted, &json)
         });
         if let Err(e) = saved {
-            eprintln!("obm serve: session {}: snapshot failed: {e:#}", self.id);
+            tracing::warn!(session = %self.id, "a snapshot failed (the log still holds everything): {e:#}");
         }
     }
 
@@ -353,7 +289,7 @@ impl Session {
         if let Some(rec) = &self.recorder
             && let Err(e) = rec.log_fetch_plan("", &plan)
         {
-            eprintln!("obm serve: session {}: recording a plan failed: {e:#}", self.id);
+            tracing::warn!(session = %self.id, "recording a fetch plan failed: {e:#}");
         }
         plan
     }
@@ -363,7 +299,7 @@ impl Session {
         if let Some(rec) = &mut self.recorder
             && let Err(e) = rec.flush()
         {
-            eprintln!("obm serve: session {}: flushing the recording failed: {e:#}", self.id);
+            tracing::warn!(session = %self.id, "flushing the recording failed: {e:#}");
         }
     }
 

@@ -69,7 +69,7 @@ impl Checkpointer {
                     checkpoint(&conn)
                 });
                 if let Err(e) = round {
-                    eprintln!("obm serve: checkpointing {} failed (retrying): {e:#}", path.display());
+                    tracing::warn!("checkpointing {} failed (retrying): {e:#}", path.display());
                 }
                 if last {
                     break;

@@ -6,13 +6,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::batch_clustering::{BatchClustering, BatchKind};
-use obm_models::learned::{LearnedKind, LstmNet, SetTransformerNet, SlotFilter};
+use obm_models::learned::{LearnedKind, LearnedNet};
+use obm_models::learned::{TrainTask, Validation};
 use obm_models::metrics::{HouseholdReport, REPORT_STEPS, Tally, VectorReport, evaluate_household, evaluate_vector};
-use obm_models::obm::train::{TrainTask, Validation, validate};
-use obm_models::obm::{ObmNet, checkpoint};
 use obm_models::tracker::Association;
 use obm_models::tracker::constant_velocity::ConstantVelocityTracker;
-use obm_world::episode::Split;
+use obm_world::episode::{Episode, Split};
 use obm_world::sim::{ClusteringVariant, Configuration, HouseholdConfig, TaskSpec, household};
 use rayon::prelude::*;
 
@@ -70,7 +69,7 @@ pub struct EvalArgs {
     pub shape_weights: Option<PathBuf>,
     /// Grasp task, learned models: also draw the head's grid at these occupancy levels, plan on them
     /// too (`--grasp-candidates`) and rank the grasps by how many of the readings each holds on
-    /// (`grasp::rank_by_agreement`); `none` plans on the head's threshold alone (docs/RESULTS.md,
+    /// (`grasp::rank_by_agreement`); `none` plans on the head's threshold alone (lab/NOTEBOOK.md,
     /// Grasps).
     #[arg(long, default_value_t = GraspLevels(obm_models::grasp::AGREEMENT_LEVELS.to_vec()))]
     pub grasp_levels: GraspLevels,
@@ -238,16 +237,9 @@ pub(super) fn write_runs(path: &Path, mut runs: Vec<serde_json::Value>) -> Resul
     Ok(())
 }
 
-/// A learned model's errors on vector episodes.
-fn validate_learned<M: SlotFilter>(
-    weights: &Path,
-    task: &TrainTask,
-    episodes: &[obm_world::episode::Episode],
-) -> Result<VectorReport> {
-    let device = candle_core::Device::Cpu;
-    let (net, _, _) = checkpoint::load::<M>(weights, &device)
-        .with_context(|| format!("cannot load {} from {}", M::KIND.title(), weights.display()))?;
-    let Validation::Vector(report) = validate(&net, task, episodes, &device)? else {
+/// A learned model's figures on a vector task.
+fn validate_learned(kind: LearnedKind, weights: &Path, task: &TrainTask, episodes: &[Episode]) -> Result<VectorReport> {
+    let Validation::Vector(report) = LearnedNet::load(kind, weights)?.validate(task, episodes)? else {
         bail!("{} is not a model of a vector task", weights.display());
     };
     Ok(report)
@@ -278,11 +270,8 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
         let report = match method {
             "obm" | "lstm" | "set-transformer" => {
                 let path = weights_of(method).context("a learned method has weights")?;
-                match method.parse::<LearnedKind>().map_err(anyhow::Error::msg)? {
-                    LearnedKind::Obm => validate_learned::<ObmNet>(&path, &task, &episodes)?,
-                    LearnedKind::Lstm => validate_learned::<LstmNet>(&path, &task, &episodes)?,
-                    LearnedKind::SetTransformer => validate_learned::<SetTransformerNet>(&path, &task, &episodes)?,
-                }
+                let kind = method.parse::<LearnedKind>().map_err(anyhow::Error::msg)?;
+                validate_learned(kind, &path, &task, &episodes)?
             }
             "daf" | "jpda" => {
                 let TaskSpec::Tracking(config) = &spec else { bail!("{method} runs on the tracking task") };
@@ -296,7 +285,7 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
                             ConstantVelocityTracker::new(association, config, obm_world::MAX_OBJECTS_SEEN)
                         })
                     })
-                    .reduce(|| VectorReport::new(&steps), |a, b| a.merge(&b))
+                    .reduce(|| Ok(VectorReport::new(&steps)), |a, b| Ok(a?.merge(&b?)))?
             }
             name => {
                 let kind = if name == "kmeans" { BatchKind::KMeans } else { BatchKind::GaussianMixture };
@@ -308,7 +297,7 @@ fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
                             BatchClustering::new(kind, counts, obm_world::MAX_OBJECTS_SEEN)
                         })
                     })
-                    .reduce(|| VectorReport::new(&steps), |a, b| a.merge(&b))
+                    .reduce(|| Ok(VectorReport::new(&steps)), |a, b| Ok(a?.merge(&b?)))?
             }
         };
         reports.push(report);
@@ -401,21 +390,23 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let empty = || methods.iter().map(|_| (HouseholdReport::new(), Duration::ZERO)).collect::<Vec<_>>();
     let results = (0..args.episodes)
         .into_par_iter()
-        .map(|i| {
+        .map(|i| -> Result<Vec<(HouseholdReport, Duration)>> {
             let sim = household::generate(&sim_config, Split::Test, args.seed, i);
             let context = SimulatedContext { episode: &sim.episode, config: &sim_config, frames: &sim.frames };
             methods
                 .iter()
                 .map(|&method| {
                     let clock = std::time::Instant::now();
-                    let report = evaluate_household(std::slice::from_ref(&sim.episode), |_| {
-                        methods::household_estimator(method, &context, nets).expect("a fresh estimator")
-                    });
-                    (report, clock.elapsed())
+                    let estimator = methods::household_estimator(method, &context, nets)?;
+                    let report = evaluate_household(std::slice::from_ref(&sim.episode), |_| estimator.clone())?;
+                    Ok((report, clock.elapsed()))
                 })
-                .collect::<Vec<_>>()
+                .collect()
         })
-        .reduce(empty, |a, b| a.into_iter().zip(b).map(|((ra, ta), (rb, tb))| (ra.merge(&rb), ta + tb)).collect());
+        .reduce(
+            || Ok(empty()),
+            |a, b| Ok(a?.into_iter().zip(b?).map(|((ra, ta), (rb, tb))| (ra.merge(&rb), ta + tb)).collect()),
+        )?;
     let elapsed = started.elapsed();
     println!(
         "household, configuration {}, {} test episodes (seed {}, unseen meshes), {:.1} s",

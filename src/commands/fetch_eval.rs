@@ -4,8 +4,8 @@
 use anyhow::{Context, Result};
 use obm_models::fetch::MAX_VISITS;
 use obm_models::fetch_trial::{FOUND_RADIUS, FetchQuery, FetchReport, play};
+use obm_models::learned::TrainTask;
 use obm_models::methods::{self, Method, SimulatedContext};
-use obm_models::obm::train::TrainTask;
 use obm_world::episode::Split;
 use obm_world::sim::{HouseholdConfig, household};
 use rayon::prelude::*;
@@ -43,11 +43,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             let context = SimulatedContext { episode: &episode, config: &sim_config, frames };
             for (&method, report) in methods.iter().zip(&mut reports) {
                 let mut estimator = methods::household_estimator(method, &context, nets)?;
-                let mut last = None;
                 for step in &episode.steps {
-                    last = Some(estimator.observe(&step.obs));
+                    estimator.observe(&step.obs)?;
                 }
-                let hypotheses = last.map(|s| s.hypotheses).unwrap_or_default();
+                let hypotheses = estimator.hypotheses().to_vec();
                 report.add(&play(&hypotheses, &house, &query, later));
             }
             Ok(reports)

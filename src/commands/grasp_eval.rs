@@ -1,156 +1,17 @@
-//! `obm eval --task grasp`: the grasp pipeline on the unseen test meshes of every class: occupancy
-//! grid -> mesh (`obm_models::mesh`) -> ranked parallel-gripper grasps (`obm_models::grasp`) -> the
-//! top-ranked grasp checked against the true shape by ray casting.
-//!
-//! The grid comes from the method: `oracle` uses each test shape's true 32^3 grid, the upper bound of
-//! the pipeline; a learned model (obm, lstm, set-transformer) its shape head's grid of the slot matched
-//! to each true object after the last of `--episodes` household test episodes, in the table-aligned
-//! frame, checked against the true mesh turned by the object's yaw. A learned model's grasps are
-//! planned on the grid's isosurfaces at the head's threshold and at other occupancy levels
-//! (`--grasp-levels`) and pooled (`--grasp-candidates`), ranked by how many of those readings they
-//! hold on ([`grasp::rank_by_agreement`]), then placed by the class its slot holds
-//! (`--grasp-placement`: plants low, the rest by robustness, [`grasp::PlacementRule`]); beside its
-//! rate the report gives the rate on objects whose slot has their class, and on the true class's
-//! template in the true pose.
-
-use std::collections::BTreeMap;
-
-use std::path::Path;
-use std::sync::OnceLock;
+//! `obm eval --task grasp`: the grasp pipeline of `obm_models::grasp::eval` on the unseen test
+//! meshes, on the true grids (`oracle`) or a learned model's shape head (obm, lstm, set-transformer),
+//! printed as a table per class and optionally written as JSON.
 
 use anyhow::{Context, Result, bail};
-use obm_models::grasp::{
-    self, Candidates, Grasp, GraspFailure, GridReading, Gripper, PlacementRule, Solid, TurnedShape,
-};
-use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::train::TrainTask;
-use obm_models::shape::eval::map_matched;
-use obm_models::shape::target::{class_template, turn};
-use obm_models::shape::{self, FilterFn};
-use obm_world::ObjectClass;
-use obm_world::episode::{Episode, Split};
-use obm_world::sim::occupancy::GRID_RESOLUTION;
-use obm_world::sim::shapes::ShapeLibrary;
+use obm_models::grasp::eval::{ClassTally, Reconstructed, true_grid_tallies};
+use obm_models::grasp::{Candidates, Gripper};
+use obm_models::learned::{LearnedKind, LearnedNet, TrainTask};
+use obm_models::shape;
+use obm_world::episode::Split;
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
 use super::episode_bar;
 use super::eval::EvalArgs;
-
-/// How the top-ranked grasps of one class did.
-#[derive(Debug, Clone, Default, serde::Serialize)]
-struct ClassTally {
-    meshes: usize,
-    held: usize,
-    /// Of the reconstructions, those from a slot whose most likely class is the object's (learned
-    /// models), and how many of their top grasps held: the grasps the association did not spoil.
-    slot_class_right: usize,
-    held_where_the_slot_class_is_right: usize,
-    /// Top grasps planned on the true class's template turned by the true yaw (learned models' runs):
-    /// what knowing the class and the pose, and no more of the instance, gives the planner.
-    held_on_the_class_template: usize,
-    no_grasp: usize,
-    failures: BTreeMap<String, usize>,
-}
-
-/// How the top-ranked grasp of one reconstruction did on the true shape.
-#[derive(Debug, Clone, Copy)]
-enum Outcome {
-    NoGrasp,
-    Held,
-    Failed(GraspFailure),
-}
-
-impl Outcome {
-    /// Checks the top of `ranked` (grasps planned on a reconstruction, best first) on `truth` (in the
-    /// reconstruction's frame).
-    fn of(ranked: Vec<Grasp>, gripper: &Gripper, truth: &impl Solid) -> Self {
-        match ranked.into_iter().next() {
-            None => Outcome::NoGrasp,
-            Some(best) => grasp::check(&best, gripper, truth).map_or_else(Outcome::Failed, |()| Outcome::Held),
-        }
-    }
-}
-
-impl ClassTally {
-    /// Counts one top grasp's outcome; returns whether it held.
-    fn add(&mut self, outcome: Outcome) -> bool {
-        self.meshes += 1;
-        match outcome {
-            Outcome::NoGrasp => self.no_grasp += 1,
-            Outcome::Held => self.held += 1,
-            Outcome::Failed(failure) => *self.failures.entry(failure_name(failure).into()).or_default() += 1,
-        }
-        matches!(outcome, Outcome::Held)
-    }
-}
-
-/// The top grasps of a learned model's reconstructions of every true object after the episodes.
-struct Reconstructed<'a> {
-    head: &'a Path,
-    episodes: &'a [Episode],
-    steps: usize,
-    gripper: Gripper,
-    /// The grid's other occupancy levels grasps are ranked by agreement on.
-    levels: &'a [f32],
-    placements: PlacementRule,
-    candidates: Candidates,
-    bar: indicatif::ProgressBar,
-}
-
-impl FilterFn<BTreeMap<String, ClassTally>> for Reconstructed<'_> {
-    fn call<M: SlotFilter>(self, net: &M) -> Result<BTreeMap<String, ClassTally>> {
-        let head = shape::load_for(self.head, M::KIND, net.slot_feature_dim())?;
-        let threshold = head.config().threshold;
-        let lib = ShapeLibrary::standard();
-        // Each class's template, made the first time the class is met.
-        let templates: [OnceLock<Vec<f32>>; ObjectClass::ALL.len()] = Default::default();
-        let device = candle_core::Device::Cpu;
-        // Planned in parallel, one object at a time; counted below in episode order.
-        let outcomes = map_matched(
-            net,
-            &head,
-            self.episodes,
-            &[self.steps],
-            &device,
-            |m, grid| {
-                // Placed by the class the slot holds: the robot does not know the true one.
-                let reading = GridReading {
-                    threshold,
-                    levels: self.levels,
-                    placement: self.placements.of(m.slot_class),
-                    candidates: self.candidates,
-                };
-                let (_, ranked) = grasp::plan_on_grid(grid, GRID_RESOLUTION, &reading, &self.gripper);
-                let truth = TurnedShape { shape: lib.get(m.mesh), yaw: m.yaw as f32 };
-                let outcome = Outcome::of(ranked, &self.gripper, &truth);
-                let template = templates[m.class.index()].get_or_init(|| class_template(m.class));
-                let on_true_class = GridReading {
-                    threshold: 0.5,
-                    levels: &[],
-                    placement: self.placements.of(Some(m.class)),
-                    candidates: Candidates::Threshold,
-                };
-                let (_, on_template) =
-                    grasp::plan_on_grid(&turn(template, m.yaw, 0.0), GRID_RESOLUTION, &on_true_class, &self.gripper);
-                let template_held = on_template.first().is_some_and(|g| grasp::check(g, &self.gripper, &truth).is_ok());
-                (m.class, m.slot_class == Some(m.class), outcome, template_held)
-            },
-            |done| self.bar.set_position(done as u64),
-        )?;
-        self.bar.finish_and_clear();
-        let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
-        for (class, slot_class_right, outcome, template_held) in outcomes {
-            let tally = tallies.entry(class.to_string()).or_default();
-            let held = tally.add(outcome);
-            if slot_class_right {
-                tally.slot_class_right += 1;
-                tally.held_where_the_slot_class_is_right += usize::from(held);
-            }
-            tally.held_on_the_class_template += usize::from(template_held);
-        }
-        Ok(tallies)
-    }
-}
 
 pub fn run(args: &EvalArgs) -> Result<()> {
     let gripper = Gripper::default();
@@ -176,6 +37,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 0..args.episodes,
             );
             let steps = task.report_steps().into_iter().max().unwrap_or(1);
+            let bar = episode_bar(episodes.len() as u64, &format!("grasp, {}", kind.name()));
             let job = Reconstructed {
                 head: &head,
                 episodes: &episodes,
@@ -184,9 +46,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 levels: &args.grasp_levels.0,
                 placements: args.grasp_placement,
                 candidates: args.grasp_candidates,
-                bar: episode_bar(episodes.len() as u64, &format!("grasp, {}", kind.name())),
+                on_progress: &|done| bar.set_position(done as u64),
             };
-            let tallies = shape::with_filter(kind, &filter, job)?;
+            let tallies = LearnedNet::load(kind, &filter)?.with(job)?;
+            bar.finish_and_clear();
             let source = format!(
                 "{}'s shape head on the slot matched to each true object after {steps} observations, {} household test episodes (configuration {})",
                 kind.title(),
@@ -253,35 +116,4 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
-}
-
-/// The top grasps on the true grids of every class's unseen test meshes.
-fn true_grid_tallies(gripper: &Gripper, placements: PlacementRule) -> BTreeMap<String, ClassTally> {
-    let lib = ShapeLibrary::standard();
-    let mut tallies: BTreeMap<String, ClassTally> = BTreeMap::new();
-    for class in ObjectClass::ALL {
-        let tally = tallies.entry(class.to_string()).or_default();
-        for shape in lib.split(class, true) {
-            let grid = shape.occupancy();
-            let cells: Vec<f32> = grid.cells().iter().map(|&c| f32::from(u8::from(c))).collect();
-            let reading = GridReading {
-                threshold: 0.5,
-                levels: &[],
-                placement: placements.of(Some(class)),
-                candidates: Candidates::Threshold,
-            };
-            let (_, ranked) = grasp::plan_on_grid(&cells, grid.resolution, &reading, gripper);
-            tally.add(Outcome::of(ranked, gripper, &TurnedShape { shape, yaw: 0.0 }));
-        }
-    }
-    tallies
-}
-
-fn failure_name(f: GraspFailure) -> &'static str {
-    match f {
-        GraspFailure::NoContact => "no contact",
-        GraspFailure::TooWide => "too wide",
-        GraspFailure::NotFlat => "not flat",
-        GraspFailure::HitsTable => "hits the table",
-    }
 }

@@ -3,9 +3,9 @@
 //! accuracy and position error after each look, and per table at the end.
 
 use anyhow::Result;
+use obm_models::learned::TrainTask;
 use obm_models::methods::{self, Method};
 use obm_models::metrics::{KitchenReport, Tally, evaluate_kitchen};
-use obm_models::obm::train::TrainTask;
 use obm_world::episode::Split;
 use obm_world::sim::{KitchenConfig, TaskSpec};
 use rayon::prelude::*;
@@ -35,7 +35,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                         methods::kitchen_estimator(method, ep, nets).expect("checked above")
                     })
                 })
-                .reduce(KitchenReport::default, |a, b| a.merge(&b)))
+                .reduce(|| Ok(KitchenReport::default()), |a, b| Ok(a?.merge(&b?)))?)
         })
         .collect::<Result<_>>()?;
 

@@ -4,8 +4,8 @@
 
 use anyhow::{Result, bail};
 use obm_models::known_answer::{self, Score};
+use obm_models::learned::TrainTask;
 use obm_models::methods::{self, Method};
-use obm_models::obm::train::TrainTask;
 use obm_world::sim::HouseholdConfig;
 
 use super::eval::{EvalArgs, Loaded, methods_among, write_runs};

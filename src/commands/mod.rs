@@ -15,8 +15,7 @@ pub mod simulate;
 pub mod train;
 pub mod train_shape;
 
-use clap::{Args, ValueEnum};
-use obm_models::methods::Method;
+use clap::Args;
 use obm_world::episode::Task;
 use obm_world::sim::{ClusteringVariant, Configuration};
 
@@ -60,47 +59,4 @@ pub struct TaskArgs {
     /// Clustering variant: normal, mixed, elongated, angular or noise.
     #[arg(long, default_value = "normal")]
     pub variant: ClusteringVariant,
-}
-
-/// The estimators the commands can run (see `obm_models::methods`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ModelName {
-    /// OBM-Net from a checkpoint.
-    Obm,
-    /// The upper bound: true identities and dynamics (simulated episodes only).
-    Oracle,
-    /// Batch k-means on (table, offset) with the true number of objects (simulated episodes only).
-    Clustering,
-    /// STRANDS-style spatio-temporal clustering per table.
-    Strands,
-    /// DS-SLAM-style log-odds semantic memory.
-    DsSlam,
-    /// Maximum-likelihood data-association filter with the true household models.
-    Daf,
-    /// Joint probabilistic data association with the true household models.
-    Jpda,
-    /// The paper's LSTM baseline from a checkpoint.
-    Lstm,
-    /// The paper's online Set Transformer baseline from a checkpoint.
-    SetTransformer,
-}
-
-impl ModelName {
-    pub fn method(self) -> Method {
-        match self {
-            ModelName::Obm => Method::Obm,
-            ModelName::Oracle => Method::Oracle,
-            ModelName::Clustering => Method::Clustering,
-            ModelName::Strands => Method::Strands,
-            ModelName::DsSlam => Method::DsSlam,
-            ModelName::Daf => Method::Daf,
-            ModelName::Jpda => Method::Jpda,
-            ModelName::Lstm => Method::Lstm,
-            ModelName::SetTransformer => Method::SetTransformer,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        self.method().name()
-    }
 }

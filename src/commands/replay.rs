@@ -9,15 +9,14 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::Estimator;
 use obm_models::fetch;
-use obm_models::methods::{self, LearnedWeights, SimulatedContext};
-use obm_models::obm::train::TrainTask;
+use obm_models::learned::TrainTask;
+use obm_models::methods::{self, LearnedWeights, Method, SimulatedContext};
+use obm_models::metrics;
 use obm_models::shape::{self, SlotReadings};
 use obm_viewer::recording::{self, DEFAULT_VIEWER_URL, Sinks};
 use obm_viewer::{MemoryRecorder, memory_layout};
 use obm_world::episode::{Episode, Split, Task};
 use obm_world::sim::{Configuration, HouseholdConfig, household};
-
-use super::ModelName;
 
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
@@ -33,11 +32,14 @@ pub struct ReplayArgs {
     pub config: Configuration,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    #[arg(long, value_enum, default_value = "obm")]
-    pub model: ModelName,
+    /// The estimator: obm, lstm, set-transformer (learned, from weights), oracle, clustering (simulated
+    /// episodes only: they are given the true identities or object counts), strands, ds-slam, daf or
+    /// jpda.
+    #[arg(long, default_value = "obm")]
+    pub model: Method,
     /// A second estimator, recorded beside the first under its own entity root.
-    #[arg(long, value_enum)]
-    pub compare: Option<ModelName>,
+    #[arg(long)]
+    pub compare: Option<Method>,
     /// Checkpoint of `--model` when it is learned (default: the shipped weights of that model and the
     /// episode's configuration; a learned `--compare` always uses its shipped weights).
     #[arg(long)]
@@ -78,8 +80,8 @@ fn read_episode(path: &Path, index: u64) -> Result<Episode> {
 /// every other method is given what the simulator knows (the true models; the oracle the trace, the
 /// clustering baseline the object counts), so the simulation is regenerated from the episode's seed and
 /// index and must reproduce the episode's observations exactly.
-fn estimator(model: ModelName, episode: &Episode, weights: &Path) -> Result<Box<dyn Estimator>> {
-    if let Some(kind) = model.method().learned() {
+fn estimator(model: Method, episode: &Episode, weights: &Path) -> Result<Box<dyn Estimator>> {
+    if let Some(kind) = model.learned() {
         let mut loaded = LearnedWeights::default();
         loaded.load(kind, weights)?;
         return Ok(loaded.estimator(kind)?);
@@ -106,7 +108,7 @@ fn estimator(model: ModelName, episode: &Episode, weights: &Path) -> Result<Box<
         );
     }
     let context = SimulatedContext { episode, config: &sim_config, frames: &sim.frames };
-    Ok(methods::household_estimator(model.method(), &context, &LearnedWeights::default())?)
+    Ok(methods::household_estimator(model, &context, &LearnedWeights::default())?)
 }
 
 pub fn run(args: &ReplayArgs) -> Result<()> {
@@ -128,7 +130,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         .iter()
         .enumerate()
         .map(|(i, &m)| {
-            let shipped = || m.method().learned().map(|k| task.shipped_weights_of(k)).unwrap_or_default();
+            let shipped = || m.learned().map(|k| task.shipped_weights_of(k)).unwrap_or_default();
             args.weights.clone().filter(|_| i == 0).unwrap_or_else(shipped)
         })
         .collect();
@@ -149,13 +151,13 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let mut recorder = MemoryRecorder::new(rec, &house)?;
     if !args.no_meshes {
         for (i, ((&m, w), est)) in models.iter().zip(&weights).zip(&estimators).enumerate() {
-            let Some(kind) = m.method().learned() else { continue };
+            let Some(kind) = m.learned() else { continue };
             let explicit = args.shape_weights.clone().filter(|_| i == 0);
             let head_path = explicit.clone().unwrap_or_else(|| shape::head_beside(w));
             if explicit.is_none() && !head_path.exists() {
                 continue;
             }
-            let width = est.slot_feature_dim().context("a learned model has slot features")?;
+            let width = est.shape_source().context("a learned model has slot features")?.slot_feature_dim();
             let head = shape::load_for(&head_path, kind, width)?;
             recorder.set_shape_head(roots[i], head);
         }
@@ -163,26 +165,24 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
 
     let seconds_per_step = HouseholdConfig::new(config).dynamics.seconds_per_observation();
     let started = Instant::now();
-    let mut last = vec![None; estimators.len()];
     for (i, step) in episode.steps.iter().enumerate() {
         recorder.begin_step(i as u64, step.obs.t() as f64 * seconds_per_step);
         recorder.log_observation(&step.obs)?;
         recorder.log_truth(&step.truth)?;
-        for ((root, est), last) in roots.iter().zip(estimators.iter_mut()).zip(&mut last) {
-            let out = est.observe(&step.obs);
-            recorder.log_memory(root, &out, Some(&step.truth))?;
+        for (root, est) in roots.iter().zip(estimators.iter_mut()) {
+            let out = est.observe(&step.obs)?;
+            let scores = metrics::score(&out.hypotheses, &step.truth);
+            recorder.log_memory(root, &out, Some((&step.truth, &scores)))?;
             if let Some(slots) = SlotReadings::of(est) {
                 recorder.log_shapes(root, &out, slots)?;
             }
-            *last = Some(out);
         }
     }
     // Where each estimator would send the robot for each class, at the end (from the first table).
     let start = house.tables.first().map(|t| [t.pose.x, t.pose.y]).unwrap_or([0.0; 2]);
-    for (root, last) in roots.iter().zip(&last) {
+    for (root, est) in roots.iter().zip(&estimators) {
         for class in config.classes().map(|c| c.class) {
-            let hypotheses = last.as_ref().map(|s| s.hypotheses.as_slice()).unwrap_or(&[]);
-            recorder.log_fetch_plan(root, &fetch::plan_class(hypotheses, &house, class, start))?;
+            recorder.log_fetch_plan(root, &fetch::plan_class(est.hypotheses(), &house, class, start))?;
         }
     }
     let steps = recorder.steps();

@@ -5,11 +5,12 @@
 use std::time::Instant;
 
 use anyhow::{Result, bail};
+use obm_models::learned::TrainTask;
+use obm_models::learned::{FilterFn, LearnedNet};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::methods::Method;
-use obm_models::obm::train::TrainTask;
+use obm_models::shape;
 use obm_models::shape::eval::{ShapeReport, evaluate_shapes};
-use obm_models::shape::{self, FilterFn};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
@@ -23,7 +24,7 @@ struct Evaluate<'a> {
     bar: indicatif::ProgressBar,
 }
 
-impl FilterFn<ShapeReport> for Evaluate<'_> {
+impl FilterFn<anyhow::Result<ShapeReport>> for Evaluate<'_> {
     fn call<M: SlotFilter>(self, net: &M) -> Result<ShapeReport> {
         let head = shape::load_for(self.head, M::KIND, net.slot_feature_dim())?;
         let report = evaluate_shapes(net, &head, self.episodes, self.steps, &candle_core::Device::Cpu, |done| {
@@ -59,7 +60,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         let started = Instant::now();
         let bar = episode_bar(episodes.len() as u64, &format!("shape, {}", kind.name()));
         let report =
-            shape::with_filter(kind, &filter, Evaluate { head: &head, episodes: &episodes, steps: &steps, bar })?;
+            LearnedNet::load(kind, &filter)?.with(Evaluate { head: &head, episodes: &episodes, steps: &steps, bar })?;
         print_report(kind, &report, started.elapsed().as_secs_f64());
         runs.push(serde_json::json!({
             "task": "shape",

@@ -6,11 +6,15 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use obm_models::learned::ObmNet;
+use obm_models::learned::checkpoint;
+use obm_models::learned::loss::ObjectMatching;
 use obm_models::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet};
-use obm_models::obm::ObmNet;
-use obm_models::obm::checkpoint;
-use obm_models::obm::loss::ObjectMatching;
-use obm_models::obm::train::{PlaceTarget, Start, TrainConfig, TrainTask, Validation, train};
+use obm_models::learned::{
+    TrainTask, Validation,
+    loss::PlaceTarget,
+    train::{Start, TrainConfig, train},
+};
 use obm_world::episode::Task;
 
 #[derive(Args, Debug)]
@@ -67,7 +71,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "SHARE")]
     pub detection_place_until: Option<f64>,
     /// Which slots the place loss trains: `attended` (every slot the detection is written to, by its
-    /// attention) or `most-attended` (that slot alone): see `obm_models::obm::train::PlaceTarget`.
+    /// attention) or `most-attended` (that slot alone): see `obm_models::learned::loss::PlaceTarget`.
     #[arg(long, default_value = "attended")]
     pub detection_place_target: PlaceTarget,
     /// Weight of the experimental per-detection commitment loss, `-ln(r max_k a_k)`: each detection
@@ -111,7 +115,7 @@ pub struct TrainArgs {
     pub clipping: obm_models::optim::Clipping,
     /// How L_obj picks each object's slot: `nearest` (the paper's minimum over slots) or `one-to-one`
     /// (a Hungarian assignment, so a second slot on one object earns nothing; an experiment): see
-    /// `obm_models::obm::loss::ObjectMatching`.
+    /// `obm_models::learned::loss::ObjectMatching`.
     #[arg(long, default_value = "nearest")]
     pub object_matching: ObjectMatching,
     /// With `--object-matching one-to-one`, the share of L_obj taken one to one (the rest the paper's

@@ -5,11 +5,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use obm_models::learned::TrainTask;
+use obm_models::learned::{FilterFn, LearnedNet};
 use obm_models::learned::{LearnedKind, SlotFilter};
-use obm_models::obm::train::TrainTask;
 use obm_models::shape::eval::{Pairing, ShapeReport};
 use obm_models::shape::train::{ShapeTrainConfig, train_shape_head};
-use obm_models::shape::{self, FilterFn, ShapeHead};
+use obm_models::shape::{self, ShapeHead};
 use obm_world::sim::Configuration;
 
 #[derive(Args, Debug)]
@@ -83,7 +84,7 @@ struct Train<'a> {
     bar: ProgressBar,
 }
 
-impl FilterFn<(ShapeHead, ShapeReport)> for Train<'_> {
+impl FilterFn<anyhow::Result<(ShapeHead, ShapeReport)>> for Train<'_> {
     fn call<M: SlotFilter>(self, net: &M) -> Result<(ShapeHead, ShapeReport)> {
         let bar = self.bar;
         let mut first = true;
@@ -181,7 +182,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
     let command = super::eval::command_line();
     let train =
         Train { filter_weights: &filter_weights, config: &config, out: &out, command, resume: args.resume, bar };
-    let (head, report) = shape::with_filter(args.model, &filter_weights, train)?;
+    let (head, report) = LearnedNet::load(args.model, &filter_weights)?.with(train)?;
     let last = report.last();
     println!("occupied from p = {:.2} (the threshold with the best validation IoU)", head.config().threshold);
     println!(

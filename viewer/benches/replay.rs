@@ -6,7 +6,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use obm_models::Estimator;
-use obm_models::obm::{ObmConfig, ObmEstimator, build};
+use obm_models::learned::obm_net::build;
+use obm_models::learned::{ObmConfig, ObmEstimator};
 use obm_viewer::recording::{self, EncodedBlueprint, Sinks};
 use obm_viewer::simulation::APPLICATION_ID;
 use obm_viewer::{MemoryRecorder, memory_blueprint, memory_layout};
@@ -34,7 +35,7 @@ fn replay(c: &mut Criterion) {
         b.iter(|| {
             let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
             for s in &sim.episode.steps {
-                black_box(est.observe(&s.obs));
+                black_box(est.observe(&s.obs).unwrap());
             }
         })
     });
@@ -48,8 +49,9 @@ fn replay(c: &mut Criterion) {
                 recorder.begin_step(i as u64, i as f64 / 60.0);
                 recorder.log_observation(&s.obs).unwrap();
                 recorder.log_truth(&s.truth).unwrap();
-                let step = est.observe(&s.obs);
-                recorder.log_memory("", &step, Some(&s.truth)).unwrap();
+                let step = est.observe(&s.obs).unwrap();
+                let scores = obm_models::metrics::score(&step.hypotheses, &s.truth);
+                recorder.log_memory("", &step, Some((&s.truth, &scores))).unwrap();
             }
             recorder.finish();
         })

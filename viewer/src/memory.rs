@@ -30,7 +30,7 @@
 use anyhow::{Context, Result};
 use obm_models::estimator::{Hypothesis, Step};
 use obm_models::fetch::FetchPlan;
-use obm_models::metrics::score;
+use obm_models::metrics::ObjectScore;
 use obm_world::episode::TruthEntry;
 use obm_world::{House, ObjectClass, Observation};
 use rerun::RecordingStream;
@@ -300,9 +300,15 @@ impl MemoryRecorder {
         Ok(())
     }
 
-    /// One estimator's memory after the step, under `root` ("" for a single estimator). With `truth`,
-    /// the paper's matching is drawn as error lines from each true object to its slot.
-    pub fn log_memory(&mut self, root: &str, step: &Step, truth: Option<&[TruthEntry]>) -> Result<()> {
+    /// One estimator's memory after the step, under `root` ("" for a single estimator). With the truth
+    /// and its matching to the slots ([`obm_models::metrics::score`] of this step), each true object's
+    /// error is drawn as a line from it to its slot.
+    pub fn log_memory(
+        &mut self,
+        root: &str,
+        step: &Step,
+        matched: Option<(&[TruthEntry], &[ObjectScore])>,
+    ) -> Result<()> {
         let k = step.hypotheses.len();
         if self.series_named.insert(root.to_string()) {
             let names: Vec<String> = (0..k).map(|s| format!("slot {s}")).collect();
@@ -325,8 +331,8 @@ impl MemoryRecorder {
         }
         self.push_points(under(root, "world/slots"), positions, radii, colors, labels);
 
-        if let Some(truth) = truth {
-            let lines: Vec<Vec<[f32; 3]>> = score(&step.hypotheses, truth)
+        if let Some((truth, scores)) = matched {
+            let lines: Vec<Vec<[f32; 3]>> = scores
                 .iter()
                 .filter_map(|s| {
                     let TruthEntry::Object { table, offset, .. } = truth.iter().find(|e| e.object() == s.object)?

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use obm_models::Estimator;
 use obm_models::estimator::Step;
-use obm_models::obm::{ObmConfig, ObmEstimator, build};
+use obm_models::learned::obm_net::build;
+use obm_models::learned::{ObmConfig, ObmEstimator};
 use obm_models::shape::SlotReadings;
 use obm_viewer::memory::{slot_position, slot_radius};
 use obm_viewer::recording::{self, Sinks};
@@ -34,8 +35,9 @@ fn record(sinks: &Sinks) -> (Vec<Step>, House) {
         recorder.begin_step(i as u64, i as f64 / 60.0);
         recorder.log_observation(&s.obs).unwrap();
         recorder.log_truth(&s.truth).unwrap();
-        let step = est.observe(&s.obs);
-        recorder.log_memory("", &step, Some(&s.truth)).unwrap();
+        let step = est.observe(&s.obs).unwrap();
+        let scores = obm_models::metrics::score(&step.hypotheses, &s.truth);
+        recorder.log_memory("", &step, Some((&s.truth, &scores))).unwrap();
         steps.push(step);
     }
     recorder.finish();
@@ -167,7 +169,7 @@ fn a_recording_still_being_written_has_a_finalised_copy() {
             .unwrap();
     for (i, s) in sim.episode.steps.iter().take(10).enumerate() {
         recorder.begin_step(i as u64, i as f64);
-        let step = est.observe(&s.obs);
+        let step = est.observe(&s.obs).unwrap();
         recorder.log_memory("", &step, None).unwrap();
     }
     recorder.flush().unwrap();
@@ -199,7 +201,7 @@ fn a_flush_phase_sends_the_first_buffer_early() {
         let mut est = ObmEstimator::on_cpu(net.clone()).unwrap();
         for (i, s) in sim.episode.steps.iter().take(4).enumerate() {
             recorder.begin_step(i as u64, i as f64);
-            let step = est.observe(&s.obs);
+            let step = est.observe(&s.obs).unwrap();
             recorder.log_memory("", &step, None).unwrap();
         }
         // What the recorder has sent, without sending its buffer.
@@ -221,13 +223,14 @@ fn a_flush_phase_sends_the_first_buffer_early() {
 fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
     let tmp = scratch_dir();
     let scratch = |name: &str| tmp.path().join(name);
-    use obm_models::obm::train::TrainTask;
+    use obm_models::learned::TrainTask;
     use obm_models::shape;
     let task = TrainTask::Household(Configuration::A);
     let weights = task.shipped_weights();
     let head_path = shape::head_beside(&weights);
-    let (net, _, _) = obm_models::obm::checkpoint::load::<obm_models::obm::ObmNet>(&weights, &candle_core::Device::Cpu)
-        .expect("the shipped weights load");
+    let (net, _, _) =
+        obm_models::learned::checkpoint::load::<obm_models::learned::ObmNet>(&weights, &candle_core::Device::Cpu)
+            .expect("the shipped weights load");
     let head = shape::load(&head_path, &candle_core::Device::Cpu).expect("the shipped shape head loads").0;
     let threshold = head.config().threshold;
 
@@ -242,12 +245,13 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
     let mut features = Vec::new();
     for (i, s) in sim.episode.steps.iter().enumerate() {
         recorder.begin_step(i as u64, i as f64 / 60.0);
-        let step = est.observe(&s.obs);
-        recorder.log_memory("", &step, Some(&s.truth)).unwrap();
+        let step = est.observe(&s.obs).unwrap();
+        let scores = obm_models::metrics::score(&step.hypotheses, &s.truth);
+        recorder.log_memory("", &step, Some((&s.truth, &scores))).unwrap();
         let slots = SlotReadings::of(&est).expect("a learned model has slot features");
         recorder.log_shapes("", &step, slots).unwrap();
         let f = slots.features;
-        features.push(head.inputs(f, est.slot_clouds()).unwrap());
+        features.push(head.inputs(f, slots.clouds).unwrap());
     }
     let logged = recorder.meshes_logged();
     recorder.finish();

@@ -40,7 +40,7 @@ pub struct EncodedStep {
     pub e: Tensor,
     pub valid: Tensor,
     /// Where the observations were seen, unencoded: OBM-Net's geometric attention term
-    /// ([`crate::obm::ObmConfig::attend_geometry`]) compares it with each slot's decoded belief, and
+    /// ([`crate::learned::ObmConfig::attend_geometry`]) compares it with each slot's decoded belief, and
     /// refuses a step without it. The encoder always gives it; `None` serves tests that hand a
     /// model without the term an encoding of their own.
     pub place: Option<DetectionPlace>,

@@ -64,14 +64,6 @@ impl SlotFilter for LstmNet {
         &self.config
     }
 
-    fn dims(&self) -> FeatureDims {
-        self.config.dims
-    }
-
-    fn slots(&self) -> usize {
-        self.config.slots
-    }
-
     fn encoder(&self) -> &ObservationEncoder {
         &self.encoder
     }

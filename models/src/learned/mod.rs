@@ -1,26 +1,42 @@
-//! The learned slot filters: OBM-Net ([`crate::obm`]) and the paper's learned baselines, an [`lstm`] and
-//! an online [`set_transformer`]. All three read observations through the same [`ObservationEncoder`],
-//! emit the same [`StepOutput`] (K slots with table, offset, class and a confidence that sums to 1), and
-//! so share the losses, the training loop, checkpoints and the [`LearnedEstimator`](crate::obm::estimator::LearnedEstimator) of
-//! [`crate::obm`]: only the recurrent step differs, behind [`SlotFilter`].
+//! The learned slot filters, one model a file: OBM-Net ([`obm_net`]) and the paper's learned
+//! baselines, an [`lstm`] and an online [`set_transformer`]. All three read observations through the
+//! same [`ObservationEncoder`], emit the same [`StepOutput`] (K slots with table, offset, class and a
+//! confidence that sums to 1), and differ only in their recurrent step, behind [`SlotFilter`]. Beside
+//! them, what the family shares: the [`loss`]es, the training loop ([`train`]) on a [`task`], the
+//! [`validation`], the [`checkpoint`]s, and the [`estimator`] that steps one session for inference.
+//! [`LearnedNet`] is the one place a model kind is dispatched to its type.
 
+pub mod checkpoint;
 pub mod encoder;
+pub mod estimator;
+pub mod loss;
 pub mod lstm;
+pub mod obm_net;
 pub mod set_transformer;
+pub mod task;
+pub mod train;
+pub mod validation;
 
 use std::fmt;
+use std::path::Path;
 
+use anyhow::Context;
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{VarBuilder, VarMap};
+use obm_world::episode::Episode;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 pub use encoder::{DetectionPlace, EncodedStep, INPUT_SCALE, Mlp2, ObservationEncoder};
+pub use estimator::{LearnedEstimator, MemorySnapshot, ObmEstimator};
 pub use lstm::{LstmConfig, LstmNet};
+pub use obm_net::{ObmConfig, ObmNet, SlotState};
 pub use set_transformer::{SetTransformerConfig, SetTransformerNet};
+pub use task::TrainTask;
+pub use validation::{Validation, validate, validation_episodes};
 
+use crate::estimator::Estimator;
 use crate::features::{EpisodeBatch, FeatureDims};
-use crate::obm::ObmConfig;
 
 /// What one step produced, per session and slot.
 #[derive(Debug, Clone)]
@@ -48,7 +64,7 @@ pub struct StepOutput {
 /// A learned filter over K slots: one recurrent step, batched for training (autograd) and used with a
 /// batch of one for inference, with no second copy of the math.
 pub trait SlotFilter: Clone + Send + Sync + 'static {
-    type Config: Copy + PartialEq + fmt::Debug + Serialize + DeserializeOwned;
+    type Config: FilterConfig + Copy + PartialEq + fmt::Debug + Serialize + DeserializeOwned;
     /// The recurrent memory of a batch of sessions.
     type State: Clone + Send;
     /// The model's kind.
@@ -56,8 +72,12 @@ pub trait SlotFilter: Clone + Send + Sync + 'static {
 
     fn new(config: Self::Config, vb: VarBuilder) -> Result<Self>;
     fn config(&self) -> &Self::Config;
-    fn dims(&self) -> FeatureDims;
-    fn slots(&self) -> usize;
+    fn dims(&self) -> FeatureDims {
+        self.config().dims()
+    }
+    fn slots(&self) -> usize {
+        self.config().slots()
+    }
     fn encoder(&self) -> &ObservationEncoder;
     /// The width F of [`StepOutput::slot_features`].
     fn slot_feature_dim(&self) -> usize;
@@ -74,6 +94,17 @@ pub trait SlotFilter: Clone + Send + Sync + 'static {
     /// The state without its autograd history (inference keeps no graph across steps).
     fn detach(state: &Self::State) -> Self::State;
 
+    /// One session's state as plain numbers (slot states K x D row-major, soft counts K), for
+    /// snapshots; `None` for a filter that keeps none (a restart replays its whole log).
+    fn state_numbers(_state: &Self::State) -> Result<Option<(Vec<f32>, Vec<f32>)>> {
+        Ok(None)
+    }
+
+    /// The state of one session from [`SlotFilter::state_numbers`].
+    fn state_from_numbers(&self, _s: &[f32], _n: &[f32], _device: &Device) -> Result<Self::State> {
+        Err(candle_core::Error::Msg(format!("{} keeps no snapshots", Self::KIND.title())))
+    }
+
     /// Runs the filter over whole episodes. `gumbel(t)` gives the noise of step `t`, if any.
     fn unroll(&self, batch: &BatchTensors, mut gumbel: impl FnMut(usize) -> Option<Tensor>) -> Result<Vec<StepOutput>> {
         let mut state = self.initial_state(batch.batch)?;
@@ -87,6 +118,28 @@ pub trait SlotFilter: Clone + Send + Sync + 'static {
         Ok(outputs)
     }
 }
+
+/// What every filter's architecture says: the task's shapes and the number of slots.
+pub trait FilterConfig {
+    fn dims(&self) -> FeatureDims;
+    fn slots(&self) -> usize;
+}
+
+/// Implements [`FilterConfig`] for configs with `dims` and `slots` fields.
+macro_rules! filter_config {
+    ($($config:ty),+) => {$(
+        impl FilterConfig for $config {
+            fn dims(&self) -> FeatureDims {
+                self.dims
+            }
+            fn slots(&self) -> usize {
+                self.slots
+            }
+        }
+    )+};
+}
+
+filter_config!(ObmConfig, LstmConfig, SetTransformerConfig);
 
 /// The learned models by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -140,6 +193,89 @@ impl LearnedKind {
     }
 }
 
+/// The loaded weights of any learned filter: the one place a [`LearnedKind`] becomes its type. Every
+/// other use of a learned model (evaluation, shapes, the server) goes through [`LearnedNet::with`] or
+/// the estimator it builds. Cloning shares the weights.
+#[derive(Debug, Clone)]
+pub enum LearnedNet {
+    Obm(ObmNet),
+    Lstm(LstmNet),
+    SetTransformer(SetTransformerNet),
+}
+
+/// A computation over any filter type (a closure generic over the filter, which Rust closures cannot
+/// be): what [`LearnedNet::with`] hands the loaded filter to.
+pub trait FilterFn<R> {
+    fn call<M: SlotFilter>(self, net: &M) -> R;
+}
+
+impl LearnedNet {
+    /// Loads a `kind` checkpoint written by `obm train` (its architecture from the JSON beside it).
+    pub fn load(kind: LearnedKind, weights: &Path) -> anyhow::Result<LearnedNet> {
+        fn read<M: SlotFilter>(weights: &Path) -> anyhow::Result<M> {
+            let (net, _, _) = checkpoint::load::<M>(weights, &Device::Cpu)
+                .with_context(|| format!("cannot load {} from {}", M::KIND.title(), weights.display()))?;
+            Ok(net)
+        }
+        Ok(match kind {
+            LearnedKind::Obm => LearnedNet::Obm(read(weights)?),
+            LearnedKind::Lstm => LearnedNet::Lstm(read(weights)?),
+            LearnedKind::SetTransformer => LearnedNet::SetTransformer(read(weights)?),
+        })
+    }
+
+    /// Hands the filter, as its own type, to `f`.
+    pub fn with<R>(&self, f: impl FilterFn<R>) -> R {
+        match self {
+            LearnedNet::Obm(net) => f.call(net),
+            LearnedNet::Lstm(net) => f.call(net),
+            LearnedNet::SetTransformer(net) => f.call(net),
+        }
+    }
+
+    pub fn kind(&self) -> LearnedKind {
+        struct Kind;
+        impl FilterFn<LearnedKind> for Kind {
+            fn call<M: SlotFilter>(self, _: &M) -> LearnedKind {
+                M::KIND
+            }
+        }
+        self.with(Kind)
+    }
+
+    pub fn dims(&self) -> FeatureDims {
+        struct Dims;
+        impl FilterFn<FeatureDims> for Dims {
+            fn call<M: SlotFilter>(self, net: &M) -> FeatureDims {
+                net.dims()
+            }
+        }
+        self.with(Dims)
+    }
+
+    /// A fresh memory (one session) over these weights, on the CPU.
+    pub fn estimator(&self) -> anyhow::Result<Box<dyn Estimator>> {
+        struct Fresh;
+        impl FilterFn<anyhow::Result<Box<dyn Estimator>>> for Fresh {
+            fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<Box<dyn Estimator>> {
+                Ok(Box::new(LearnedEstimator::on_cpu(net.clone())?))
+            }
+        }
+        self.with(Fresh)
+    }
+
+    /// [`validate`] of these weights on `episodes`.
+    pub fn validate(&self, task: &TrainTask, episodes: &[Episode]) -> anyhow::Result<Validation> {
+        struct Validate<'a>(&'a TrainTask, &'a [Episode]);
+        impl FilterFn<anyhow::Result<Validation>> for Validate<'_> {
+            fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<Validation> {
+                validate(net, self.0, self.1, &Device::Cpu)
+            }
+        }
+        self.with(Validate(task, episodes))
+    }
+}
+
 /// The architecture of any learned model (what a training run builds).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -158,20 +294,20 @@ impl LearnedConfig {
         }
     }
 
-    pub fn dims(&self) -> FeatureDims {
+    fn as_filter_config(&self) -> &dyn FilterConfig {
         match self {
-            LearnedConfig::Obm(c) => c.dims,
-            LearnedConfig::Lstm(c) => c.dims,
-            LearnedConfig::SetTransformer(c) => c.dims,
+            LearnedConfig::Obm(c) => c,
+            LearnedConfig::Lstm(c) => c,
+            LearnedConfig::SetTransformer(c) => c,
         }
     }
 
+    pub fn dims(&self) -> FeatureDims {
+        self.as_filter_config().dims()
+    }
+
     pub fn slots(&self) -> usize {
-        match self {
-            LearnedConfig::Obm(c) => c.slots,
-            LearnedConfig::Lstm(c) => c.slots,
-            LearnedConfig::SetTransformer(c) => c.slots,
-        }
+        self.as_filter_config().slots()
     }
 }
 
@@ -263,6 +399,6 @@ pub fn parameter_count(varmap: &VarMap) -> usize {
 pub fn build<M: SlotFilter>(config: M::Config, seed: u64, device: &Device) -> Result<(M, VarMap)> {
     let varmap = VarMap::new();
     let net = M::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
-    crate::obm::checkpoint::seeded_init(&varmap, seed)?;
+    checkpoint::seeded_init(&varmap, seed)?;
     Ok((net, varmap))
 }

@@ -159,14 +159,6 @@ impl SlotFilter for SetTransformerNet {
         &self.config
     }
 
-    fn dims(&self) -> FeatureDims {
-        self.config.dims
-    }
-
-    fn slots(&self) -> usize {
-        self.config.slots
-    }
-
     fn encoder(&self) -> &ObservationEncoder {
         &self.encoder
     }

@@ -3,7 +3,7 @@
 //!
 //! Why: OBM-Net's slot state is learnt for tables, offsets and classes, and a head on it alone reaches
 //! IoU .456 on household A, while the same head reading the object's own clouds reaches .604
-//! (`cargo run --release -p obm-models --example shape_ceiling`, docs/RESULTS.md, Shapes). This memory
+//! (`cargo run --release -p obm-lab --example shape_ceiling`, lab/NOTEBOOK.md, Shapes). This memory
 //! keeps the clouds as the filter assigns them, with no learnt parameters: the filter's weights and
 //! every other report stay as they are. It is an addition to the paper, whose head reads the slot
 //! state only.
@@ -65,7 +65,7 @@ pub const FORGOTTEN: f32 = 0.01;
 
 /// The most fine hits a slot keeps (the most believed): a session's memory and snapshots stay bounded
 /// however long it runs. After 50 observations a slot of the shipped A filter holds 471 on average,
-/// 1,394 at most (20 test episodes of seed 1: `cargo run --release -p obm-models --example memory_size --
+/// 1,394 at most (20 test episodes of seed 1: `cargo run --release -p obm-lab --example memory_size --
 /// models/weights/household-a.safetensors 20 1`).
 pub const MAX_HITS: usize = 2048;
 

@@ -23,9 +23,9 @@ use super::target::{aligned_occupancy, class_template, turn};
 use super::{ShapeHead, ShapeHeadConfig};
 use crate::estimator::argmax;
 use crate::features::EpisodeBatch;
+use crate::learned::estimator::step_of;
 use crate::learned::{BatchTensors, SlotFilter, StepOutput};
 use crate::metrics::score;
-use crate::obm::estimator::step_of;
 
 /// One true object after some observations and the slot matched to it.
 #[derive(Debug, Clone)]
@@ -83,7 +83,7 @@ pub enum Pairing {
     /// The slot that holds it: the most attended slot of its last detection, as long as no other
     /// object's detection has gone there since; objects without such a slot are left out. Training
     /// pairs for a head that should draw what a slot holds: a matched slot holds another object
-    /// about a quarter of the time (docs/RESULTS.md, Shapes), and a head trained on those pairs hedges
+    /// about a quarter of the time (lab/NOTEBOOK.md, Shapes), and a head trained on those pairs hedges
     /// towards the other classes' shapes. Needs slot attention (OBM-Net).
     Holding,
 }

@@ -4,7 +4,7 @@
 //!
 //! Why: a head conditioned on one global code per slot (the slot state, the 8^3 cloud memory) has to
 //! redraw every surface from that code; on its objects' own clouds it stays at IoU .60 on household A
-//! and gains almost nothing from more views (docs/RESULTS.md, Shapes). The voxels a cloud hit, read at
+//! and gains almost nothing from more views (lab/NOTEBOOK.md, Shapes). The voxels a cloud hit, read at
 //! the grid's own resolution where the head is queried, tell it where the seen surfaces are.
 //!
 //! The evidence is the set of voxels of the head's 32^3 grid that cloud points fell in (each cloud

@@ -19,6 +19,7 @@
 pub mod clouds;
 pub mod eval;
 pub mod local;
+pub mod reconstruction;
 pub mod target;
 pub mod train;
 
@@ -31,8 +32,8 @@ use obm_world::sim::occupancy::{GRID_HALF_EXTENT, GRID_RESOLUTION, OccupancyGrid
 use serde::{Deserialize, Serialize};
 
 use crate::learned::LearnedKind;
+use crate::learned::checkpoint::{self, CheckpointMeta};
 use crate::nn::Dense;
-use crate::obm::checkpoint::{self, CheckpointMeta};
 
 /// The name shape-head checkpoints carry in their `model` field.
 pub const SHAPE_HEAD_MODEL: &str = "shape-head";
@@ -311,14 +312,22 @@ pub struct SlotReadings<'a> {
 }
 
 impl<'a> SlotReadings<'a> {
-    /// What `estimator` offers after its last step (`None` before the first, or without slot features).
+    /// What `estimator` offers after its last step (`None` before the first, or from a method without
+    /// slot features).
     pub fn of<E: crate::estimator::Estimator + ?Sized>(estimator: &'a E) -> Option<Self> {
-        Some(SlotReadings {
-            features: estimator.slot_features()?,
-            clouds: estimator.slot_clouds(),
-            hits: estimator.slot_hits(),
-        })
+        estimator.shape_source()?.slot_readings()
     }
+}
+
+/// A filter whose slots a shape head can read: the learned filters, through
+/// [`crate::estimator::Estimator::shape_source`].
+pub trait ShapeSource {
+    /// The width of a slot's feature, known before the first observation (so that a head can be
+    /// checked against it up front).
+    fn slot_feature_dim(&self) -> usize;
+
+    /// The slots' readings after the last step (`None` before the first).
+    fn slot_readings(&self) -> Option<SlotReadings<'_>>;
 }
 
 /// The voxel centre of a grid cell index (grid frame, metres; x fastest, the world's order).
@@ -394,24 +403,4 @@ pub fn load_for(weights: &Path, kind: LearnedKind, feature_dim: usize) -> anyhow
         kind.title()
     );
     Ok(head)
-}
-
-/// Loads the filter of `kind` from `weights` and hands it to `f`: the one place the kinds are
-/// dispatched for the shape stage (training and evaluation are generic over the filter).
-pub fn with_filter<R>(kind: LearnedKind, weights: &Path, f: impl FilterFn<R>) -> anyhow::Result<R> {
-    use crate::learned::{LstmNet, SetTransformerNet};
-    let device = Device::Cpu;
-    let context = || format!("cannot load the {} filter from {}", kind.title(), weights.display());
-    match kind {
-        LearnedKind::Obm => f.call(&checkpoint::load::<crate::obm::ObmNet>(weights, &device).with_context(context)?.0),
-        LearnedKind::Lstm => f.call(&checkpoint::load::<LstmNet>(weights, &device).with_context(context)?.0),
-        LearnedKind::SetTransformer => {
-            f.call(&checkpoint::load::<SetTransformerNet>(weights, &device).with_context(context)?.0)
-        }
-    }
-}
-
-/// A computation over any filter (a closure generic over the filter type, which Rust closures cannot be).
-pub trait FilterFn<R> {
-    fn call<M: crate::learned::SlotFilter>(self, net: &M) -> anyhow::Result<R>;
 }

@@ -37,9 +37,9 @@ use super::eval::{
 };
 use super::target::{CELLS, aligned_occupancy};
 use super::{ShapeHead, ShapeHeadConfig, build, meta, voxel_centre};
+use crate::learned::TrainTask;
+use crate::learned::checkpoint;
 use crate::learned::{SlotFilter, parameter_count};
-use crate::obm::checkpoint;
-use crate::obm::train::TrainTask;
 use crate::optim::{AdamW, cosine_decay};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -13,7 +13,7 @@ use obm_world::sim::TrackingConfig;
 use super::Association;
 use super::associator::{self, Target};
 use super::hypothesiser::SingleHypothesis;
-use crate::estimator::{Estimator, Hypothesis, Step, pad_slots, shares};
+use crate::estimator::{Estimator, EstimatorError, Hypothesis, Step, pad_slots, shares};
 
 /// One axis of a track: mean [position, velocity] and covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -69,24 +69,27 @@ fn gaussian2(d: [f64; 2], var: [f64; 2]) -> f64 {
 }
 
 /// A tracker of the tracking task: `daf` or `jpda` with the true models.
+#[derive(Clone)]
 pub struct ConstantVelocityTracker {
     association: Association,
     config: TrackingConfig,
     tracks: Vec<CvTrack>,
     time: Option<u64>,
     slots: usize,
+    /// The hypotheses after the last observation ([`Estimator::hypotheses`]).
+    last: Vec<Hypothesis>,
 }
 
 impl ConstantVelocityTracker {
     pub fn new(association: Association, config: TrackingConfig, slots: usize) -> Self {
-        ConstantVelocityTracker { association, config, tracks: Vec::new(), time: None, slots }
+        ConstantVelocityTracker { association, config, tracks: Vec::new(), time: None, slots, last: Vec::new() }
     }
 
     fn r(&self) -> f64 {
         self.config.observation_sigma.powi(2)
     }
 
-    fn hypotheses(&self, z: [f64; 2]) -> Vec<SingleHypothesis> {
+    fn association_hypotheses(&self, z: [f64; 2]) -> Vec<SingleHypothesis> {
         let objects = self.config.objects as f64;
         let r = self.r();
         let mut out: Vec<SingleHypothesis> = self
@@ -130,7 +133,7 @@ impl ConstantVelocityTracker {
 }
 
 impl Estimator for ConstantVelocityTracker {
-    fn observe(&mut self, obs: &Observation) -> Step {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         let t = obs.t();
         let elapsed = self.time.map_or(0, |last| t.saturating_sub(last));
         for _ in 0..elapsed {
@@ -145,7 +148,7 @@ impl Estimator for ConstantVelocityTracker {
             && value.len() >= 2
         {
             let z = [value[0], value[1]];
-            let hyps = vec![self.hypotheses(z)];
+            let hyps = vec![self.association_hypotheses(z)];
             match self.association {
                 Association::MaximumLikelihood => match associator::most_likely(&hyps, self.tracks.len())[0] {
                     a if a.probability == 0.0 => {}
@@ -194,7 +197,8 @@ impl Estimator for ConstantVelocityTracker {
             })
             .collect();
         pad_slots(&mut hypotheses, self.slots, None);
-        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        self.last = hypotheses.clone();
+        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
     }
 
     fn name(&self) -> &str {
@@ -202,6 +206,10 @@ impl Estimator for ConstantVelocityTracker {
             Association::MaximumLikelihood => "daf",
             Association::JointProbabilistic => "jpda",
         }
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        &self.last
     }
 }
 
@@ -214,7 +222,7 @@ mod tests {
         let config = TrackingConfig { observation_sigma: 0.01, ..TrackingConfig::default() };
         let mut tracker = ConstantVelocityTracker::new(Association::MaximumLikelihood, config, 10);
         for t in 0..20u64 {
-            tracker.observe(&Observation::Vector { t, value: vec![0.05 * t as f64, -0.02 * t as f64] });
+            tracker.observe(&Observation::Vector { t, value: vec![0.05 * t as f64, -0.02 * t as f64] }).unwrap();
         }
         assert_eq!(tracker.tracks.len(), 1);
         let v = [tracker.tracks[0].axes[0].mean[1], tracker.tracks[0].axes[1].mean[1]];

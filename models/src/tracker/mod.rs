@@ -27,7 +27,9 @@ pub mod updater;
 use obm_world::sim::HouseholdConfig;
 use obm_world::{House, Observation};
 
-use crate::estimator::{Estimator, Hypothesis, Step, by_table_id, most_likely_position, pad_slots, shares};
+use crate::estimator::{
+    Estimator, EstimatorError, Hypothesis, Step, by_table_id, most_likely_position, pad_slots, shares,
+};
 use associator::{Assignment, Target};
 use hypothesiser::Hypothesiser;
 use predictor::MotionModel;
@@ -100,7 +102,7 @@ pub enum Association {
 }
 
 /// The parameters the paper leaves to the implementer. The defaults won a grid search on 200 training
-/// episodes of configuration A (`cargo run --release -p obm-models --example tune_baselines`,
+/// episodes of configuration A (`cargo run --release -p obm-lab --example tune_baselines`,
 /// docs/results/tuning-A.txt); the gate barely matters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackerParams {
@@ -120,6 +122,7 @@ impl Default for TrackerParams {
 }
 
 /// A data-association filter over one household: the `daf` and `jpda` estimators.
+#[derive(Clone)]
 pub struct Tracker {
     name: &'static str,
     association: Association,
@@ -130,6 +133,8 @@ pub struct Tracker {
     time: Option<u64>,
     house: House,
     slots: usize,
+    /// The hypotheses after the last observation ([`Estimator::hypotheses`]).
+    last: Vec<Hypothesis>,
 }
 
 impl Tracker {
@@ -147,7 +152,17 @@ impl Tracker {
             Association::MaximumLikelihood => "daf",
             Association::JointProbabilistic => "jpda",
         };
-        Tracker { name, association, model, hypothesiser, tracks: Vec::new(), time: None, house: house.clone(), slots }
+        Tracker {
+            name,
+            association,
+            model,
+            hypothesiser,
+            tracks: Vec::new(),
+            time: None,
+            house: house.clone(),
+            slots,
+            last: Vec::new(),
+        }
     }
 
     pub fn tracks(&self) -> &[Track] {
@@ -214,7 +229,7 @@ impl Tracker {
         }
     }
 
-    fn hypotheses(&self) -> Vec<Hypothesis> {
+    fn current_hypotheses(&self) -> Vec<Hypothesis> {
         let tables = self.house.tables.len();
         let confidence = shares(&self.tracks.iter().map(|t| t.detections).collect::<Vec<_>>());
         let mut out: Vec<Hypothesis> = self
@@ -236,7 +251,7 @@ impl Tracker {
 }
 
 impl Estimator for Tracker {
-    fn observe(&mut self, obs: &Observation) -> Step {
+    fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
         let t = obs.t();
         let elapsed = self.time.map_or(0, |last| t.saturating_sub(last));
         for track in &mut self.tracks {
@@ -246,10 +261,15 @@ impl Estimator for Tracker {
         if let Some(m) = self.measurement(obs) {
             self.update(&[m]);
         }
-        Step { hypotheses: self.hypotheses(), attention_raw: vec![], attention: vec![], relevance: 1.0 }
+        self.last = self.current_hypotheses();
+        Ok(Step { hypotheses: self.last.clone(), attention_raw: vec![], attention: vec![], relevance: 1.0 })
     }
 
     fn name(&self) -> &str {
         self.name
+    }
+
+    fn hypotheses(&self) -> &[Hypothesis] {
+        &self.last
     }
 }

@@ -1,9 +1,9 @@
 //! What the model test binaries share: fixed loss weights and the mean loss of an unrolled batch.
 
 use candle_core::Tensor;
+use obm_models::learned::loss::sequence_loss;
+use obm_models::learned::loss::{LossWeights, ObjectMatching};
 use obm_models::learned::{BatchTensors, SlotFilter};
-use obm_models::obm::loss::{LossWeights, ObjectMatching};
-use obm_models::obm::train::sequence_loss;
 
 /// One fixed set of loss weights (training's schedule changes them with the iteration; a test wants
 /// the same set every time).

@@ -28,7 +28,7 @@ pub const TRAIN_INSTANCES: u32 = 10;
 /// Further training instances per class, indices `INSTANCES_PER_CLASS..` (20..110), drawn after the
 /// first 20 from the class's stream so that those stay what they were. Nothing uses them unless asked
 /// ([`super::household::HouseholdConfig::extra_training_meshes`]): ten training meshes per class are
-/// the task's definition, and a shape head learns those ten by heart (docs/RESULTS.md, Shapes).
+/// the task's definition, and a shape head learns those ten by heart (lab/NOTEBOOK.md, Shapes).
 pub const EXTRA_TRAIN_INSTANCES: u32 = 90;
 /// The seed of the shape library (fixed: the meshes are part of the task's definition).
 pub const LIBRARY_SEED: u64 = 0x0B3_2022;

@@ -6,7 +6,7 @@
 //! q [[1/3, 1/2], [1/2, 1]]). The paper does not give the observation noise; we use sigma 0.2 per axis,
 //! calibrated so that JPDA with the true models lands near the paper's JPDA errors (ours .163 / .153 /
 //! .132 / .138 matched MSE at 10 / 20 / 30 / 40 observations on 1,000 test episodes, the paper's .316 /
-//! .157 / .142 / .141; sigma 0.5 gave .61 / .56 / .60 / .65: `cargo run --release -p obm-models --example
+//! .157 / .142 / .141; sigma 0.5 gave .61 / .56 / .60 / .65: `cargo run --release -p obm-lab --example
 //! calibrate_tracking`). The truth is the current position of every object observed so far.
 
 use rand::Rng;
