@@ -75,13 +75,13 @@ pub struct EvalArgs {
     pub grasp_levels: GraspLevels,
     /// Grasp task: which grasp of the top agreement goes first: `by-class` (plants lowest, every other
     /// class the most robust; a reconstruction goes by its slot's class), `robust` (every class the
-    /// most robust, the ranking before 2026-12-21) or `low` (every class the lowest).
+    /// most robust) or `low` (every class the lowest).
     #[arg(long, default_value_t = obm_models::grasp::PlacementRule::ByClass)]
     pub grasp_placement: obm_models::grasp::PlacementRule,
     /// Grasp task, learned models: which of the head's readings grasps are planned on:
     /// `every-reading` (the threshold's and every `--grasp-levels` one, pooled),
     /// `nearest-with-grasps` (the threshold's; where it offers none, the nearest level that does) or
-    /// `threshold` (the threshold's alone, the planning before 2026-12-24).
+    /// `threshold` (the threshold's alone).
     #[arg(long, default_value_t = obm_models::grasp::Candidates::EveryReading)]
     pub grasp_candidates: obm_models::grasp::Candidates,
     /// Test episodes (the fetch task asks one query after each).

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use obm_models::Estimator;
 use obm_models::fetch;
-use obm_models::learned::TrainTask;
+use obm_models::learned::{LearnedNet, TrainTask};
 use obm_models::methods::{self, LearnedWeights, Method, SimulatedContext};
 use obm_models::metrics;
 use obm_models::shape::{self, SlotReadings};
@@ -82,9 +82,7 @@ fn read_episode(path: &Path, index: u64) -> Result<Episode> {
 /// index and must reproduce the episode's observations exactly.
 fn estimator(model: Method, episode: &Episode, weights: &Path) -> Result<Box<dyn Estimator>> {
     if let Some(kind) = model.learned() {
-        let mut loaded = LearnedWeights::default();
-        loaded.load(kind, weights)?;
-        return Ok(loaded.estimator(kind)?);
+        return LearnedNet::load(kind, weights)?.estimator();
     }
     let config = episode.config.with_context(|| format!("{} needs a simulated household episode", model.name()))?;
     let mut sim_config = HouseholdConfig::new(config);
@@ -108,7 +106,7 @@ fn estimator(model: Method, episode: &Episode, weights: &Path) -> Result<Box<dyn
         );
     }
     let context = SimulatedContext { episode, config: &sim_config, frames: &sim.frames };
-    Ok(methods::household_estimator(model, &context, &LearnedWeights::default())?)
+    methods::household_estimator(model, &context, &LearnedWeights::default())
 }
 
 pub fn run(args: &ReplayArgs) -> Result<()> {

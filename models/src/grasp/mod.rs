@@ -268,7 +268,7 @@ pub enum PlacementRule {
     /// known class (a slot without one) by robustness.
     #[default]
     ByClass,
-    /// Every class by robustness (the ranking before 2026-12-21).
+    /// Every class by robustness.
     Robust,
     /// Every class low (what `by-class` was chosen against, class by class).
     Low,
@@ -329,7 +329,7 @@ pub enum Candidates {
     EveryReading,
     /// The threshold's reading; where it offers no grasp, the nearest other level that does.
     NearestWithGrasps,
-    /// The threshold's reading alone (the planning before 2026-12-24).
+    /// The threshold's reading alone.
     Threshold,
 }
 

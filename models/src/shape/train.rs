@@ -58,8 +58,7 @@ pub struct ShapeTrainConfig {
     pub match_every: usize,
     pub lr: f64,
     /// With a value, the learning rate decays from `lr` to it along a cosine over the iterations;
-    /// without, it stays at `lr` (the heads shipped before 2026-12-21 trained so, and levelled off:
-    /// docs/training.md).
+    /// without, it stays at `lr` (a constant rate levels off early: docs/training.md).
     #[serde(default)]
     pub lr_min: Option<f64>,
     pub weight_decay: f64,
@@ -80,7 +79,7 @@ pub struct ShapeTrainConfig {
     /// and every test stay on the unseen test meshes).
     #[serde(default)]
     pub extra_meshes: bool,
-    /// Width of the head's hidden layers (the heads shipped on 2026-12-21 have 64).
+    /// Width of the head's hidden layers (absent from older checkpoints, whose heads have 64).
     #[serde(default = "default_hidden")]
     pub hidden: usize,
     pub validate_every: u64,
