@@ -279,3 +279,19 @@ fn matching_uses_the_most_confident_slots_and_penalises_wrong_tables() {
     assert_eq!(tally.table_accuracy(), 0.5);
     assert!((tally.position_error() - 0.08).abs() < 1e-12);
 }
+
+/// Costs where taking each row's cheapest free column in turn (greedy) is wrong:
+/// row 0: [1, 2], row 1: [1, 100]. Greedy gives row 0 column 0 (1), then row 1 column 1 (100):
+/// 101. The optimum crosses: row 0 column 1 (2), row 1 column 0 (1): 3.
+#[test]
+fn the_assignment_is_the_optimum_where_greedy_is_not() {
+    let cost = [[1.0, 2.0], [1.0, 100.0]];
+    let (total, columns) = assign_min(2, 2, |i, j| cost[i][j]);
+    assert!((total - 3.0).abs() < 1e-9, "{total}");
+    assert_eq!(columns, [Some(1), Some(0)]);
+    // More rows than columns: the one column goes to the row of least cost (row 2, 0.5), not the
+    // first row (greedy in row order: 1).
+    let (total, columns) = assign_min(3, 1, |i, _| [1.0, 1.0, 0.5][i]);
+    assert!((total - 0.5).abs() < 1e-9, "{total}");
+    assert_eq!(columns, [None, None, Some(0)]);
+}
