@@ -59,6 +59,8 @@ pub struct ServerConfig {
     /// every request's latency (docs/BENCHMARKS.md).
     pub model_threads: usize,
     pub durability: Durability,
+    /// A memory snapshot every this many observations of a session bounds its replay on restart.
+    pub snapshot_every: u64,
 }
 
 impl ServerConfig {
@@ -73,6 +75,7 @@ impl ServerConfig {
             queue: 256,
             model_threads: std::thread::available_parallelism().map_or(2, |n| n.get()),
             durability: Durability::Process,
+            snapshot_every: session::SNAPSHOT_EVERY,
         }
     }
 
@@ -128,6 +131,7 @@ impl AppState {
                     let kind = spec.model.parse::<LearnedKind>().map_err(anyhow::Error::msg)?;
                     let net = app.net(kind, spec.config).map_err(|e| anyhow::anyhow!(e.message))?;
                     Session::restore(stored.id.clone(), spec, &net, &app.store, app.recording_path(&stored.id))
+                        .map(|s| s.with_snapshot_every(app.config.snapshot_every))
                 });
             match restored {
                 Ok(s) => {
@@ -189,7 +193,8 @@ impl AppState {
         let id: String = format!("{:032x}", rand::rng().random::<u128>());
         let json = serde_json::to_string(&spec).map_err(ApiError::internal)?;
         let session = Session::new(id.clone(), spec, &net, self.recording_path(&id))
-            .map_err(|e| ApiError::invalid("invalid_session", format!("{e:#}")))?;
+            .map_err(|e| ApiError::invalid("invalid_session", format!("{e:#}")))?
+            .with_snapshot_every(self.config.snapshot_every);
         if let Err(e) = self.store.create_session(&id, &json) {
             session.close();
             return Err(ApiError::internal(format!("cannot store the session: {e:#}")));

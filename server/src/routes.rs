@@ -1,4 +1,4 @@
-//! The HTTP surface (ARCHITECTURE.md): small handlers over [`AppState`]; the work is in [`Session`].
+//! The HTTP surface: small handlers over [`AppState`]; the work is in [`Session`].
 
 use std::time::Instant;
 

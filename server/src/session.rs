@@ -27,7 +27,8 @@ use crate::store::Store;
 pub const MAX_POINTS: usize = 4096;
 /// How far beyond a table's edge an offset may lie (detections at the very edge are fine).
 pub const TABLE_MARGIN: f64 = 0.1;
-/// A memory snapshot every this many observations bounds the replay on restart.
+/// By default a memory snapshot every this many observations bounds the replay on restart
+/// ([`crate::ServerConfig::snapshot_every`]).
 pub const SNAPSHOT_EVERY: u64 = 256;
 
 /// What a session was created with (stored, so that a restart rebuilds the same session).
@@ -77,6 +78,8 @@ pub struct Session {
     accepted: u64,
     recorder: Option<MemoryRecorder>,
     recording_path: Option<PathBuf>,
+    /// A snapshot of the memory is stored each time `accepted` passes a multiple of this.
+    snapshot_every: u64,
 }
 
 impl Session {
@@ -99,7 +102,16 @@ impl Session {
             }
             None => None,
         };
-        Ok(Session { id, spec, memory, last_t: None, accepted: 0, recorder, recording_path: recording })
+        Ok(Session {
+            id,
+            spec,
+            memory,
+            last_t: None,
+            accepted: 0,
+            recorder,
+            recording_path: recording,
+            snapshot_every: SNAPSHOT_EVERY,
+        })
     }
 
     /// Rebuilds a stored session: its latest snapshot, then its log from there, through the same filter.
@@ -131,6 +143,12 @@ impl Session {
             session.commit_in_memory(memory, std::slice::from_ref(&obs), &steps);
         }
         Ok(session)
+    }
+
+    /// Stores a snapshot every `n` accepted observations (at least 1) instead of [`SNAPSHOT_EVERY`].
+    pub fn with_snapshot_every(mut self, n: u64) -> Session {
+        self.snapshot_every = n.max(1);
+        self
     }
 
     pub fn accepted(&self) -> u64 {
@@ -265,7 +283,7 @@ impl Session {
         if self.recorder.is_some() {
             metrics.observe_phase(Phase::Record, logged.elapsed().as_secs_f64());
         }
-        if self.accepted / SNAPSHOT_EVERY > before / SNAPSHOT_EVERY {
+        if self.accepted / self.snapshot_every > before / self.snapshot_every {
             self.save_snapshot(store);
         }
         Ok(steps)

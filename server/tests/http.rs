@@ -14,10 +14,14 @@ fn scratch(name: &str) -> tempfile::TempDir {
 }
 
 fn start(dir: &std::path::Path, token: Option<&str>) -> RunningServer {
+    RunningServer::start(config(dir, token)).unwrap()
+}
+
+fn config(dir: &std::path::Path, token: Option<&str>) -> ServerConfig {
     let mut config = ServerConfig::new("127.0.0.1:0".parse().unwrap(), dir.join("data"));
     config.recordings = Some(dir.join("recordings"));
     config.token = token.map(String::from);
-    RunningServer::start(config).unwrap()
+    config
 }
 
 fn agent() -> ureq::Agent {
@@ -254,6 +258,52 @@ fn a_restarted_server_has_every_observation_and_the_same_memory_to_the_bit() {
     let server = start(&dir.join("restarted"), None);
     observe(&a, &server.url(), &id, &obs[30..]);
     assert_eq!(objects(&a, &server.url(), &id), expected);
+    server.stop().unwrap();
+}
+
+#[test]
+fn a_session_past_several_snapshots_restarts_from_the_last_one_and_goes_on_to_the_bit() {
+    let tmp = scratch("snapshots");
+    let dir = tmp.path();
+    let ep = episode(2);
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    assert!(obs.len() >= 40);
+    let a = agent();
+    let every_seven =
+        |dir: &std::path::Path| RunningServer::start(ServerConfig { snapshot_every: 7, ..config(dir, None) });
+    let fetch = |base: &str, id: &str| call(&a, "GET", &format!("{base}/v1/sessions/{id}/fetch?class=plant"), None);
+
+    // Uninterrupted, in batches of five: snapshots are stored on the way and change nothing.
+    let server = every_seven(&dir.join("straight")).unwrap();
+    let id = create(&a, &server.url(), &ep);
+    let mut straight = Vec::new();
+    for batch in obs.chunks(5) {
+        straight.extend(observe(&a, &server.url(), &id, batch));
+    }
+    let (expected, expected_plan) = (objects(&a, &server.url(), &id), fetch(&server.url(), &id));
+    server.stop().unwrap();
+
+    // 33 observations: snapshots after 10, 15, 25 and 30 (each batch that passes a multiple of 7).
+    let server = every_seven(&dir.join("restarted")).unwrap();
+    let id = create(&a, &server.url(), &ep);
+    for batch in obs[..33].chunks(5) {
+        observe(&a, &server.url(), &id, batch);
+    }
+    server.stop().unwrap();
+    let recordings = dir.join("restarted/recordings");
+    assert!(recordings.join(format!("{id}.rrd")).exists());
+    let server = every_seven(&dir.join("restarted")).unwrap();
+    // The restore started from the snapshot after 30 observations (its recording restarts there) and
+    // replayed the three logged after it.
+    assert!(recordings.join(format!("{id}.until-30.rrd")).exists(), "the last snapshot was the one restored");
+    let mut resumed = Vec::new();
+    for batch in obs[33..].chunks(5) {
+        resumed.extend(observe(&a, &server.url(), &id, batch));
+    }
+    assert_eq!(resumed.len(), straight.len() - 33);
+    assert_eq!(resumed, straight[33..], "every step after the restart is the uninterrupted run's");
+    assert_eq!(objects(&a, &server.url(), &id), expected);
+    assert_eq!(fetch(&server.url(), &id), expected_plan);
     server.stop().unwrap();
 }
 

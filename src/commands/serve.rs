@@ -43,6 +43,9 @@ pub struct ServeArgs {
     pub model_threads: Option<usize>,
     #[arg(long, value_enum, default_value = "process")]
     pub fsync: Fsync,
+    /// A memory snapshot every this many observations of a session bounds its replay on restart.
+    #[arg(long, default_value_t = obm_server::session::SNAPSHOT_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
+    pub snapshot_every: u64,
 }
 
 pub fn config_of(args: &ServeArgs) -> ServerConfig {
@@ -53,6 +56,7 @@ pub fn config_of(args: &ServeArgs) -> ServerConfig {
         config.weights_dir = dir.clone();
     }
     config.queue = args.queue;
+    config.snapshot_every = args.snapshot_every;
     if let Some(n) = args.model_threads {
         config.model_threads = n.max(1);
     }
