@@ -88,6 +88,36 @@ fn train_resume_and_evaluate_a_checkpoint() {
     assert_eq!(report["episodes"], 4);
 }
 
+/// A run stopped after 2 of 4 iterations and resumed ends with the weights and optimiser state of
+/// the run that never stopped, to the bit (one thread: the matrix products' sums in one order).
+#[test]
+fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_run_ends_to_the_bit() {
+    let tmp = scratch_dir();
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(format!("{name}.safetensors"));
+        let mut args = vec!["train", "--task", "household", "--config", "A", "--batch", "2", "--iterations", "4"];
+        args.extend(["--validate-every", "4", "--seed", "5", "--out", out.to_str().unwrap()]);
+        args.extend(extra);
+        let done = Command::new(env!("CARGO_BIN_EXE_obm")).args(&args).env("RAYON_NUM_THREADS", "1").output().unwrap();
+        assert!(done.status.success(), "{args:?}: {}", String::from_utf8_lossy(&done.stderr));
+        out
+    };
+    let straight = run("straight", &[]);
+    let stopped = run("stopped", &["--stop-after", "2"]);
+    let meta = |w: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(w.with_extension("json")).unwrap()).unwrap()
+    };
+    assert_eq!(meta(&stopped)["training"]["iteration"], 2);
+    let halfway = std::fs::read(&stopped).unwrap();
+    assert_ne!(halfway, std::fs::read(&straight).unwrap(), "two iterations short is not the end");
+    run("stopped", &["--resume"]);
+    assert_eq!(meta(&stopped)["training"]["iteration"], 4);
+    let bytes = |w: &std::path::Path| std::fs::read(w).unwrap();
+    assert!(bytes(&stopped) == bytes(&straight), "the weights differ from the uninterrupted run's");
+    let optimizer = |w: &std::path::Path| bytes(&w.with_extension("optimizer.safetensors"));
+    assert!(optimizer(&stopped) == optimizer(&straight), "the optimiser state differs");
+}
+
 #[test]
 fn the_oracle_evaluates_near_its_bound() {
     let tmp = scratch_dir();

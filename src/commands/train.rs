@@ -13,7 +13,7 @@ use obm_models::learned::{LearnedConfig, LearnedKind, LstmNet, SetTransformerNet
 use obm_models::learned::{
     TrainTask, Validation,
     loss::PlaceTarget,
-    train::{Start, TrainConfig, train},
+    train::{Start, StopAt, TrainConfig, train},
 };
 use obm_world::episode::Task;
 
@@ -44,6 +44,10 @@ pub struct TrainArgs {
     /// Start over even if --out holds a checkpoint (it is overwritten).
     #[arg(long, conflicts_with = "resume")]
     pub force: bool,
+    /// Stop after this iteration of the --iterations recipe, with a checkpoint: the same command with
+    /// --resume goes on exactly as if the run had not stopped (a long run over several sessions).
+    #[arg(long, value_name = "ITERATION")]
+    pub stop_after: Option<u64>,
     /// Continue another checkpoint's run into --out with modules added to its architecture (so far
     /// `--attend-geometry`): its weights, optimiser state and iteration, the added variables at zero,
     /// so the run starts from the checkpoint's function and schedule. Its architecture is kept
@@ -380,7 +384,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         .as_ref()
         .map(|path| obm_viewer::TrainingRecorder::create(path, &format!("{name}-{}", args.seed)))
         .transpose()?;
-    let report = train(&config, &out, &start, &command, |p| {
+    let report = train(&config, &out, &start, StopAt(args.stop_after), &command, |p| {
         if let Some(r) = &recorder {
             let mut scalars: Vec<(String, f64)> = vec![
                 ("loss/total".into(), p.loss),

@@ -1,7 +1,7 @@
 //! The training loop of every learned filter (OBM-Net and the baselines: the same data, losses and
 //! schedule), on episodes of a [`TrainTask`] generated on the fly.
 //!
-//! The recipe follows ../shared/design/TRAINING-NOTES.md (measured to avoid slot collapse); every
+//! The recipe is the one measured to avoid slot collapse; every
 //! number is a field of [`TrainConfig`], and docs/training.md records the choices the paper leaves open:
 //! - Gumbel noise on the attention logits, scale 1.0 ramped linearly to 0 over the first 40%;
 //! - eps of L_obj annealed geometrically from 1.0 to 0.05 over the first 50%, then constant;
@@ -189,7 +189,7 @@ impl TrainConfig {
         c.with_model(LearnedKind::Obm)
     }
 
-    /// The illustrative tasks: TRAINING-NOTES' measured recipe (batch 64, the paper's L_obj weighting).
+    /// The illustrative tasks: the recipe measured for them (batch 64, the paper's L_obj weighting).
     pub fn vector(task: TrainTask) -> Self {
         let mut c = TrainConfig::household(Configuration::A);
         c.task = task;
@@ -325,22 +325,37 @@ pub enum Start {
     WarmStart(PathBuf),
 }
 
+/// How far a call of [`train`] goes: to the end of the recipe's `iterations`, or to a checkpoint before
+/// it (a session's share of a long run), from which `--resume` continues exactly as if the run had
+/// never stopped: the schedule is the recipe's either way.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StopAt(pub Option<u64>);
+
 /// Trains (or resumes) and writes checkpoints to `weights`. `command` is recorded beside them.
 pub fn train(
     config: &TrainConfig,
     weights: &PathBuf,
     start: &Start,
+    stop: StopAt,
     command: &str,
     on_progress: impl FnMut(&Progress),
 ) -> Result<Validation> {
     anyhow::ensure!(config.model.dims() == config.task.dims(), "the model's dimensions do not fit the task");
+    let run = Run { config, weights, start, stop, command };
     match config.model {
-        LearnedConfig::Obm(c) => train_model::<ObmNet>(c, config, weights, start, command, on_progress),
-        LearnedConfig::Lstm(c) => train_model::<LstmNet>(c, config, weights, start, command, on_progress),
-        LearnedConfig::SetTransformer(c) => {
-            train_model::<SetTransformerNet>(c, config, weights, start, command, on_progress)
-        }
+        LearnedConfig::Obm(c) => train_model::<ObmNet>(c, &run, on_progress),
+        LearnedConfig::Lstm(c) => train_model::<LstmNet>(c, &run, on_progress),
+        LearnedConfig::SetTransformer(c) => train_model::<SetTransformerNet>(c, &run, on_progress),
     }
+}
+
+/// What one call of [`train`] was asked to do.
+struct Run<'a> {
+    config: &'a TrainConfig,
+    weights: &'a PathBuf,
+    start: &'a Start,
+    stop: StopAt,
+    command: &'a str,
 }
 
 /// Sets every variable of `varmap` that `source` holds to its value there and the others to zero;
@@ -382,12 +397,12 @@ pub fn load_warm_start(varmap: &VarMap, source: &Path) -> Result<Vec<String>> {
 
 fn train_model<M: SlotFilter>(
     model: M::Config,
-    config: &TrainConfig,
-    weights: &PathBuf,
-    how: &Start,
-    command: &str,
+    run: &Run<'_>,
     mut on_progress: impl FnMut(&Progress),
 ) -> Result<Validation> {
+    let Run { config, weights, start: how, stop, command } = *run;
+    // The last iteration this call runs: the recipe's, or the one it was asked to stop after.
+    let end = stop.0.map_or(config.iterations, |n| n.min(config.iterations));
     let device = Device::Cpu;
     let (net, varmap) = build::<M>(model, config.seed, &device)?;
     let mut opt = AdamW::new(&varmap, config.lr, config.weight_decay)?;
@@ -426,7 +441,7 @@ fn train_model<M: SlotFilter>(
         if let (Some(probability), TaskSpec::Household(household)) = (producer_config.teleport_probability, &mut spec) {
             household.dynamics.teleport = obm_world::sim::TeleportSchedule::Random { probability };
         }
-        for it in start..producer_config.iterations {
+        for it in start..end {
             let b = producer_config.batch as u64;
             let episodes: Vec<Episode> =
                 (it * b..(it + 1) * b).map(|i| spec.generate(Split::Train, producer_config.seed, i)).collect();
@@ -489,7 +504,7 @@ fn train_model<M: SlotFilter>(
             validation: None,
         };
         anyhow::ensure!(progress.loss.is_finite(), "the loss diverged at iteration {iteration}");
-        let last = iteration == config.iterations;
+        let last = iteration == end;
         if iteration % config.validate_every == 0 || last {
             let report = validate(&net, &config.task, &validation, &device)?;
             progress.validation = Some(report.figures());
@@ -514,9 +529,7 @@ fn train_model<M: SlotFilter>(
         }
         on_progress(&progress);
     }
-    last_report.ok_or_else(|| {
-        anyhow::anyhow!("nothing to train: the run had already reached {} iterations", config.iterations)
-    })
+    last_report.ok_or_else(|| anyhow::anyhow!("nothing to train: the run had already reached iteration {end}"))
 }
 
 #[cfg(test)]
