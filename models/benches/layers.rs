@@ -1,6 +1,6 @@
 //! Forward and backward of one dense layer and one GRU step at OBM-Net's training shapes (batch 64 x
 //! K = 10 slots = 640 rows, 64 wide), candle_nn's layers against [`obm_models::nn`]'s, which add the
-//! biases by a matrix product so that their gradients are not folds over the rows (PITFALLS.md); and
+//! biases by a matrix product so that their gradients are not folds over the rows (measured in candle 0.11); and
 //! the shape head's whole-grid decode of 16 slots (what a recording's meshes and the shape evaluation
 //! cost), by its training path (the feature copied to every voxel) against `ShapeHead::grids` (the
 //! input layer split into point and feature columns); and one training step of that head, split against
@@ -86,7 +86,7 @@ fn shape_grids(c: &mut Criterion) {
             }
         })
     });
-    group.bench_function("grids", |b| b.iter(|| black_box(head.grids(&features).unwrap())));
+    group.bench_function("grids", |b| b.iter(|| black_box(head.grids(&features, None).unwrap())));
     group.finish();
 }
 
@@ -106,7 +106,7 @@ fn shape_training(c: &mut Criterion) {
         let at = (Tensor::rand(0f32, 1.0, (pairs, points, 3), &Device::Cpu).unwrap() * 0.16).unwrap();
         let width = config.input_dim();
         group.bench_function(format!("split_{width}_wide"), |b| {
-            b.iter(|| black_box(head.logits(&features, &at).unwrap().sum_all().unwrap().backward().unwrap()))
+            b.iter(|| black_box(head.logits(&features, &at, None).unwrap().sum_all().unwrap().backward().unwrap()))
         });
         group.bench_function(format!("copied_{width}_wide"), |b| {
             b.iter(|| {

@@ -3,7 +3,7 @@
 //!
 //! Why not candle_nn's own: they add biases with `broadcast_add`, and the gradient of a broadcast is a
 //! sum over the broadcast dimensions, which candle 0.11 runs as a strided fold over a non-last
-//! dimension, about 50x slower than the same sum as a matrix product (PITFALLS.md). With K = 10 slots
+//! dimension, about 50x slower than the same sum as a matrix product (measured in candle 0.11). With K = 10 slots
 //! every layer of a step sees B * K rows, and those folds took a fifth of a training iteration's time
 //! (`perf` on a tracking run). Here a vector is tiled over rows as `ones [n, 1] @ v [1, w]`
 //! ([`tile_rows`]): the forward values are the same numbers (1 * v is exact), and the gradient is
@@ -58,7 +58,7 @@ impl Dense {
     }
 
     /// `x` [n, in], 2-D and contiguous (a broadcast input would make the product broadcast the
-    /// weight: PITFALLS.md). Returns [n, out].
+    /// weight: measured in candle 0.11). Returns [n, out].
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         affine(x, &self.weight, &self.bias)
     }

@@ -30,8 +30,8 @@ fn the_head_gives_one_logit_per_voxel_and_whole_grids_of_probabilities() {
     let (head, _) = shape::build(config, 0, &Device::Cpu).unwrap();
     let features = Tensor::randn(0f32, 1.0, (2, 48), &Device::Cpu).unwrap();
     let points = Tensor::zeros((2, 5, 3), candle_core::DType::F32, &Device::Cpu).unwrap();
-    assert_eq!(head.logits(&features, &points).unwrap().dims(), &[2, 5]);
-    let grids = head.grids(&features).unwrap();
+    assert_eq!(head.logits(&features, &points, None).unwrap().dims(), &[2, 5]);
+    let grids = head.grids(&features, None).unwrap();
     assert_eq!(grids.len(), 2);
     assert!(grids.iter().all(|g| g.len() == CELLS && g.iter().all(|p| (0.0..=1.0).contains(p))));
     // Different features, different shapes: the head reads its conditioning.
@@ -52,7 +52,7 @@ fn split_input_layer_matches_the_copy(local: bool) {
     let features = Tensor::randn(0f32, 1.0, (4, config.input_dim()), &Device::Cpu).unwrap();
     let points = (Tensor::rand(0f32, 1.0, (4, 7, 3), &Device::Cpu).unwrap() * 0.16).unwrap();
     let evidence = local.then(|| Tensor::rand(0f32, 1.0, (4, 7, LOCAL_WIDTH), &Device::Cpu).unwrap());
-    let split = head.logits_with_local(&features, &points, evidence.as_ref()).unwrap();
+    let split = head.logits(&features, &points, evidence.as_ref()).unwrap();
     let copied = head.logits_by_copy(&features, &points, evidence.as_ref()).unwrap();
     let difference = (&split - &copied).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
     assert!(difference < 1e-5, "logits differ by {difference}");
@@ -86,9 +86,9 @@ fn grids_match_the_logits(local: bool) {
     // Each grid's own hits, near some of the cells read below.
     let hits: Vec<Vec<Hit>> = (0..3u8).map(|g| vec![([5 + g, 17, 3], 1.0), ([16, 16, 12 + g], 0.5)]).collect();
     let evidence: Option<Vec<Vec<f32>>> = local.then(|| hits.iter().map(|h| local_features(h)).collect());
-    let grids = head.grids_with_local(&features, evidence.as_deref()).unwrap();
+    let grids = head.grids(&features, evidence.as_deref()).unwrap();
     if local {
-        assert!(head.grids(&features).is_err(), "a head that reads local evidence refuses to decode without it");
+        assert!(head.grids(&features, None).is_err(), "a head that reads local evidence refuses to decode without it");
     }
     let r = GRID_RESOLUTION;
     // Cells in every slab of z, x fastest: (i, j, k) is cell (k r + j) r + i.
@@ -118,7 +118,7 @@ fn grids_match_the_logits(local: bool) {
             .collect();
         Tensor::from_vec(rows, (3, cells.len(), LOCAL_WIDTH), &Device::Cpu).unwrap()
     });
-    let logits = head.logits_with_local(&features, &points, at_cells.as_ref()).unwrap();
+    let logits = head.logits(&features, &points, at_cells.as_ref()).unwrap();
     let probs = candle_nn::ops::sigmoid(&logits).unwrap().to_vec2::<f32>().unwrap();
     for (g, grid) in grids.iter().enumerate() {
         for (c, &(i, j, k)) in cells.iter().enumerate() {

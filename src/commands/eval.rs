@@ -245,7 +245,7 @@ fn validate_learned(kind: LearnedKind, weights: &Path, task: &TrainTask, episode
     Ok(report)
 }
 
-/// Clustering and tracking: the error measures of SPEC.md, for OBM-Net and the batch references.
+/// Clustering and tracking: the paper's error measures, for OBM-Net and the batch references.
 fn run_vector(args: &EvalArgs, task: TrainTask) -> Result<()> {
     let requested = vector_methods(args, &task)?;
     let learned: Vec<LearnedKind> = requested.iter().filter_map(|m| m.parse().ok()).collect();

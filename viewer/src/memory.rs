@@ -478,7 +478,7 @@ impl MemoryRecorder {
     }
 
     /// Flushes and closes the recording: the file sink writes its footer when the stream goes.
-    /// A live viewer that is missing or slow never fails this (PITFALLS.md: a gRPC sink to nowhere
+    /// A live viewer that is missing or slow never fails this (in rerun 0.36: a gRPC sink to nowhere
     /// makes flushing fail after a few seconds).
     pub fn finish(mut self) {
         if let Err(e) = self.flush() {

@@ -275,7 +275,7 @@ fn slots_carry_the_meshes_of_their_shapes_logged_only_when_they_change() {
             &candle_core::Device::Cpu,
         )
         .unwrap();
-        let grid = &head.grids(&feature).unwrap()[0];
+        let grid = &head.grids(&feature, None).unwrap()[0];
         let expected = obm_models::mesh::extract(grid, 32, threshold);
         assert_eq!(vertices.len(), expected.vertices.len(), "slot {slot} at step {t}");
         assert!(vertices.iter().zip(&expected.vertices).all(|(a, b)| [a.x(), a.y(), a.z()] == *b));

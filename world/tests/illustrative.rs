@@ -1,4 +1,4 @@
-//! The illustrative generators and the kitchen scenario against SPEC.md's parameters.
+//! The illustrative generators and the kitchen scenario against the paper's parameters.
 
 use std::f64::consts::PI;
 

@@ -1,4 +1,4 @@
-//! The losses of SPEC.md, per step:
+//! The losses of the paper, per step:
 //! - `L_obj = sum_j min_k d(y_k, m_j) / (c_k + eps)`: every true object is found by a confident slot
 //!   (optionally with the confidence capped at one object's share, see [`LossWeights::share_cap`]);
 //! - `L_slot = sum_k min_j c_k d(y_k, m_j)`: every confident slot is a true object;

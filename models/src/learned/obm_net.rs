@@ -1,6 +1,6 @@
 //! OBM-Net (Du, Lozano-Perez, Kaelbling 2022) in candle: a learned data-association filter with K slots.
 //!
-//! One recurrent step, exactly as SPEC.md gives it:
+//! One recurrent step, exactly as the paper gives it:
 //! 1. `e = encode(z)`: a shared per-point MLP with max pooling over the cloud, joined by the table one-hot
 //!    and the offset, then two dense layers;
 //! 2. `w = softmax_k(attend(s_k, 1/(1+n_k), e))`, `a = suppress(w)`: the top-M weights, renormalised

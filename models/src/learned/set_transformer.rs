@@ -50,7 +50,7 @@ impl Default for SetTransformerConfig {
 }
 
 /// Layer normalisation over the last dimension, from plain ops (candle's fused LayerNorm drops
-/// gradients: PITFALLS.md).
+/// gradients, measured in candle 0.11).
 #[derive(Debug, Clone)]
 struct Norm {
     weight: Tensor,

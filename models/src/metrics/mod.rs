@@ -2,7 +2,7 @@
 //! household figure is read through, the [`household`] report (table accuracy, position error, object
 //! recovery), [`gospa`], the [`kitchen`] report and the [`vector`] tasks' errors.
 //!
-//! Matching (SPEC.md): each true object i is matched to the slot k minimising
+//! Matching (the paper's): each true object i is matched to the slot k minimising
 //! `|y_i^o - m_k^o| + CE(y_i^t, m_k^t)`, among the slots used for evaluation: the J most confident,
 //! J being the number of true objects (the supplement evaluates the most confident slots). Table
 //! accuracy is the share of objects whose matched slot's most likely table is right; position error

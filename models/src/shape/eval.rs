@@ -549,7 +549,7 @@ pub fn map_matched<M: SlotFilter, R: Send>(
 pub fn match_grids(head: &ShapeHead, matches: &[&SlotMatch], device: &Device) -> Result<Vec<Vec<f32>>> {
     let evidence: Option<Vec<Vec<f32>>> =
         head.config().local.then(|| matches.par_iter().map(|m| super::local::features(&m.hits)).collect());
-    head.grids_with_local(&feature_tensor(matches, device)?, evidence.as_deref())
+    head.grids(&feature_tensor(matches, device)?, evidence.as_deref())
 }
 
 /// The head's logits at `points` [N, P, 3] of `matches`' slots, with their local evidence there when the
@@ -561,7 +561,7 @@ pub fn match_logits(head: &ShapeHead, matches: &[&SlotMatch], points: &Tensor, d
     } else {
         None
     };
-    head.logits_with_local(&feature_tensor(matches, device)?, points, evidence.as_ref())
+    head.logits(&feature_tensor(matches, device)?, points, evidence.as_ref())
 }
 
 /// Features [N, F] of matches, as a tensor.

@@ -177,15 +177,10 @@ impl ShapeHead {
     /// copy of [`Self::logits_by_copy`] made the feature's share of the first layer P times the work of
     /// everything else. The feature's share reaches the points through a batched product with ones, not
     /// a broadcast, so that its gradient is a product too and not a fold over a middle dimension
-    /// (PITFALLS.md). `cargo bench -p obm-models --bench layers -- shape_head_training` compares them.
-    pub fn logits(&self, features: &Tensor, points: &Tensor) -> Result<Tensor> {
-        self.logits_with_local(features, points, None)
-    }
-
-    /// [`Self::logits`] for a head that reads the local evidence ([`local`]) too: `local` [N, P,
-    /// [`local::LOCAL_WIDTH`]], the values at each point (an error if the head reads it and none is
-    /// given, or the reverse).
-    pub fn logits_with_local(&self, features: &Tensor, points: &Tensor, local: Option<&Tensor>) -> Result<Tensor> {
+    /// (measured in candle 0.11). `cargo bench -p obm-models --bench layers -- shape_head_training` compares them.
+    /// `local` [N, P, [`local::LOCAL_WIDTH`]] is the local evidence ([`local`]) at each point, for a
+    /// head that reads it (an error if the head reads it and none is given, or the reverse).
+    pub fn logits(&self, features: &Tensor, points: &Tensor, local: Option<&Tensor>) -> Result<Tensor> {
         let (n, p, _) = points.dims3()?;
         let h = self.config.hidden;
         let columns = self.input_columns()?;
@@ -249,13 +244,9 @@ impl ShapeHead {
     /// The same function as [`Self::logits`] (a test holds them together). Every grid has the same
     /// points, so each point's share of the split input layer is computed once for all grids, and no
     /// graph is kept (`cargo bench -p obm-models --bench layers -- shape_head`).
-    pub fn grids(&self, features: &Tensor) -> Result<Vec<Vec<f32>>> {
-        self.grids_with_local(features, None)
-    }
-
-    /// [`Self::grids`] for a head that reads the local evidence too: for each grid, its
-    /// [`local::features`] (voxel-major, [`local::CELLS`] x [`local::LOCAL_WIDTH`]).
-    pub fn grids_with_local(&self, features: &Tensor, local: Option<&[Vec<f32>]>) -> Result<Vec<Vec<f32>>> {
+    /// `local`: for a head that reads the local evidence, each grid's [`local::features`]
+    /// (voxel-major, [`local::CELLS`] x [`local::LOCAL_WIDTH`]).
+    pub fn grids(&self, features: &Tensor, local: Option<&[Vec<f32>]>) -> Result<Vec<Vec<f32>>> {
         let n = features.dim(0)?;
         let r = GRID_RESOLUTION;
         let h = self.config.hidden;

@@ -122,7 +122,7 @@ impl SlotShapes {
             .filter(|_| self.head.config().local)
             .map(|hits| decode.iter().map(|&k| local::features(&hits[k])).collect());
         let features_of_decoded = Tensor::from_vec(rows, (decode.len(), width), &Device::Cpu)?;
-        let grids = self.head.grids_with_local(&features_of_decoded, evidence.as_deref())?;
+        let grids = self.head.grids(&features_of_decoded, evidence.as_deref())?;
         let threshold = self.head.config().threshold;
         for (&k, grid) in decode.iter().zip(&grids) {
             let shown = self.shown.get_mut(&k).expect("a decoded slot is placed");
