@@ -429,6 +429,20 @@ fn unknown_methods_are_a_clear_error() {
     obm_refused(&["eval", "--model", "daf,kalman", "--episodes", "1"], "unknown method \"kalman\" (known: clustering");
 }
 
+/// Each task's options belong to it: given to another task they would be ignored without a word.
+#[test]
+fn an_option_of_another_task_is_refused() {
+    obm_refused(&["eval", "--task", "fetch", "--report", "/nonexistent"], "--report applies to the household task only");
+    obm_refused(
+        &["eval", "--task", "kitchen", "--teleport-probability", "0.1"],
+        "--teleport-probability applies to the household task only",
+    );
+    obm_refused(
+        &["eval", "--task", "household", "--shape-weights", "/nonexistent.safetensors"],
+        "--shape-weights applies to the shape and grasp tasks only",
+    );
+}
+
 #[test]
 fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_template() {
     let tmp = scratch_dir();

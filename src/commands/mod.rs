@@ -3,14 +3,9 @@
 
 pub mod demo;
 pub mod eval;
-pub mod fetch_eval;
-pub mod grasp_eval;
-pub mod kitchen_eval;
-pub mod known_answer_eval;
 pub mod load;
 pub mod replay;
 pub mod serve;
-pub mod shape_eval;
 pub mod simulate;
 pub mod train;
 pub mod train_shape;
@@ -59,4 +54,9 @@ pub struct TaskArgs {
     /// Clustering variant: normal, mixed, elongated, angular or noise.
     #[arg(long, default_value = "normal")]
     pub variant: ClusteringVariant,
+}
+
+/// How this process was invoked, with the binary named `obm`.
+pub fn command_line() -> String {
+    std::iter::once("obm".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ")
 }

@@ -179,7 +179,7 @@ pub fn run(args: &TrainShapeArgs) -> Result<()> {
             .expect("valid template")
             .progress_chars("=> "),
     );
-    let command = super::eval::command_line();
+    let command = super::command_line();
     let train =
         Train { filter_weights: &filter_weights, config: &config, out: &out, command, resume: args.resume, bar };
     let (head, report) = LearnedNet::load(args.model, &filter_weights)?.with(train)?;

@@ -8,13 +8,14 @@ use obm_models::learned::TrainTask;
 use obm_models::methods::{self, Method};
 use obm_world::sim::HouseholdConfig;
 
-use super::eval::{EvalArgs, Loaded, methods_among, write_runs};
+use super::EvalArgs;
+use super::common::{Loaded, methods_among, write_runs};
 
 /// The methods that run without a simulation behind the episode.
 const UNTRACED: [Method; 7] =
     [Method::Strands, Method::DsSlam, Method::Daf, Method::Jpda, Method::SetTransformer, Method::Lstm, Method::Obm];
 
-pub fn run(args: &EvalArgs) -> Result<()> {
+pub(super) fn run(args: &EvalArgs) -> Result<()> {
     let requested = methods_among(
         args,
         &UNTRACED,

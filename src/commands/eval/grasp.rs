@@ -3,22 +3,76 @@
 //! printed as a table per class and optionally written as JSON.
 
 use anyhow::{Context, Result, bail};
+use clap::Args;
 use obm_models::grasp::eval::{ClassTally, Reconstructed, true_grid_tallies};
-use obm_models::grasp::{Candidates, Gripper};
+use obm_models::grasp::{Candidates, Gripper, PlacementRule};
 use obm_models::learned::{LearnedKind, LearnedNet, TrainTask};
 use obm_models::shape;
 use obm_world::episode::Split;
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
-use super::episode_bar;
-use super::eval::EvalArgs;
+use super::EvalArgs;
+use crate::commands::episode_bar;
 
-pub fn run(args: &EvalArgs) -> Result<()> {
+/// The grasp task's own options.
+#[derive(Args, Debug)]
+#[command(next_help_heading = "Grasp task")]
+pub struct GraspArgs {
+    /// Learned models: also draw the head's grid at these occupancy levels, plan on them too
+    /// (`--grasp-candidates`) and rank the grasps by how many of the readings each holds on
+    /// (`grasp::rank_by_agreement`); `none` plans on the head's threshold alone.
+    #[arg(long = "grasp-levels", default_value_t = GraspLevels(obm_models::grasp::AGREEMENT_LEVELS.to_vec()))]
+    pub levels: GraspLevels,
+    /// Which grasp of the top agreement goes first: `by-class` (plants lowest, every other class the
+    /// most robust; a reconstruction goes by its slot's class), `robust` (every class the most
+    /// robust) or `low` (every class the lowest).
+    #[arg(long = "grasp-placement", default_value_t = PlacementRule::ByClass)]
+    pub placement: PlacementRule,
+    /// Learned models: which of the head's readings grasps are planned on: `every-reading` (the
+    /// threshold's and every `--grasp-levels` one, pooled), `nearest-with-grasps` (the threshold's;
+    /// where it offers none, the nearest level that does) or `threshold` (the threshold's alone).
+    #[arg(long = "grasp-candidates", default_value_t = Candidates::EveryReading)]
+    pub candidates: Candidates,
+}
+
+/// Occupancy levels strictly between 0 and 1, comma-separated, or `none`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraspLevels(pub Vec<f32>);
+
+/// As parsed: the levels comma-separated, or `none` (the default shown by `--help`).
+impl std::fmt::Display for GraspLevels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_empty() {
+            return f.write_str("none");
+        }
+        let levels: Vec<String> = self.0.iter().map(f32::to_string).collect();
+        f.write_str(&levels.join(","))
+    }
+}
+
+impl std::str::FromStr for GraspLevels {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if s == "none" {
+            return Ok(GraspLevels(Vec::new()));
+        }
+        s.split(',')
+            .map(|level| match level.trim().parse::<f32>() {
+                Ok(p) if p > 0.0 && p < 1.0 => Ok(p),
+                _ => Err(format!("{level:?} is not an occupancy level strictly between 0 and 1 (or say none)")),
+            })
+            .collect::<std::result::Result<_, _>>()
+            .map(GraspLevels)
+    }
+}
+
+pub(super) fn run(args: &EvalArgs) -> Result<()> {
     let gripper = Gripper::default();
     let (model, tallies, source) = match args.model.as_slice() {
         [m] if m == "oracle" => (
             "oracle".to_string(),
-            true_grid_tallies(&gripper, args.grasp_placement),
+            true_grid_tallies(&gripper, args.grasp.placement),
             "true occupancy grids (the pipeline's upper bound)".to_string(),
         ),
         [m] => {
@@ -27,7 +81,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             })?;
             let task = TrainTask::Household(args.config);
             let filter = args.weights.clone().unwrap_or_else(|| task.shipped_weights_of(kind));
-            let head = args.shape_weights.clone().unwrap_or_else(|| shape::head_beside(&filter));
+            let head = args.shape.shape_weights.clone().unwrap_or_else(|| shape::head_beside(&filter));
             if !head.exists() {
                 bail!("no shape head at {} (train one: obm train-shape --model {kind})", head.display());
             }
@@ -43,9 +97,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 episodes: &episodes,
                 steps,
                 gripper,
-                levels: &args.grasp_levels.0,
-                placements: args.grasp_placement,
-                candidates: args.grasp_candidates,
+                levels: &args.grasp.levels.0,
+                placements: args.grasp.placement,
+                candidates: args.grasp.candidates,
                 on_progress: &|done| bar.set_position(done as u64),
             };
             let tallies = LearnedNet::load(kind, &filter)?.with(job)?;
@@ -100,15 +154,15 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             "task": "grasp",
             "model": model,
             "source": source,
-            "command": super::eval::command_line(),
+            "command": crate::commands::command_line(),
             "gripper": gripper,
             "meshes": meshes,
             "success_rate": held as f64 / meshes.max(1) as f64,
             // The true grids are planned on alone: they have no other levels.
-            "grasp_levels": if learned { args.grasp_levels.0.as_slice() } else { &[] },
-            "grasp_placement": args.grasp_placement,
+            "grasp_levels": if learned { args.grasp.levels.0.as_slice() } else { &[] },
+            "grasp_placement": args.grasp.placement,
             // The true grids have no other readings.
-            "grasp_candidates": if learned { args.grasp_candidates } else { Candidates::Threshold },
+            "grasp_candidates": if learned { args.grasp.candidates } else { Candidates::Threshold },
             "by_class": tallies,
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)?)

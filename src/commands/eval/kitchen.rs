@@ -10,13 +10,14 @@ use obm_world::episode::Split;
 use obm_world::sim::{KitchenConfig, TaskSpec};
 use rayon::prelude::*;
 
-use super::eval::{EvalArgs, Loaded, methods_among, write_runs};
+use super::EvalArgs;
+use super::common::{Loaded, methods_among, write_runs};
 
 /// The methods that run on kitchen episodes (no household simulation behind them).
 const KITCHEN: [Method; 6] =
     [Method::Clustering, Method::Strands, Method::DsSlam, Method::SetTransformer, Method::Lstm, Method::Obm];
 
-pub fn run(args: &EvalArgs) -> Result<()> {
+pub(super) fn run(args: &EvalArgs) -> Result<()> {
     let requested =
         methods_among(args, &KITCHEN, "does not run on the kitchen (it needs the household simulator's models)")?;
     let loaded = Loaded::new(args, TrainTask::Kitchen, requested)?;

@@ -10,12 +10,13 @@ use obm_world::episode::Split;
 use obm_world::sim::{HouseholdConfig, household};
 use rayon::prelude::*;
 
-use super::eval::{EvalArgs, Loaded, methods_among, write_runs};
+use super::EvalArgs;
+use super::common::{Loaded, methods_among, write_runs};
 
 /// The methods that predict classes, which a fetch query needs.
 const FETCHING: [Method; 4] = [Method::SetTransformer, Method::Lstm, Method::Obm, Method::Oracle];
 
-pub fn run(args: &EvalArgs) -> Result<()> {
+pub(super) fn run(args: &EvalArgs) -> Result<()> {
     let requested = methods_among(
         args,
         &FETCHING,

@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use anyhow::{Result, bail};
+use clap::Args;
 use obm_models::learned::TrainTask;
 use obm_models::learned::{FilterFn, LearnedNet};
 use obm_models::learned::{LearnedKind, SlotFilter};
@@ -14,8 +15,10 @@ use obm_models::shape::eval::{ShapeReport, evaluate_shapes};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
-use super::episode_bar;
-use super::eval::{EvalArgs, command_line, learned_weights, methods_among, write_runs};
+use super::EvalArgs;
+use super::common::{learned_weights, methods_among, write_runs};
+use crate::commands::command_line;
+use crate::commands::episode_bar;
 
 struct Evaluate<'a> {
     head: &'a std::path::Path,
@@ -35,7 +38,17 @@ impl FilterFn<anyhow::Result<ShapeReport>> for Evaluate<'_> {
     }
 }
 
-pub fn run(args: &EvalArgs) -> Result<()> {
+/// The options of the tasks that read a shape head (shape and grasp).
+#[derive(Args, Debug)]
+#[command(next_help_heading = "Shape and grasp tasks")]
+pub struct ShapeArgs {
+    /// The shape head's checkpoint (one learned method; default: the shipped head of the filter's
+    /// weights, `shape-<weights>.safetensors` beside them).
+    #[arg(long)]
+    pub shape_weights: Option<std::path::PathBuf>,
+}
+
+pub(super) fn run(args: &EvalArgs) -> Result<()> {
     let allowed = [Method::Obm, Method::Lstm, Method::SetTransformer];
     let requested =
         methods_among(args, &allowed, "has no shape head: the shape task evaluates obm, lstm, set-transformer")?;
@@ -48,7 +61,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let steps = task.report_steps();
     let mut runs = Vec::new();
     for (kind, filter) in filters {
-        let head = args.shape_weights.clone().unwrap_or_else(|| shape::head_beside(&filter));
+        let head = args.shape.shape_weights.clone().unwrap_or_else(|| shape::head_beside(&filter));
         if !filter.exists() || !head.exists() {
             let missing = if filter.exists() { &head } else { &filter };
             if all {
