@@ -432,7 +432,10 @@ fn unknown_methods_are_a_clear_error() {
 /// Each task's options belong to it: given to another task they would be ignored without a word.
 #[test]
 fn an_option_of_another_task_is_refused() {
-    obm_refused(&["eval", "--task", "fetch", "--report", "/nonexistent"], "--report applies to the household task only");
+    obm_refused(
+        &["eval", "--task", "fetch", "--report", "/nonexistent"],
+        "--report applies to the household task only",
+    );
     obm_refused(
         &["eval", "--task", "kitchen", "--teleport-probability", "0.1"],
         "--teleport-probability applies to the household task only",
