@@ -209,6 +209,85 @@ fn bad_input_gets_its_status_and_changes_nothing() {
     server.stop().unwrap();
 }
 
+/// The refusals the bad-observation test does not reach: every one names its code, and neither the
+/// session's memory nor the set of sessions changes, in memory or (the rejected requests never
+/// reached the log) after a restart.
+#[test]
+fn every_other_refusal_names_its_code_and_changes_nothing_even_after_a_restart() {
+    let tmp = scratch("codes");
+    let dir = tmp.path();
+    let server = start(dir, None);
+    let base = server.url();
+    let a = agent();
+    let ep = episode(1);
+    let id = create(&a, &base, &ep);
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    observe(&a, &base, &id, &obs[..20]);
+    let before = objects(&a, &base, &id);
+    let sessions = |base: &str| call(&a, "GET", &format!("{base}/healthz"), None).1["sessions"].clone();
+    assert_eq!(sessions(&base), 1);
+    let next_t = obs[19].t() + 1;
+    let detection = serde_json::to_value(obs.iter().find(|o| !o.is_empty()).unwrap()).unwrap();
+    let without_points = {
+        let mut v = detection.clone();
+        v["t"] = json!(next_t);
+        v.as_object_mut().unwrap().remove("points");
+        v.to_string()
+    };
+    let table = serde_json::to_value(&ep.house.as_ref().unwrap().tables[0]).unwrap();
+    let house_of = |tables: Vec<Value>| {
+        let mut house = serde_json::to_value(ep.house.as_ref().unwrap()).unwrap();
+        house["tables"] = json!(tables);
+        json!({ "house": house, "config": "A" }).to_string()
+    };
+    let flat_table = {
+        let mut t = table.clone();
+        t["size"] = json!([0.0, 0.3]);
+        t
+    };
+    let observations = format!("{base}/v1/sessions/{id}/observations");
+    let sessions_url = format!("{base}/v1/sessions");
+    let cases: Vec<(&str, String, Option<String>, u16, &str)> = vec![
+        ("POST", observations.clone(), Some(format!("{{\"t\": {next_t}, \"value\": [0.1, 0.2]}}")), 422, "wrong_kind"),
+        ("POST", observations.clone(), Some(without_points), 422, "missing_points"),
+        ("POST", sessions_url.clone(), Some("{\"name\": 5}".into()), 422, "invalid_request"),
+        ("POST", sessions_url.clone(), Some("{\"model\": \"kalman\"}".into()), 422, "unknown_model"),
+        ("POST", sessions_url.clone(), Some(house_of(vec![])), 422, "invalid_house"),
+        ("POST", sessions_url.clone(), Some(house_of(vec![table.clone(), table.clone()])), 422, "invalid_house"),
+        ("POST", sessions_url.clone(), Some(house_of(vec![flat_table])), 422, "invalid_house"),
+        ("GET", format!("{base}/v1/sessions/{id}/objects?min_confidence=2"), None, 422, "invalid_query"),
+        ("GET", format!("{base}/v1/sessions/{id}/objects?min_confidence=high"), None, 422, "invalid_query"),
+        ("GET", format!("{base}/v1/sessions/{id}/fetch?class=plant&from=1"), None, 422, "invalid_query"),
+        ("GET", format!("{base}/v1/sessions/{id}/fetch?class=plant&from=1,inf"), None, 422, "invalid_query"),
+        ("GET", format!("{base}/v1/sessions/{id}/fetch"), None, 422, "missing_class"),
+        ("GET", format!("{base}/v1/sessions/{id}/fetch?class=sofa"), None, 422, "unknown_class"),
+        ("GET", format!("{base}/v1/nothing-here"), None, 404, "no_route"),
+    ];
+    let check_unchanged = |base: &str, what: &str| {
+        assert_eq!(objects(&a, base, &id), before, "{what} changed the memory");
+        assert_eq!(sessions(base), 1, "{what} changed the sessions");
+    };
+    for (method, url, body, status, code) in &cases {
+        let (got, v) = call(&a, method, url, body.as_deref());
+        assert_eq!((got, v["error"]["code"].as_str().unwrap_or("")), (*status, *code), "{method} {url}: {v}");
+        assert!(v["error"]["message"].as_str().is_some_and(|m| !m.is_empty()), "{code}: a message");
+        check_unchanged(&base, code);
+    }
+    // A body without `Content-Type: application/json`.
+    let refused = a.post(&observations).send(format!("{{\"t\": {next_t}, \"empty\": true}}")).unwrap();
+    assert_eq!(refused.status().as_u16(), 415);
+    let v: Value = serde_json::from_str(&refused.into_body().read_to_string().unwrap()).unwrap();
+    assert_eq!(v["error"]["code"], "content_type");
+    check_unchanged(&base, "content_type");
+    server.stop().unwrap();
+
+    // After a restart: the same memory, one session, and the next good observation is step 20.
+    let server = start(dir, None);
+    check_unchanged(&server.url(), "a restart");
+    assert_eq!(observe(&a, &server.url(), &id, &obs[20..21])[0].step, 20);
+    server.stop().unwrap();
+}
+
 #[test]
 fn a_token_is_enforced_when_set() {
     let tmp = scratch("token");
