@@ -149,19 +149,33 @@ fn the_walk_through_works_end_to_end() {
     server.stop().unwrap();
 }
 
+/// A server in `dir` with one session of episode 1 that has taken its first 20 observations.
+struct Twenty {
+    server: RunningServer,
+    ep: Episode,
+    id: String,
+    obs: Vec<Observation>,
+    /// The session's objects after them.
+    before: Value,
+}
+
+fn twenty_steps_in(dir: &std::path::Path, a: &ureq::Agent) -> Twenty {
+    let server = start(dir, None);
+    let ep = episode(1);
+    let id = create(a, &server.url(), &ep);
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    observe(a, &server.url(), &id, &obs[..20]);
+    let before = objects(a, &server.url(), &id);
+    Twenty { server, ep, id, obs, before }
+}
+
 #[test]
 fn bad_input_gets_its_status_and_changes_nothing() {
     let tmp = scratch("bad");
-    let dir = tmp.path();
-    let server = start(dir, None);
-    let base = server.url();
     let a = agent();
-    let ep = episode(1);
-    let id = create(&a, &base, &ep);
-    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    let Twenty { server, id, obs, before, .. } = twenty_steps_in(tmp.path(), &a);
+    let base = server.url();
     let detection = obs.iter().find(|o| !o.is_empty()).unwrap().clone();
-    observe(&a, &base, &id, &obs[..20]);
-    let before = objects(&a, &base, &id);
     let last_t = obs[19].t();
 
     let with = |f: &dyn Fn(&mut Value)| {
@@ -216,14 +230,9 @@ fn bad_input_gets_its_status_and_changes_nothing() {
 fn every_other_refusal_names_its_code_and_changes_nothing_even_after_a_restart() {
     let tmp = scratch("codes");
     let dir = tmp.path();
-    let server = start(dir, None);
-    let base = server.url();
     let a = agent();
-    let ep = episode(1);
-    let id = create(&a, &base, &ep);
-    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
-    observe(&a, &base, &id, &obs[..20]);
-    let before = objects(&a, &base, &id);
+    let Twenty { server, ep, id, obs, before } = twenty_steps_in(dir, &a);
+    let base = server.url();
     let sessions = |base: &str| call(&a, "GET", &format!("{base}/healthz"), None).1["sessions"].clone();
     assert_eq!(sessions(&base), 1);
     let next_t = obs[19].t() + 1;

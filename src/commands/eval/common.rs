@@ -54,6 +54,11 @@ impl Loaded {
         Ok(Loaded { methods, weights, nets })
     }
 
+    /// A run's JSON with the checkpoint `method` was evaluated with, if it is learned.
+    pub(super) fn with_weights(&self, method: Method, json: serde_json::Value) -> serde_json::Value {
+        with_weights(json, self.weights_of(method))
+    }
+
     /// The checkpoint `method` was evaluated with, if it is learned.
     pub(super) fn weights_of(&self, method: Method) -> Option<&PathBuf> {
         self.weights.iter().find(|w| Some(w.0) == method.learned()).map(|w| &w.1)
@@ -85,4 +90,12 @@ pub(super) fn write_runs(path: &Path, mut runs: Vec<serde_json::Value>) -> Resul
         .with_context(|| format!("cannot write {}", path.display()))?;
     println!("wrote {}", path.display());
     Ok(())
+}
+
+/// `json` with `"weights"`: the checkpoint it was evaluated with, if any.
+pub(super) fn with_weights(mut json: serde_json::Value, weights: Option<&PathBuf>) -> serde_json::Value {
+    if let Some(path) = weights {
+        json["weights"] = serde_json::json!(path.display().to_string());
+    }
+    json
 }

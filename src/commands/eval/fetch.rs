@@ -92,7 +92,7 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
             .iter()
             .zip(&reports)
             .map(|(method, r)| {
-                let mut json = serde_json::json!({
+                let json = serde_json::json!({
                     "model": method.name(),
                     "task": "fetch",
                     "config": args.config.to_string(),
@@ -109,10 +109,7 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
                         "success_rate_with_search": t.success_rate_with_search(),
                     }))).collect::<serde_json::Map<_, _>>(),
                 });
-                if let Some(path) = loaded.weights_of(*method) {
-                    json["weights"] = serde_json::json!(path.display().to_string());
-                }
-                json
+                loaded.with_weights(*method, json)
             })
             .collect();
         write_runs(path, runs)?;

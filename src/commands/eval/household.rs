@@ -109,10 +109,7 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
                 json["model"] = serde_json::json!(method.name());
                 json["config"] = serde_json::json!(args.config.to_string());
                 json["seed"] = serde_json::json!(args.seed);
-                if let Some(path) = loaded.weights_of(*method) {
-                    json["weights"] = serde_json::json!(path.display().to_string());
-                }
-                json
+                loaded.with_weights(*method, json)
             })
             .collect();
         write_runs(path, runs)?;

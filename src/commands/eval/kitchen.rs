@@ -84,7 +84,7 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
             .iter()
             .zip(&reports)
             .map(|(method, r)| {
-                let mut json = serde_json::json!({
+                let json = serde_json::json!({
                     "model": method.name(),
                     "task": "kitchen",
                     "seed": args.seed,
@@ -98,10 +98,7 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
                         "position_error": tally.position_error(),
                     }))).collect::<serde_json::Map<_, _>>(),
                 });
-                if let Some(path) = loaded.weights_of(*method) {
-                    json["weights"] = serde_json::json!(path.display().to_string());
-                }
-                json
+                loaded.with_weights(*method, json)
             })
             .collect();
         write_runs(path, runs)?;

@@ -61,16 +61,13 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
                 scores.iter().map(|s| format!("{:.3} ({:+.2})", s.share(), s.mean_margin)).collect();
             table.push(format!("| {method} | {} |", cells.join(" | ")));
         }
-        let mut json = serde_json::json!({
+        let json = serde_json::json!({
             "model": method.name(),
             "config": args.config.to_string(),
             "houses": args.episodes,
             "scores": scores,
         });
-        if let Some(path) = loaded.weights_of(method) {
-            json["weights"] = serde_json::json!(path.display().to_string());
-        }
-        runs.push(json);
+        runs.push(loaded.with_weights(method, json));
     }
     if args.episodes == 1 {
         println!("| method | episode | answer | margin | the J most confident slots |");

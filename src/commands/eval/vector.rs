@@ -15,7 +15,7 @@ use obm_world::sim::TaskSpec;
 use rayon::prelude::*;
 
 use super::EvalArgs;
-use super::common::{learned_weights, write_runs};
+use super::common::{learned_weights, with_weights, write_runs};
 
 /// The methods of the vector tasks: the learned models, and the task's references.
 fn vector_methods(args: &EvalArgs, task: &TrainTask) -> Result<Vec<&'static str>> {
@@ -149,17 +149,14 @@ pub(super) fn run(args: &EvalArgs, task: TrainTask) -> Result<()> {
                     )
                 };
                 let (mean, se) = (|s| report.errors(s), |s| report.standard_errors(s));
-                let mut json = serde_json::json!({
+                let json = serde_json::json!({
                     "model": method, "task": task.weights_name(), "episodes": report.episodes, "seed": args.seed,
                     "error": by(&mean, |e| e.0), "matched_error": by(&mean, |e| e.1), "matched_mse": by(&mean, |e| e.2),
                     "standard_error": {
                         "error": by(&se, |e| e.0), "matched_error": by(&se, |e| e.1), "matched_mse": by(&se, |e| e.2),
                     },
                 });
-                if let Some(path) = weights_of(method) {
-                    json["weights"] = serde_json::json!(path.display().to_string());
-                }
-                json
+                with_weights(json, weights_of(method).as_ref())
             })
             .collect();
         write_runs(path, runs)?;
