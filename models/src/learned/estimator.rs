@@ -54,21 +54,6 @@ impl<M: SlotFilter> LearnedEstimator<M> {
     pub fn net(&self) -> &M {
         &self.net
     }
-
-    /// One step; errors (bad input) leave the memory unchanged.
-    fn try_observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
-        let f = observation_features(obs, &self.net.dims())?;
-        let encoded = self.net.encoder().encode_one(&f, &self.device)?;
-        let (next, out) = self.net.step(&self.state, &encoded, None)?;
-        let step = step_of(&out, 0)?;
-        let features = out.slot_features.get(0)?.to_vec2::<f32>()?;
-        // Nothing changes until every fallible part is done. No autograd history is kept across steps.
-        self.state = M::detach(&next);
-        self.features = features;
-        self.clouds.update(obs, &step.attention, step.relevance);
-        self.last = Some(step.clone());
-        Ok(step)
-    }
 }
 
 /// The whole memory of one session, as numbers (see [`Estimator::snapshot`]).
@@ -89,8 +74,19 @@ pub struct MemorySnapshot {
 }
 
 impl<M: SlotFilter> Estimator for LearnedEstimator<M> {
+    /// One step; errors (bad input) leave the memory unchanged.
     fn observe(&mut self, obs: &Observation) -> Result<Step, EstimatorError> {
-        self.try_observe(obs)
+        let f = observation_features(obs, &self.net.dims())?;
+        let encoded = self.net.encoder().encode_one(&f, &self.device)?;
+        let (next, out) = self.net.step(&self.state, &encoded, None)?;
+        let step = step_of(&out, 0)?;
+        let features = out.slot_features.get(0)?.to_vec2::<f32>()?;
+        // Nothing changes until every fallible part is done. No autograd history is kept across steps.
+        self.state = M::detach(&next);
+        self.features = features;
+        self.clouds.update(obs, &step.attention, step.relevance);
+        self.last = Some(step.clone());
+        Ok(step)
     }
 
     fn check(&self, obs: &Observation) -> Result<(), EstimatorError> {
