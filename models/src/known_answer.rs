@@ -17,7 +17,7 @@
 //! they were trained on; the house is that episode's. [`houses`] plays the same stories in many
 //! houses, [`play`] runs a memory over them and [`score`] says how often it gets each right.
 
-use anyhow::{Context, Result};
+use crate::error::{Result, ensure};
 use obm_world::episode::Split;
 use obm_world::observation::Detection;
 use obm_world::sim::dynamics::{ClassDynamics, Motion};
@@ -112,7 +112,7 @@ pub const NEAR: f64 = 0.05;
 pub fn episodes(config: Configuration, seed: u64, index: u64) -> Result<Option<Vec<KnownAnswer>>> {
     let sim_config = HouseholdConfig::new(config);
     let sim = household::generate(&sim_config, Split::Test, seed, index);
-    let house = sim.episode.house.clone().context("a household episode has a house")?;
+    let house = sim.episode.house.clone().ok_or_else(|| crate::Error::Invalid("a household episode has a house".into()))?;
     let first_cloud = |class: ObjectClass| -> Option<Cloud> {
         sim.frames.iter().zip(&sim.episode.steps).find_map(|(frame, step)| match (&step.obs, frame.observed) {
             (Observation::Detection { detection: d, .. }, Some(i)) if frame.objects[i].class == class => {
@@ -123,7 +123,7 @@ pub fn episodes(config: Configuration, seed: u64, index: u64) -> Result<Option<V
     };
     let habits = config.classes();
     let class_where = |habit: fn(&ClassDynamics) -> bool| {
-        habits.iter().find(|d| habit(d)).map(|d| d.class).context("every configuration has each habit")
+        habits.iter().find(|d| habit(d)).map(|d| d.class).ok_or_else(|| crate::Error::Invalid("every configuration has each habit".into()))
     };
     let (sideways, forward, jumper) = (
         class_where(|d| d.motion == Motion::Horizontal)?,
@@ -138,7 +138,7 @@ pub fn episodes(config: Configuration, seed: u64, index: u64) -> Result<Option<V
         return Ok(None);
     };
     let ids: Vec<TableId> = house.tables.iter().map(|t| t.id).collect();
-    anyhow::ensure!(ids.len() >= 7, "the known-answer episodes need a house of at least 7 tables");
+    ensure!(ids.len() >= 7, Invalid, "the known-answer episodes need a house of at least 7 tables");
     // Tables apart in the world's order, and the table a jumper on `t1` lands on.
     let (t0, t1, t2, after_t1) = (ids[0], ids[3], ids[6], ids[4]);
     let empty = |t: u64| Observation::Empty { t };
@@ -281,7 +281,7 @@ pub fn houses(config: Configuration, seed: u64, count: usize) -> Result<Vec<Vec<
     let mut found = Vec::with_capacity(count);
     let mut index = 0;
     while found.len() < count {
-        anyhow::ensure!(index < 4 * count as u64 + 16, "too few test episodes of {config} show all three classes");
+        ensure!(index < 4 * count as u64 + 16, Invalid, "too few test episodes of {config} show all three classes");
         if let Some(episodes) = episodes(config, seed, index)? {
             found.push(episodes);
         }

@@ -14,6 +14,7 @@
 pub mod batch_clustering;
 pub mod clustering;
 pub mod ds_slam;
+pub mod error;
 pub mod estimator;
 pub mod features;
 pub mod fetch;
@@ -33,4 +34,5 @@ pub mod shape;
 pub mod strands;
 pub mod tracker;
 
+pub use error::{Error, FileError, OnFile, Result};
 pub use estimator::{Estimator, Hypothesis, Step};

@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Result, fail};
 use obm_world::episode::{Episode, TruthEntry};
 use obm_world::sim::HouseholdConfig;
 use obm_world::sim::household::Frame;
@@ -91,7 +91,7 @@ impl LearnedWeights {
 
     /// A fresh memory over the loaded weights of `kind`.
     pub fn estimator(&self, kind: LearnedKind) -> Result<Box<dyn Estimator>> {
-        let Some(net) = self.nets.iter().find(|n| n.kind() == kind) else { bail!("{} needs weights", kind.title()) };
+        let Some(net) = self.nets.iter().find(|n| n.kind() == kind) else { fail!(Unsupported, "{} needs weights", kind.title()) };
         net.estimator()
     }
 }
@@ -103,7 +103,7 @@ pub fn household_estimator(
     sim: &SimulatedContext<'_>,
     weights: &LearnedWeights,
 ) -> Result<Box<dyn Estimator>> {
-    let house = sim.episode.house.as_ref().context("a household episode has a house")?;
+    let house = sim.episode.house.as_ref().ok_or_else(|| crate::Error::Invalid("a household episode has a house".into()))?;
     Ok(match method {
         Method::Oracle => Box::new(Oracle::new(sim.episode, sim.frames, sim.config.dynamics, MAX_OBJECTS_SEEN)),
         Method::Clustering => Box::new(Clustering::new(house, object_counts(sim.episode), MAX_OBJECTS_SEEN)),
@@ -127,7 +127,7 @@ pub fn untraced_household_estimator(
         Method::Daf => tracker(Association::MaximumLikelihood),
         Method::Jpda => tracker(Association::JointProbabilistic),
         Method::Oracle | Method::Clustering => {
-            bail!("{method} needs the simulation behind an episode (the objects' identities or number)")
+            fail!(Unsupported, "{method} needs the simulation behind an episode (the objects' identities or number)")
         }
         _ => from_observations(method, house, weights)?,
     })
@@ -144,7 +144,7 @@ fn from_observations(method: Method, house: &House, weights: &LearnedWeights) ->
         Method::Strands => Box::new(Strands::new(house, StrandsParams::default(), slots)),
         Method::DsSlam => Box::new(DsSlam::new(house, DsSlamParams::default(), slots)),
         Method::Oracle | Method::Clustering | Method::Daf | Method::Jpda => {
-            bail!("{method} needs more than the house and the observations")
+            fail!(Unsupported, "{method} needs more than the house and the observations")
         }
     })
 }
@@ -152,11 +152,11 @@ fn from_observations(method: Method, house: &House, weights: &LearnedWeights) ->
 /// Builds `method` for a kitchen episode (no household simulation behind it: the methods that need the
 /// true household models or the simulation trace do not run here).
 pub fn kitchen_estimator(method: Method, episode: &Episode, weights: &LearnedWeights) -> Result<Box<dyn Estimator>> {
-    let house = episode.house.as_ref().context("a kitchen episode has a house")?;
+    let house = episode.house.as_ref().ok_or_else(|| crate::Error::Invalid("a kitchen episode has a house".into()))?;
     Ok(match method {
         Method::Clustering => Box::new(Clustering::new(house, object_counts(episode), MAX_OBJECTS_SEEN)),
         Method::Daf | Method::Jpda | Method::Oracle => {
-            bail!("{method} needs the household simulator's models and trace, which the kitchen does not have")
+            fail!(Unsupported, "{method} needs the household simulator's models and trace, which the kitchen does not have")
         }
         _ => from_observations(method, house, weights)?,
     })

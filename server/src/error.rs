@@ -1,4 +1,6 @@
-//! Every failure the API answers with: a status and `{"error":{"code":..,"message":..}}`.
+//! The server's errors: [`ApiError`], every failure the API answers with (a status and
+//! `{"error":{"code":..,"message":..}}`), and [`Error`], what can keep the server from starting,
+//! restoring a session or storing what it accepted.
 
 use axum::Json;
 use axum::extract::rejection::{JsonRejection, QueryRejection};
@@ -6,7 +8,45 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde_json::json;
 
+use obm_models::FileError;
+use obm_models::estimator::EstimatorError;
+
 use crate::session::SessionError;
+
+/// Why the server could not start, restore or store something. Like the other crates' errors, each
+/// message is whole on one line.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The database refused a statement.
+    #[error("the database failed: {0}")]
+    Database(#[from] rusqlite::Error),
+    /// A file or directory (the database, a recording) that cannot be opened, created or renamed.
+    #[error(transparent)]
+    File(#[from] FileError),
+    /// What the database holds does not parse (a stored session, snapshot or observation).
+    #[error("{0}")]
+    Corrupt(String),
+    /// A request that cannot make a session (tables the model has no channel for).
+    #[error("{0}")]
+    Invalid(String),
+    /// Loading or building a model.
+    #[error(transparent)]
+    Models(#[from] obm_models::Error),
+    /// Opening a session's recording.
+    #[error(transparent)]
+    Recording(#[from] obm_viewer::Error),
+    /// The memory refused a stored snapshot or a logged observation.
+    #[error(transparent)]
+    Estimator(#[from] EstimatorError),
+    /// The listener, the runtime or a thread of the server.
+    #[error("{what}: {cause}")]
+    Io { what: &'static str, cause: std::io::Error },
+    /// The server's thread ended without an answer (it panicked).
+    #[error("the server thread {0}")]
+    Thread(&'static str),
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 /// An error answer. `code` is stable and machine-readable; `message` says what to fix.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -22,7 +22,6 @@ use std::ops::Deref;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, RwLock};
 
-use anyhow::{Context, Result};
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::StatusCode;
@@ -34,7 +33,8 @@ use obm_world::sim::Configuration;
 use rand::Rng;
 use tokio::sync::Semaphore;
 
-use crate::error::ApiError;
+use crate::error::{ApiError, Error, Result};
+use obm_models::OnFile;
 use crate::session::{Session, SessionSpec};
 use crate::store::{Durability, Store};
 
@@ -114,7 +114,7 @@ impl AppState {
     pub fn open(config: ServerConfig) -> Result<AppState> {
         let store = Store::open(&config.data_dir.join("obm.sqlite3"), config.durability)?;
         if let Some(dir) = &config.recordings {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            std::fs::create_dir_all(dir).on_file("create", dir)?;
         }
         let app = AppState(Arc::new(Inner {
             work: Arc::new(Semaphore::new(config.queue.max(1))),
@@ -126,10 +126,10 @@ impl AppState {
         }));
         for stored in app.store.sessions()? {
             let restored = serde_json::from_str::<SessionSpec>(&stored.spec)
-                .context("its stored request does not parse")
+                .map_err(|e| Error::Corrupt(format!("its stored request does not parse: {e}")))
                 .and_then(|spec| {
-                    let kind = spec.model.parse::<LearnedKind>().map_err(anyhow::Error::msg)?;
-                    let net = app.net(kind, spec.config).map_err(|e| anyhow::anyhow!(e.message))?;
+                    let kind = spec.model.parse::<LearnedKind>().map_err(Error::Invalid)?;
+                    let net = app.net(kind, spec.config).map_err(|e| Error::Invalid(e.message))?;
                     Session::restore(stored.id.clone(), spec, &net, &app.store, app.recording_path(&stored.id))
                         .map(|s| s.with_snapshot_every(app.config.snapshot_every))
                 });
@@ -193,7 +193,10 @@ impl AppState {
         let id: String = format!("{:032x}", rand::rng().random::<u128>());
         let json = serde_json::to_string(&spec).map_err(ApiError::internal)?;
         let session = Session::new(id.clone(), spec, &net, self.recording_path(&id))
-            .map_err(|e| ApiError::invalid("invalid_session", format!("{e:#}")))?
+            .map_err(|e| match e {
+                Error::Invalid(message) => ApiError::invalid("invalid_session", message),
+                other => ApiError::internal(other),
+            })?
             .with_snapshot_every(self.config.snapshot_every);
         if let Err(e) = self.store.create_session(&id, &json) {
             session.close();
@@ -278,8 +281,11 @@ pub async fn serve(
     app: AppState,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
-    axum::serve(listener, router(app.clone())).with_graceful_shutdown(shutdown).await.context("the server failed")?;
-    tokio::task::spawn_blocking(move || app.close_all()).await?;
+    axum::serve(listener, router(app.clone()))
+        .with_graceful_shutdown(shutdown)
+        .await
+        .map_err(|cause| Error::Io { what: "the server failed", cause })?;
+    tokio::task::spawn_blocking(move || app.close_all()).await.map_err(|_| Error::Thread("closing the sessions panicked"))?;
     Ok(())
 }
 
@@ -315,30 +321,34 @@ impl RunningServer {
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<SocketAddr>>();
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let thread = std::thread::Builder::new().name("obm-server".into()).spawn(move || -> Result<()> {
-            let runtime = config.runtime()?;
+            let runtime = config.runtime().map_err(|cause| Error::Io { what: "cannot start the runtime", cause })?;
             runtime.block_on(async move {
                 let started = async {
                     let app = AppState::open(config.clone())?;
-                    let listener = tokio::net::TcpListener::bind(config.addr).await.context("cannot bind")?;
-                    Ok::<_, anyhow::Error>((app, listener))
+                    let listener = tokio::net::TcpListener::bind(config.addr)
+                        .await
+                        .map_err(|cause| Error::Io { what: "cannot bind", cause })?;
+                    Ok::<_, Error>((app, listener))
                 }
                 .await;
                 let (app, listener) = match started {
                     Ok(v) => v,
+                    // The error goes to the caller of `start`, which returns it; nobody joins this thread.
                     Err(e) => {
-                        let message = format!("{e:#}");
                         let _ = ready_tx.send(Err(e));
-                        anyhow::bail!(message);
+                        return Ok(());
                     }
                 };
-                let _ = ready_tx.send(Ok(listener.local_addr()?));
+                let addr = listener.local_addr().map_err(|cause| Error::Io { what: "cannot bind", cause })?;
+                let _ = ready_tx.send(Ok(addr));
                 serve(listener, app, async {
                     let _ = stop_rx.await;
                 })
                 .await
             })
-        })?;
-        let addr = ready_rx.recv().context("the server thread ended before it was ready")??;
+        })
+        .map_err(|cause| Error::Io { what: "cannot start the server thread", cause })?;
+        let addr = ready_rx.recv().map_err(|_| Error::Thread("ended before it was ready"))??;
         Ok(RunningServer { addr, stop: Some(stop_tx), thread: Some(thread) })
     }
 
@@ -357,7 +367,7 @@ impl RunningServer {
             let _ = stop.send(());
         }
         match self.thread.take() {
-            Some(t) => t.join().map_err(|_| anyhow::anyhow!("the server thread panicked"))?,
+            Some(t) => t.join().map_err(|_| Error::Thread("panicked"))?,
             None => Ok(()),
         }
     }

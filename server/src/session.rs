@@ -10,7 +10,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
+use obm_models::OnFile;
 use obm_models::estimator::{Estimator, Hypothesis, MemorySnapshot, Step};
 use obm_models::fetch::{self, FetchPlan};
 use obm_models::learned::LearnedNet;
@@ -20,6 +20,7 @@ use obm_world::sim::{Configuration, HouseholdConfig};
 use obm_world::{House, ObjectClass, Observation};
 use serde::{Deserialize, Serialize};
 
+use crate::error::{Error, Result};
 use crate::metrics::{Metrics, Phase};
 use crate::store::Store;
 
@@ -84,12 +85,11 @@ pub struct Session {
 
 impl Session {
     /// A new, empty session. `recording` is the .rrd file its steps go to, if any.
-    pub fn new(id: String, spec: SessionSpec, net: &LearnedNet, recording: Option<PathBuf>) -> anyhow::Result<Session> {
+    pub fn new(id: String, spec: SessionSpec, net: &LearnedNet, recording: Option<PathBuf>) -> Result<Session> {
         let tables = net.dims().tables;
-        anyhow::ensure!(
-            spec.house.tables.iter().all(|t| (t.id as usize) < tables),
-            "the model knows tables 0..{tables}"
-        );
+        if spec.house.tables.iter().any(|t| t.id as usize >= tables) {
+            return Err(Error::Invalid(format!("the model knows tables 0..{tables}")));
+        }
         let memory = net.estimator()?;
         let recorder = match &recording {
             Some(path) => {
@@ -122,24 +122,28 @@ impl Session {
         net: &LearnedNet,
         store: &Store,
         recording: Option<PathBuf>,
-    ) -> anyhow::Result<Session> {
+    ) -> Result<Session> {
         let snapshot = store.snapshot(&id)?;
         if let (Some(path), Some((seq, _))) = (&recording, &snapshot)
             && path.exists()
         {
             let kept = path.with_extension(format!("until-{seq}.rrd"));
-            std::fs::rename(path, &kept).with_context(|| format!("cannot keep {}", path.display()))?;
+            std::fs::rename(path, &kept).on_file("keep", path)?;
         }
         let mut session = Session::new(id, spec, net, recording)?;
         if let Some((seq, json)) = snapshot {
-            let stored: StoredSnapshot = serde_json::from_str(&json).context("a stored snapshot does not parse")?;
+            let stored: StoredSnapshot = serde_json::from_str(&json)
+                .map_err(|e| Error::Corrupt(format!("a stored snapshot does not parse: {e}")))?;
             session.memory.restore(&stored.memory)?;
             session.last_t = stored.last_t;
             session.accepted = seq;
         }
         for json in store.observations(&session.id, session.accepted)? {
-            let obs: Observation = serde_json::from_str(&json).context("a logged observation does not parse")?;
-            let (memory, steps) = session.step_copy(std::slice::from_ref(&obs))?;
+            let obs: Observation = serde_json::from_str(&json)
+                .map_err(|e| Error::Corrupt(format!("a logged observation does not parse: {e}")))?;
+            let (memory, steps) = session
+                .step_copy(std::slice::from_ref(&obs))
+                .map_err(|e| Error::Corrupt(format!("the memory refuses a logged observation: {e}")))?;
             session.commit_in_memory(memory, std::slice::from_ref(&obs), &steps);
         }
         Ok(session)
@@ -291,9 +295,10 @@ impl Session {
 
     /// A snapshot failure is not an error of the request: the log still holds everything.
     fn save_snapshot(&self, store: &Store) {
-        let saved = self.memory.snapshot().map_err(anyhow::Error::from).and_then(|memory| {
+        let saved = self.memory.snapshot().map_err(Error::from).and_then(|memory| {
             let Some(memory) = memory else { return Ok(()) };
-            let json = serde_json::to_string(&StoredSnapshot { memory, last_t: self.last_t })?;
+            let json = serde_json::to_string(&StoredSnapshot { memory, last_t: self.last_t })
+                .map_err(|e| Error::Corrupt(format!("a snapshot does not serialise: {e}")))?;
             store.save_snapshot(&self.id, self.accepted, &json)
         });
         if let Err(e) = saved {

@@ -20,7 +20,9 @@ use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use obm_models::OnFile;
+
+use crate::error::{Error, Result};
 use rusqlite::{Connection, OptionalExtension, params};
 
 /// How hard a commit is pushed to disk (see the module docs).
@@ -55,10 +57,10 @@ struct Checkpointer {
 
 impl Checkpointer {
     fn start(path: PathBuf, durability: Durability, writer: Arc<Mutex<Connection>>) -> Result<Checkpointer> {
-        let conn = Connection::open(&path).with_context(|| format!("cannot open the database {}", path.display()))?;
+        let conn = Connection::open(&path).on_file("open the database", &path)?;
         conn.pragma_update(None, "synchronous", if durability == Durability::Power { "FULL" } else { "OFF" })?;
         let checkpoint = |conn: &Connection| {
-            conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(())).map_err(anyhow::Error::from)
+            conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()))
         };
         let (stop, stopped) = mpsc::channel::<()>();
         let thread = std::thread::Builder::new().name("obm-checkpoint".into()).spawn(move || {
@@ -75,7 +77,8 @@ impl Checkpointer {
                     break;
                 }
             }
-        })?;
+        })
+        .map_err(|cause| Error::Io { what: "cannot start the checkpoint thread", cause })?;
         Ok(Checkpointer { stop, thread: Some(thread) })
     }
 }
@@ -100,9 +103,9 @@ pub struct StoredSession {
 impl Store {
     pub fn open(path: &Path, durability: Durability) -> Result<Store> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            std::fs::create_dir_all(dir).on_file("create", dir)?;
         }
-        let conn = Connection::open(path).with_context(|| format!("cannot open the database {}", path.display()))?;
+        let conn = Connection::open(path).on_file("open the database", path)?;
         let sync = match durability {
             Durability::Process => "NORMAL",
             Durability::Power => "FULL",
@@ -130,7 +133,7 @@ impl Store {
                  memory TEXT NOT NULL
              );",
         )
-        .context("cannot create the database's tables")?;
+        .on_file("create the tables of", path)?;
         let conn = Arc::new(Mutex::new(conn));
         let checkpointer = Checkpointer::start(path.to_path_buf(), durability, conn.clone())?;
         Ok(Store { _checkpointer: checkpointer, conn })

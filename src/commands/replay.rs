@@ -82,7 +82,7 @@ fn read_episode(path: &Path, index: u64) -> Result<Episode> {
 /// index and must reproduce the episode's observations exactly.
 fn estimator(model: Method, episode: &Episode, weights: &Path) -> Result<Box<dyn Estimator>> {
     if let Some(kind) = model.learned() {
-        return LearnedNet::load(kind, weights)?.estimator();
+        return Ok(LearnedNet::load(kind, weights)?.estimator()?);
     }
     let config = episode.config.with_context(|| format!("{} needs a simulated household episode", model.name()))?;
     let mut sim_config = HouseholdConfig::new(config);
@@ -106,7 +106,7 @@ fn estimator(model: Method, episode: &Episode, weights: &Path) -> Result<Box<dyn
         );
     }
     let context = SimulatedContext { episode, config: &sim_config, frames: &sim.frames };
-    methods::household_estimator(model, &context, &LearnedWeights::default())
+    Ok(methods::household_estimator(model, &context, &LearnedWeights::default())?)
 }
 
 pub fn run(args: &ReplayArgs) -> Result<()> {

@@ -9,6 +9,7 @@
 //! - [`training`]: training scalars;
 //! - [`plots`]: static report figures (the object-recovery curve).
 
+pub mod error;
 pub mod memory;
 pub mod plots;
 pub mod recording;
@@ -16,6 +17,7 @@ pub mod shapes;
 pub mod simulation;
 pub mod training;
 
+pub use error::{Error, Result};
 pub use memory::MemoryRecorder;
 pub use recording::{Sinks, memory_blueprint, memory_layout};
 pub use simulation::record_household_episode;

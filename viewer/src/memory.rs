@@ -27,7 +27,7 @@
 //! entity each with an instance per slot or object rather than an entity each: logging costs per
 //! call, and a third as many calls keeps recording cheap beside the model (docs/BENCHMARKS.md).
 
-use anyhow::{Context, Result};
+use crate::error::{Error, Result};
 use obm_models::estimator::{Hypothesis, Step};
 use obm_models::fetch::FetchPlan;
 use obm_models::metrics::ObjectScore;
@@ -216,7 +216,7 @@ impl MemoryRecorder {
         let mut first_error = None;
         for (entity, p) in std::mem::take(&mut self.pending) {
             if let Err(e) = self.send_entity(&entity, p) {
-                first_error.get_or_insert(e.context(format!("entity {entity}")));
+                first_error.get_or_insert(Error::Entity { entity, cause: Box::new(e) });
             }
         }
         self.buffered_steps = 0;
@@ -285,7 +285,7 @@ impl MemoryRecorder {
         let (mut positions, mut labels) = (vec![], vec![]);
         for entry in truth {
             let TruthEntry::Object { object, class, table, offset, mesh, .. } = entry else { continue };
-            let table = self.house.table(*table).context("the truth names an unknown table")?;
+            let table = self.house.table(*table).ok_or_else(|| Error::Invalid("the truth names an unknown table".into()))?;
             positions.push(table.to_world([offset[0], offset[1], SLOT_HEIGHT]).map(|v| v as f32));
             labels.push(format!("true {object}: {class} {mesh}"));
         }

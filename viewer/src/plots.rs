@@ -6,7 +6,8 @@
 use std::path::Path;
 use std::sync::Once;
 
-use anyhow::{Result, anyhow};
+use crate::error::{Result};
+use obm_models::OnFile;
 use obm_models::report::MethodResult;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
@@ -27,7 +28,7 @@ fn register_fonts() {
 pub fn recovery_plot(path: &Path, title: &str, methods: &[MethodResult]) -> Result<()> {
     register_fonts();
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+    root.fill(&WHITE).on_file("draw", path)?;
     let longest = methods
         .iter()
         .flat_map(|m| m.recovery.iter().filter(|p| p.objects >= MIN_OBJECTS).map(|p| p.steps_since_seen))
@@ -40,14 +41,14 @@ pub fn recovery_plot(path: &Path, title: &str, methods: &[MethodResult]) -> Resu
         .x_label_area_size(44)
         .y_label_area_size(56)
         .build_cartesian_2d(0..longest, 0.0..1.0)
-        .map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+        .on_file("draw", path)?;
     chart
         .configure_mesh()
         .x_desc("steps since the object was last seen")
         .y_desc("objects on the right table")
         .label_style(("sans-serif", 15))
         .draw()
-        .map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+        .on_file("draw", path)?;
     for (i, m) in methods.iter().enumerate() {
         let colour = Palette99::pick(i).to_rgba();
         let points: Vec<(usize, f64)> = m
@@ -58,7 +59,7 @@ pub fn recovery_plot(path: &Path, title: &str, methods: &[MethodResult]) -> Resu
             .collect();
         chart
             .draw_series(LineSeries::new(points, colour.stroke_width(2)))
-            .map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?
+            .on_file("draw", path)?
             .label(m.method.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
     }
@@ -69,7 +70,7 @@ pub fn recovery_plot(path: &Path, title: &str, methods: &[MethodResult]) -> Resu
         .label_font(("sans-serif", 15))
         .position(SeriesLabelPosition::UpperRight)
         .draw()
-        .map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
-    root.present().map_err(|e| anyhow!("cannot write {}: {e}", path.display()))?;
+        .on_file("draw", path)?;
+    root.present().on_file("write", path)?;
     Ok(())
 }

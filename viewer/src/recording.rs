@@ -4,7 +4,8 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, OnceLock};
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Error, Result};
+use obm_models::OnFile;
 use rerun::blueprint::{
     BarChartView, Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial3DView, Tabs, TextDocumentView,
     TextLogView, TimeSeriesView, Vertical,
@@ -54,7 +55,7 @@ impl EncodedBlueprint {
                 _ => {}
             }
         }
-        let activation = activation.context("rerun sent no activation command with the blueprint")?;
+        let activation = activation.ok_or_else(|| Error::Invalid("rerun sent no activation command with the blueprint".into()))?;
         Ok(EncodedBlueprint { messages, activation })
     }
 
@@ -83,14 +84,16 @@ pub fn open(recording_id: &str, sinks: &Sinks, blueprint: &EncodedBlueprint) -> 
     let builder = RecordingStreamBuilder::new(APPLICATION_ID).recording_id(recording_id).send_properties(true);
     let grpc = |url: &str| -> Result<GrpcSink> {
         let uri =
-            url.parse().with_context(|| format!("{url:?} is not a Rerun viewer URL (try {DEFAULT_VIEWER_URL})"))?;
+            url.parse().map_err(|e| {
+                Error::Invalid(format!("{url:?} is not a Rerun viewer URL (try {DEFAULT_VIEWER_URL}): {e}"))
+            })?;
         Ok(GrpcSink::new(uri))
     };
     let file = |path: &PathBuf| {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            std::fs::create_dir_all(dir).on_file("create", dir)?;
         }
-        FileSink::new(path).with_context(|| format!("cannot write the recording {}", path.display()))
+        FileSink::new(path).on_file("write the recording", path)
     };
     let rec = match (&sinks.file, &sinks.connect) {
         // The URL first: a bad one must not leave an empty file behind.
@@ -100,7 +103,7 @@ pub fn open(recording_id: &str, sinks: &Sinks, blueprint: &EncodedBlueprint) -> 
         }
         (Some(path), None) => builder.set_sinks((file(path)?,))?,
         (None, Some(url)) => builder.set_sinks((grpc(url)?,))?,
-        (None, None) => bail!("a recording needs a file or a viewer to go to"),
+        (None, None) => return Err(Error::Invalid("a recording needs a file or a viewer to go to".into())),
     };
     rec.send_blueprint(blueprint.messages.clone(), blueprint.activation.clone());
     Ok(rec)
@@ -154,9 +157,9 @@ pub fn memory_blueprint(roots: &[&str]) -> Blueprint {
 /// it (`rerun rrd verify` passes). Flush the stream first so that the file holds every logged step.
 pub fn finalised_copy(path: &std::path::Path) -> Result<Vec<u8>> {
     use rerun::external::re_log_encoding::{DecoderApp, Encoder};
-    let file = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let file = std::fs::File::open(path).on_file("read", path)?;
     let messages = DecoderApp::decode_lazy(std::io::BufReader::new(file))
         .collect::<Result<Vec<_>, _>>()
-        .with_context(|| format!("cannot decode {}", path.display()))?;
-    Encoder::encode(messages.iter().map(Ok)).context("cannot re-encode the recording")
+        .on_file("decode", path)?;
+    Ok(Encoder::encode(messages.iter().map(Ok)).on_file("re-encode", path)?)
 }

@@ -6,7 +6,7 @@
 //! holding at least [`CLOUD_SHOWN`], sized by its value, so that a wrong shape can be traced to the
 //! clouds the attention gave the slot.
 
-use anyhow::Result;
+use crate::error::Result;
 use obm_models::estimator::Step;
 pub use obm_models::shape::reconstruction::CLOUD_SHOWN;
 use obm_models::shape::reconstruction::{ShapeChange, SlotShapes};

@@ -17,7 +17,8 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::error::{Error, Result};
+use obm_models::OnFile;
 use obm_world::Observation;
 use obm_world::episode::Episode;
 use obm_world::house::House;
@@ -36,9 +37,9 @@ pub fn record_household_episode(sim: &SimulatedEpisode, dynamics: &DynamicsParam
         .recording_id(format!("simulate-{}-{}-{}", sim.episode.split, sim.episode.seed, sim.episode.episode))
         .send_properties(true)
         .save(path)
-        .with_context(|| format!("cannot write the recording {}", path.display()))?;
+        .on_file("write the recording", path)?;
     log_household_episode(&rec, sim, dynamics)?;
-    rec.flush_blocking().context("flushing the recording")?;
+    rec.flush_blocking().map_err(|e| Error::Flush(e.to_string()))?;
     Ok(())
 }
 
@@ -88,7 +89,7 @@ pub fn log_house(rec: &RecordingStream, house: &House) -> Result<()> {
 /// Logs a whole simulated episode into `rec`.
 pub fn log_household_episode(rec: &RecordingStream, sim: &SimulatedEpisode, dynamics: &DynamicsParams) -> Result<()> {
     let Episode { house: Some(house), steps, .. } = &sim.episode else {
-        anyhow::bail!("only episodes with a house can be recorded");
+        return Err(Error::Invalid("only episodes with a house can be recorded".into()));
     };
     log_house(rec, house)?;
     let lib = ShapeLibrary::standard();
@@ -121,7 +122,7 @@ pub fn log_household_episode(rec: &RecordingStream, sim: &SimulatedEpisode, dyna
         rec.set_time_sequence("step", step as i64);
         rec.set_duration_secs("time", ep_step.obs.t() as f64 * seconds_per_step);
         for o in &frame.objects {
-            let table = house.table(o.table).context("object on an unknown table")?;
+            let table = house.table(o.table).ok_or_else(|| Error::Invalid("object on an unknown table".into()))?;
             let origin = table.to_world([o.offset[0], o.offset[1], 0.0]);
             rec.log(
                 format!("world/objects/{}", o.id),
@@ -151,7 +152,7 @@ pub fn log_household_episode(rec: &RecordingStream, sim: &SimulatedEpisode, dyna
         match (&ep_step.obs, frame.observed) {
             (Observation::Detection { detection, .. }, Some(i)) => {
                 let o = &frame.objects[i];
-                let table = house.table(detection.table).context("detection on an unknown table")?;
+                let table = house.table(detection.table).ok_or_else(|| Error::Invalid("detection on an unknown table".into()))?;
                 line += &format!("table {} object {} ({}, {})", detection.table, o.id, o.class, o.mesh);
                 match &detection.points {
                     Some(points) => {

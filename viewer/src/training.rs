@@ -3,7 +3,8 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::error::{Error, Result};
+use obm_models::OnFile;
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
 use crate::simulation::APPLICATION_ID;
@@ -18,7 +19,7 @@ impl TrainingRecorder {
             .recording_id(format!("train-{run}"))
             .send_properties(true)
             .save(path)
-            .with_context(|| format!("cannot write the training recording {}", path.display()))?;
+            .on_file("write the training recording", path)?;
         Ok(TrainingRecorder { rec })
     }
 
@@ -33,7 +34,7 @@ impl TrainingRecorder {
 
     /// Flushes and finalises the file.
     pub fn finish(self) -> Result<()> {
-        self.rec.flush_blocking().context("flushing the training recording")?;
+        self.rec.flush_blocking().map_err(|e| Error::Flush(e.to_string()))?;
         Ok(())
     }
 }

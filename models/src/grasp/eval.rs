@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::OnceLock;
 
-use anyhow::Result;
+use crate::Result;
 use obm_world::ObjectClass;
 use obm_world::episode::Episode;
 use obm_world::sim::occupancy::GRID_RESOLUTION;

@@ -3,7 +3,6 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
@@ -12,6 +11,8 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use super::SlotFilter;
+use crate::error::{OnFile, Result, ensure};
+use crate::Error;
 
 /// The repository's `models/weights`, where `obm train` writes and everything else finds the shipped
 /// checkpoints: `$OBM_WEIGHTS_DIR` if set, else `models/weights` in the working directory (the
@@ -53,16 +54,18 @@ impl CheckpointMeta {
 
     /// The architecture, if the checkpoint holds an `M`.
     pub fn config_of<M: SlotFilter>(&self) -> Result<M::Config> {
-        anyhow::ensure!(
+        ensure!(
             self.model == M::KIND.name(),
+            Checkpoint,
             "the checkpoint holds a {} model, not {}",
             self.model,
             M::KIND.name()
         );
         // Configs refuse unknown fields: a field this build does not know is an architecture it would
         // otherwise silently build without (a checkpoint written by a newer obm).
-        serde_json::from_value(self.config.clone())
-            .context("the checkpoint's architecture is unreadable (one written by a newer obm?)")
+        serde_json::from_value(self.config.clone()).map_err(|e| {
+            Error::Checkpoint(format!("the checkpoint's architecture is unreadable (one written by a newer obm?): {e}"))
+        })
     }
 }
 
@@ -79,32 +82,35 @@ pub fn optimizer_path(weights: &Path) -> PathBuf {
 
 pub fn save(varmap: &VarMap, meta: &CheckpointMeta, weights: &Path) -> Result<()> {
     if let Some(dir) = weights.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(dir).on_file("create", dir)?;
     }
     // Write to temporary names and rename, so that an interrupted save never leaves a torn checkpoint.
     let tmp = weights.with_extension("safetensors.tmp");
-    varmap.save(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    varmap.save(&tmp).on_file("write", &tmp)?;
     let meta_tmp = weights.with_extension("json.tmp");
-    std::fs::write(&meta_tmp, serde_json::to_string_pretty(meta)?)?;
-    std::fs::rename(&tmp, weights)?;
-    std::fs::rename(&meta_tmp, meta_path(weights))?;
+    std::fs::write(&meta_tmp, serde_json::to_string_pretty(meta)?).on_file("write", &meta_tmp)?;
+    std::fs::rename(&tmp, weights).on_file("rename into place", weights)?;
+    std::fs::rename(&meta_tmp, meta_path(weights)).on_file("rename into place", &meta_path(weights))?;
     Ok(())
 }
 
 pub fn load_meta(weights: &Path) -> Result<CheckpointMeta> {
     let path = meta_path(weights);
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{} is not a checkpoint description", path.display()))
+    let text = std::fs::read_to_string(&path).on_file("read", &path)?;
+    serde_json::from_str(&text)
+        .map_err(|e| Error::Checkpoint(format!("{} is not a checkpoint description: {e}", path.display())))
 }
 
 /// Loads a checkpoint of an `M`: the architecture from the JSON, then the weights into a freshly built
 /// model.
 pub fn load<M: SlotFilter>(weights: &Path, device: &Device) -> Result<(M, VarMap, CheckpointMeta)> {
     let meta = load_meta(weights)?;
-    let config = meta.config_of::<M>().with_context(|| format!("cannot load {}", weights.display()))?;
+    let config = meta
+        .config_of::<M>()
+        .map_err(|e| Error::Checkpoint(format!("cannot load {}: {e}", weights.display())))?;
     let mut varmap = VarMap::new();
     let net = M::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
-    varmap.load(weights).with_context(|| format!("cannot load weights from {}", weights.display()))?;
+    varmap.load(weights).on_file("load weights from", weights)?;
     Ok((net, varmap, meta))
 }
 

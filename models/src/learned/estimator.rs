@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use crate::Result;
 use candle_core::{D, Device, Tensor};
 use obm_world::Observation;
 

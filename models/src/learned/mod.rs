@@ -20,7 +20,6 @@ pub mod validation;
 use std::fmt;
 use std::path::Path;
 
-use anyhow::Context;
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use obm_world::episode::Episode;
@@ -211,10 +210,11 @@ pub trait FilterFn<R> {
 
 impl LearnedNet {
     /// Loads a `kind` checkpoint written by `obm train` (its architecture from the JSON beside it).
-    pub fn load(kind: LearnedKind, weights: &Path) -> anyhow::Result<LearnedNet> {
-        fn read<M: SlotFilter>(weights: &Path) -> anyhow::Result<M> {
-            let (net, _, _) = checkpoint::load::<M>(weights, &Device::Cpu)
-                .with_context(|| format!("cannot load {} from {}", M::KIND.title(), weights.display()))?;
+    pub fn load(kind: LearnedKind, weights: &Path) -> crate::Result<LearnedNet> {
+        fn read<M: SlotFilter>(weights: &Path) -> crate::Result<M> {
+            let (net, _, _) = checkpoint::load::<M>(weights, &Device::Cpu).map_err(|e| {
+                crate::Error::Checkpoint(format!("cannot load {} from {}: {e}", M::KIND.title(), weights.display()))
+            })?;
             Ok(net)
         }
         Ok(match kind {
@@ -254,10 +254,10 @@ impl LearnedNet {
     }
 
     /// A fresh memory (one session) over these weights, on the CPU.
-    pub fn estimator(&self) -> anyhow::Result<Box<dyn Estimator>> {
+    pub fn estimator(&self) -> crate::Result<Box<dyn Estimator>> {
         struct Fresh;
-        impl FilterFn<anyhow::Result<Box<dyn Estimator>>> for Fresh {
-            fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<Box<dyn Estimator>> {
+        impl FilterFn<crate::Result<Box<dyn Estimator>>> for Fresh {
+            fn call<M: SlotFilter>(self, net: &M) -> crate::Result<Box<dyn Estimator>> {
                 Ok(Box::new(LearnedEstimator::on_cpu(net.clone())?))
             }
         }
@@ -265,10 +265,10 @@ impl LearnedNet {
     }
 
     /// [`validate`] of these weights on `episodes`.
-    pub fn validate(&self, task: &TrainTask, episodes: &[Episode]) -> anyhow::Result<Validation> {
+    pub fn validate(&self, task: &TrainTask, episodes: &[Episode]) -> crate::Result<Validation> {
         struct Validate<'a>(&'a TrainTask, &'a [Episode]);
-        impl FilterFn<anyhow::Result<Validation>> for Validate<'_> {
-            fn call<M: SlotFilter>(self, net: &M) -> anyhow::Result<Validation> {
+        impl FilterFn<crate::Result<Validation>> for Validate<'_> {
+            fn call<M: SlotFilter>(self, net: &M) -> crate::Result<Validation> {
                 validate(net, self.0, self.1, &Device::Cpu)
             }
         }

@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use crate::error::{OnFile, Result, ensure};
+use crate::Error;
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use obm_world::episode::{Episode, Split};
@@ -340,7 +341,7 @@ pub fn train(
     command: &str,
     on_progress: impl FnMut(&Progress),
 ) -> Result<Validation> {
-    anyhow::ensure!(config.model.dims() == config.task.dims(), "the model's dimensions do not fit the task");
+    ensure!(config.model.dims() == config.task.dims(), Invalid, "the model's dimensions do not fit the task");
     let run = Run { config, weights, start, stop, command };
     match config.model {
         LearnedConfig::Obm(c) => train_model::<ObmNet>(c, &run, on_progress),
@@ -362,13 +363,13 @@ struct Run<'a> {
 /// returns the names set to zero. Refuses a variable whose shape differs, and a tensor of `source`
 /// that `varmap` lacks (a module the run would silently drop).
 pub fn load_warm_start(varmap: &VarMap, source: &Path) -> Result<Vec<String>> {
-    let held = candle_core::safetensors::load(source, &Device::Cpu)
-        .with_context(|| format!("cannot read the weights of {}", source.display()))?;
+    let held = candle_core::safetensors::load(source, &Device::Cpu).on_file("read the weights of", source)?;
     let data = varmap.data().lock().expect("varmap lock");
     let mut dropped: Vec<&String> = held.keys().filter(|name| !data.contains_key(*name)).collect();
     dropped.sort();
-    anyhow::ensure!(
+    ensure!(
         dropped.is_empty(),
+        Checkpoint,
         "{} holds {dropped:?}, which this run's model lacks: warm starts add modules, they do not remove them",
         source.display()
     );
@@ -376,8 +377,9 @@ pub fn load_warm_start(varmap: &VarMap, source: &Path) -> Result<Vec<String>> {
     for (name, var) in data.iter() {
         match held.get(name) {
             Some(t) => {
-                anyhow::ensure!(
+                ensure!(
                     t.shape() == var.shape(),
+                    Checkpoint,
                     "{} holds {name} as {:?}, this run's model as {:?}: warm starts add modules, they do not resize them",
                     source.display(),
                     t.dims(),
@@ -410,9 +412,9 @@ fn train_model<M: SlotFilter>(
     match how {
         Start::Resume if weights.exists() => {
             let meta = checkpoint::load_meta(weights)?;
-            anyhow::ensure!(meta.config_of::<M>()? == model, "the checkpoint's architecture differs from this run's");
+            ensure!(meta.config_of::<M>()? == model, Checkpoint, "the checkpoint's architecture differs from this run's");
             let mut vm = varmap.clone();
-            vm.load(weights).with_context(|| format!("cannot resume from {}", weights.display()))?;
+            vm.load(weights).on_file("resume from", weights)?;
             opt.load(&checkpoint::optimizer_path(weights))?;
             start = opt.step;
         }
@@ -420,11 +422,10 @@ fn train_model<M: SlotFilter>(
             // The kind must match; the architecture differs by the modules the run adds.
             checkpoint::load_meta(source)?
                 .config_of::<M>()
-                .with_context(|| format!("cannot warm-start from {}", source.display()))?;
+                .map_err(|e| Error::Checkpoint(format!("cannot warm-start from {}: {e}", source.display())))?;
             load_warm_start(&varmap, source)?;
             // The optimiser keeps zero moments for the variables the checkpoint lacks.
-            opt.load(&checkpoint::optimizer_path(source))
-                .with_context(|| format!("cannot read the optimiser state of {}", source.display()))?;
+            opt.load(&checkpoint::optimizer_path(source)).on_file("read the optimiser state of", source)?;
             start = opt.step;
         }
         Start::Resume | Start::Fresh => {}
@@ -503,7 +504,9 @@ fn train_model<M: SlotFilter>(
             sequences_per_second: (done * config.batch as u64) as f64 / started.elapsed().as_secs_f64(),
             validation: None,
         };
-        anyhow::ensure!(progress.loss.is_finite(), "the loss diverged at iteration {iteration}");
+        if !progress.loss.is_finite() {
+            return Err(Error::Diverged { loss: "loss", iteration });
+        }
         let last = iteration == end;
         if iteration % config.validate_every == 0 || last {
             let report = validate(&net, &config.task, &validation, &device)?;
@@ -529,7 +532,7 @@ fn train_model<M: SlotFilter>(
         }
         on_progress(&progress);
     }
-    last_report.ok_or_else(|| anyhow::anyhow!("nothing to train: the run had already reached iteration {end}"))
+    last_report.ok_or_else(|| Error::Invalid(format!("nothing to train: the run had already reached iteration {end}")))
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Validation: a learned filter's metrics on held-out episodes, by batched inference without noise
 //! (what training reports and what `obm eval` checks a checkpoint with).
 
-use anyhow::Result;
+use crate::Result;
 use candle_core::Device;
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::TaskSpec;

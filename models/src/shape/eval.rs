@@ -100,7 +100,7 @@ pub fn slot_matches<M: SlotFilter>(
     reading: MemoryReading,
     pairing: Pairing,
     device: &Device,
-) -> anyhow::Result<Vec<SlotMatch>> {
+) -> crate::Result<Vec<SlotMatch>> {
     let mut matches = Vec::new();
     for (c, chunk) in episodes.chunks(64).enumerate() {
         let batch = EpisodeBatch::from_episodes(chunk, &net.dims())?;
@@ -180,12 +180,15 @@ struct UpdateWeights {
 }
 
 /// Each step's [`UpdateWeights`]; an error for a filter without slot attention.
-fn update_weights<M: SlotFilter>(outputs: &[StepOutput]) -> anyhow::Result<Vec<UpdateWeights>> {
+fn update_weights<M: SlotFilter>(outputs: &[StepOutput]) -> crate::Result<Vec<UpdateWeights>> {
     outputs
         .iter()
         .map(|out| {
             let attention = out.attention.as_ref().ok_or_else(|| {
-                anyhow::anyhow!("the {} has no slot attention to gather its slots' clouds with", M::KIND.title())
+                crate::Error::Unsupported(format!(
+                    "the {} has no slot attention to gather its slots' clouds with",
+                    M::KIND.title()
+                ))
             })?;
             Ok(UpdateWeights {
                 attention: attention.to_dtype(DType::F64)?.to_vec2::<f64>()?,
@@ -331,7 +334,7 @@ pub fn evaluate_shapes<M: SlotFilter>(
     steps: &[usize],
     device: &Device,
     progress: impl FnMut(usize),
-) -> anyhow::Result<ShapeReport> {
+) -> crate::Result<ShapeReport> {
     let last = steps.iter().copied().max().unwrap_or(0);
     let mut report = ShapeReport { episodes: episodes.len(), ..ShapeReport::default() };
     // Each class's template and its any-pose average, made the first time the class is met.
@@ -408,13 +411,13 @@ impl<'a> ThresholdSearch<'a> {
     }
 
     /// The candidate with the best mean IoU, with its mean voxel accuracy and IoU.
-    pub fn best(&self) -> anyhow::Result<(f32, f64, f64)> {
+    pub fn best(&self) -> crate::Result<(f32, f64, f64)> {
         let (best, sum) = self
             .candidates
             .iter()
             .zip(&self.sums)
             .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
-            .ok_or_else(|| anyhow::anyhow!("no candidate thresholds"))?;
+            .ok_or_else(|| crate::Error::Invalid("no candidate thresholds".into()))?;
         let n = self.grids.max(1) as f64;
         Ok((*best, sum.0 / n, sum.1 / n))
     }
@@ -429,7 +432,7 @@ pub fn best_threshold<M: SlotFilter>(
     steps: &[usize],
     candidates: &[f32],
     device: &Device,
-) -> anyhow::Result<(f32, f64, f64)> {
+) -> crate::Result<(f32, f64, f64)> {
     let mut search = ThresholdSearch::new(candidates);
     predict_matched(net, head, episodes, steps, device, |m, grid| search.add(grid, &aligned_occupancy(m.mesh, m.yaw)))?;
     search.best()
@@ -453,7 +456,7 @@ impl ChunkGrids {
         chunk: &[Episode],
         steps: &[usize],
         device: &Device,
-    ) -> anyhow::Result<Self> {
+    ) -> crate::Result<Self> {
         let reading = MemoryReading::of(head.config());
         let matches = slot_matches(net, chunk, |t| steps.contains(&t), reading, Pairing::Matched, device)?;
         let mut keys: Vec<(usize, usize, usize)> =
@@ -490,7 +493,7 @@ fn for_each_chunk<M: SlotFilter>(
     steps: &[usize],
     device: &Device,
     mut each: impl FnMut(ChunkGrids, usize),
-) -> anyhow::Result<()> {
+) -> crate::Result<()> {
     let threads = rayon::current_num_threads().max(1);
     // Fewer episodes than a batch per thread are split evenly, so every thread has a batch.
     let batch = CHUNK.min(episodes.len().div_ceil(threads)).max(1);
@@ -499,7 +502,7 @@ fn for_each_chunk<M: SlotFilter>(
         let chunks: Vec<ChunkGrids> = part
             .par_chunks(batch)
             .map(|chunk| ChunkGrids::new(net, head, chunk, steps, device))
-            .collect::<anyhow::Result<_>>()?;
+            .collect::<crate::Result<_>>()?;
         for (chunk, its_episodes) in chunks.into_iter().zip(part.chunks(batch)) {
             done += its_episodes.len();
             each(chunk, done);
@@ -517,7 +520,7 @@ pub fn predict_matched<M: SlotFilter>(
     steps: &[usize],
     device: &Device,
     mut visit: impl FnMut(&SlotMatch, &[f32]),
-) -> anyhow::Result<()> {
+) -> crate::Result<()> {
     for_each_chunk(net, head, episodes, steps, device, |chunk, _| {
         for m in &chunk.matches {
             visit(m, chunk.grid_of(m));
@@ -536,7 +539,7 @@ pub fn map_matched<M: SlotFilter, R: Send>(
     device: &Device,
     f: impl Fn(&SlotMatch, &[f32]) -> R + Sync,
     mut progress: impl FnMut(usize),
-) -> anyhow::Result<Vec<R>> {
+) -> crate::Result<Vec<R>> {
     let mut out = Vec::new();
     for_each_chunk(net, head, episodes, steps, device, |chunk, done| {
         out.extend(chunk.matches.par_iter().map(|m| f(m, chunk.grid_of(m))).collect::<Vec<R>>());

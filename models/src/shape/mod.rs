@@ -25,7 +25,7 @@ pub mod train;
 
 use std::path::Path;
 
-use anyhow::Context;
+use crate::error::{OnFile, ensure};
 use candle_core::{D, DType, Device, Result, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use obm_world::sim::occupancy::{GRID_HALF_EXTENT, GRID_RESOLUTION, OccupancyGrid};
@@ -152,9 +152,10 @@ impl ShapeHead {
 
     /// What the head is conditioned on for each slot: its feature, followed by its cloud memory when the
     /// head reads it (an error if it does and there is none: a filter without slot attention).
-    pub fn inputs(&self, features: &[Vec<f32>], clouds: Option<&[Vec<f32>]>) -> anyhow::Result<Vec<Vec<f32>>> {
-        anyhow::ensure!(
+    pub fn inputs(&self, features: &[Vec<f32>], clouds: Option<&[Vec<f32>]>) -> crate::Result<Vec<Vec<f32>>> {
+        ensure!(
             features.iter().all(|f| f.len() == self.config.feature_dim),
+            Invalid,
             "the shape head reads slot features of width {}, and these are not",
             self.config.feature_dim
         );
@@ -162,9 +163,9 @@ impl ShapeHead {
             return Ok(features.to_vec());
         }
         let clouds = clouds.ok_or_else(|| {
-            anyhow::anyhow!("this shape head reads the slots' cloud memory, which only OBM-Net keeps")
+            crate::Error::Unsupported("this shape head reads the slots' cloud memory, which only OBM-Net keeps".into())
         })?;
-        anyhow::ensure!(clouds.len() == features.len(), "{} cloud memories for {} slots", clouds.len(), features.len());
+        ensure!(clouds.len() == features.len(), Invalid, "{} cloud memories for {} slots", clouds.len(), features.len());
         Ok(features.iter().zip(clouds).map(|(f, c)| [f.as_slice(), c.as_slice()].concat()).collect())
     }
 
@@ -343,24 +344,27 @@ pub fn build(config: ShapeHeadConfig, seed: u64, device: &Device) -> Result<(Sha
 }
 
 /// The checkpoint description of a head.
-pub fn meta(config: &ShapeHeadConfig, training: serde_json::Value) -> anyhow::Result<CheckpointMeta> {
+pub fn meta(config: &ShapeHeadConfig, training: serde_json::Value) -> crate::Result<CheckpointMeta> {
     Ok(CheckpointMeta { model: SHAPE_HEAD_MODEL.into(), config: serde_json::to_value(config)?, training })
 }
 
 /// Loads a head written by `obm train-shape`.
-pub fn load(weights: &Path, device: &Device) -> anyhow::Result<(ShapeHead, CheckpointMeta)> {
+pub fn load(weights: &Path, device: &Device) -> crate::Result<(ShapeHead, CheckpointMeta)> {
     let meta = checkpoint::load_meta(weights)?;
-    anyhow::ensure!(
+    ensure!(
         meta.model == SHAPE_HEAD_MODEL,
+        Checkpoint,
         "{} holds a {} model, not a shape head",
         weights.display(),
         meta.model
     );
     let config: ShapeHeadConfig =
-        serde_json::from_value(meta.config.clone()).context("the shape head's architecture is unreadable")?;
+        serde_json::from_value(meta.config.clone()).map_err(|e| {
+            crate::Error::Checkpoint(format!("the shape head's architecture is unreadable: {e}"))
+        })?;
     let mut varmap = VarMap::new();
     let head = ShapeHead::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
-    varmap.load(weights).with_context(|| format!("cannot load weights from {}", weights.display()))?;
+    varmap.load(weights).on_file("load weights from", weights)?;
     Ok((head, meta))
 }
 
@@ -377,18 +381,20 @@ pub fn head_beside(filter_weights: &Path) -> std::path::PathBuf {
 
 /// Loads a head and checks that it decodes the slots of a `kind` filter with `feature_dim`-wide
 /// features.
-pub fn load_for(weights: &Path, kind: LearnedKind, feature_dim: usize) -> anyhow::Result<ShapeHead> {
+pub fn load_for(weights: &Path, kind: LearnedKind, feature_dim: usize) -> crate::Result<ShapeHead> {
     let (head, _) = load(weights, &Device::Cpu)?;
-    anyhow::ensure!(
+    ensure!(
         head.config().filter == kind && head.config().feature_dim == feature_dim,
+        Checkpoint,
         "{} was trained on {} slots of width {}, not {}'s of width {feature_dim}",
         weights.display(),
         head.config().filter.title(),
         head.config().feature_dim,
         kind.title()
     );
-    anyhow::ensure!(
+    ensure!(
         !head.config().clouds || kind.has_slot_attention(),
+        Unsupported,
         "{} reads the slots' cloud memory, which the {} has no slot attention to gather",
         weights.display(),
         kind.title()

@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::Result;
+use crate::Result;
 use candle_core::{Device, Tensor};
 use obm_world::sim::occupancy::GRID_RESOLUTION;
 use obm_world::{House, ObjectClass, TableId};
@@ -82,7 +82,7 @@ impl SlotShapes {
         let features = self.head.inputs(slots.features, slots.clouds)?;
         let hits = slots.hits;
         if self.head.config().local && hits.is_none_or(|h| h.len() != features.len()) {
-            anyhow::bail!("this shape head reads the slots' fine hits, which only OBM-Net keeps");
+            crate::error::fail!(Unsupported, "this shape head reads the slots' fine hits, which only OBM-Net keeps");
         }
         let mut changes = Vec::new();
         let mut decode = Vec::new();

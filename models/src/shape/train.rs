@@ -22,7 +22,8 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use crate::error::{OnFile, Result, ensure, fail};
+use crate::Error;
 use candle_core::{Device, Tensor};
 use obm_world::episode::Split;
 use obm_world::object::MeshId;
@@ -220,51 +221,58 @@ fn resume_from(
     varmap: &mut candle_nn::VarMap,
     opt: &mut AdamW,
 ) -> Result<ResumePoint> {
-    let cannot = || format!("cannot resume {}", weights.display());
-    let (held_head, meta) = super::load(weights, &Device::Cpu).with_context(cannot)?;
+    let cannot = |e: &dyn std::fmt::Display| Error::Checkpoint(format!("cannot resume {}: {e}", weights.display()));
+    let (held_head, meta) = super::load(weights, &Device::Cpu).map_err(|e| cannot(&e))?;
     let training = &meta.training;
     let command = training["command"].as_str().unwrap_or("?").to_owned();
-    let held: ShapeTrainConfig = serde_json::from_value(training["train_config"].clone()).with_context(cannot)?;
+    let held: ShapeTrainConfig =
+        serde_json::from_value(training["train_config"].clone()).map_err(|e| cannot(&e))?;
     let held_filter = training["filter_weights"].as_str().unwrap_or("?");
     let filter_name = filter_weights.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-    anyhow::ensure!(
+    ensure!(
         held_filter == filter_name,
+        Checkpoint,
         "{} is the head of {held_filter}, not of {filter_name}: resume it on its own filter",
         weights.display()
     );
-    anyhow::ensure!(
+    ensure!(
         ShapeTrainConfig { iterations: config.iterations, ..held } == *config,
+        Checkpoint,
         "{} was trained by `{command}`, whose settings differ from this run's: resume it with that \
          command and --resume (only --iterations may change)",
         weights.display()
     );
-    anyhow::ensure!(
+    ensure!(
         ShapeHeadConfig { threshold: head_config.threshold, ..*held_head.config() } == *head_config,
+        Checkpoint,
         "{} has another architecture than this run's head",
         weights.display()
     );
-    anyhow::ensure!(
+    ensure!(
         held.lr_min.is_none() || held.iterations == config.iterations,
+        Checkpoint,
         "{} decays its learning rate over {} iterations (--lr-min): resume it with --iterations {}",
         weights.display(),
         held.iterations,
         held.iterations
     );
-    let iteration = training["iteration"].as_u64().with_context(cannot)?;
-    anyhow::ensure!(
+    let iteration = training["iteration"].as_u64().ok_or_else(|| cannot(&"it names no iteration"))?;
+    ensure!(
         iteration < config.iterations,
+        Checkpoint,
         "{} has already trained for {iteration} iterations: pass a larger --iterations to train it further",
         weights.display()
     );
     let rng_word_pos = training["rng_word_pos"]
         .as_str()
         .and_then(|s| s.parse().ok())
-        .with_context(|| format!("{} was written before train-shape could resume", weights.display()))?;
-    varmap.load(weights).with_context(cannot)?;
+        .ok_or_else(|| Error::Checkpoint(format!("{} was written before train-shape could resume", weights.display())))?;
+    varmap.load(weights).map_err(|e| cannot(&e))?;
     let optimizer = checkpoint::optimizer_path(weights);
-    opt.load(&optimizer).with_context(|| format!("cannot read the optimiser state {}", optimizer.display()))?;
-    anyhow::ensure!(
+    opt.load(&optimizer).on_file("read the optimiser state", &optimizer)?;
+    ensure!(
         opt.step == iteration,
+        Checkpoint,
         "{} holds the optimiser of step {}, the head of step {iteration}",
         optimizer.display(),
         opt.step
@@ -309,7 +317,7 @@ pub fn train_shape_head<M: SlotFilter>(
     let mut training_spec = spec.clone();
     if config.extra_meshes {
         let TaskSpec::Household(household) = &mut training_spec else {
-            anyhow::bail!("extra training meshes exist for the household task only");
+            fail!(Invalid, "extra training meshes exist for the household task only");
         };
         household.extra_training_meshes = true;
     }
@@ -329,7 +337,7 @@ pub fn train_shape_head<M: SlotFilter>(
             pool = slot_matches(net, &episodes, |t| t >= 5 && t % every == 0, reading, config.pairing, &device)?;
             truths.clear();
         }
-        anyhow::ensure!(!pool.is_empty(), "the training episodes have no objects to learn shapes from");
+        ensure!(!pool.is_empty(), Invalid, "the training episodes have no objects to learn shapes from");
         let pairs: Vec<&SlotMatch> = (0..config.pairs).map(|_| &pool[rng.random_range(0..pool.len())]).collect();
         let (points, labels, importance) = sample_voxels(&pairs, config.points, &mut truths, &mut rng, &device)?;
         let logits = match_logits(&head, &pairs, &points, &device)?;
@@ -351,7 +359,9 @@ pub fn train_shape_head<M: SlotFilter>(
             pairs_per_second: ((iteration - start) as usize * config.pairs) as f64 / started.elapsed().as_secs_f64(),
             validation: None,
         };
-        anyhow::ensure!(progress.loss.is_finite(), "the shape loss diverged at iteration {iteration}");
+        if !progress.loss.is_finite() {
+            return Err(Error::Diverged { loss: "shape loss", iteration });
+        }
         let last = iteration == config.iterations;
         if iteration % config.validate_every == 0 || last {
             let at = &steps[steps.len() - 1..];
@@ -384,6 +394,6 @@ pub fn train_shape_head<M: SlotFilter>(
         }
         on_progress(&progress);
     }
-    let report = last_report.ok_or_else(|| anyhow::anyhow!("nothing to train: zero iterations"))?;
+    let report = last_report.ok_or_else(|| Error::Invalid("nothing to train: zero iterations".into()))?;
     Ok((head, report))
 }

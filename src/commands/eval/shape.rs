@@ -34,7 +34,7 @@ impl FilterFn<anyhow::Result<ShapeReport>> for Evaluate<'_> {
             self.bar.set_position(done as u64)
         });
         self.bar.finish_and_clear();
-        report
+        Ok(report?)
     }
 }
 
