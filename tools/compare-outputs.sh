@@ -6,7 +6,7 @@
 #   diff -r /tmp/before /tmp/after && echo identical
 #
 # Every evaluation writes JSON (its own command line included, so each runs from the same scratch
-# path); the demo's console output is kept with what differs between any two runs masked (the
+# path), kept with its keys sorted (needs `jq`); the demo's console output is kept with what differs between any two runs masked (the
 # session's random id, the port, wall-clock times). Everything runs on one thread: rayon splits a
 # parallel reduction by work stealing, so with two threads the order in which floating-point sums
 # are merged depends on timing, and the last digit of a mean can differ between two runs of the same
@@ -28,7 +28,9 @@ cd "$scratch"
 run() { # NAME ARGS...: one evaluation, its JSON kept as NAME.json
   local name=$1; shift
   "$obm" eval "$@" --json "$name.json" > "$name.out"
-  cp "$name.json" "$out/$name.json"
+  # Keys sorted (the JSON is written from typed structs, in field order) and the checkout's weights
+  # directory masked, so that two binaries or two checkouts compare by their figures alone.
+  jq -S . "$name.json" | sed "s#$OBM_WEIGHTS_DIR#WEIGHTS#g" > "$out/$name.json"
 }
 run household --task household --config A --model all --episodes 200 --seed 3
 run fetch --task fetch --config A --model all --episodes 200 --seed 3

@@ -181,6 +181,33 @@ pub struct FetchReport {
 }
 
 impl FetchReport {
+    /// The figures a run's JSON holds: the rates over every query, and by class.
+    pub fn figures(&self) -> FetchFigures {
+        let t = &self.all;
+        FetchFigures {
+            queries: t.queries,
+            success_rate: t.success_rate(),
+            mean_visits: t.mean_visits(),
+            mean_distance: t.mean_distance(),
+            empty_plans: t.empty_plans,
+            success_rate_with_search: t.success_rate_with_search(),
+            mean_looks_with_search: t.mean_looks_with_search(),
+            by_class: self
+                .by_class
+                .iter()
+                .map(|(class, t)| {
+                    let figures = FetchClassFigures {
+                        queries: t.queries,
+                        success_rate: t.success_rate(),
+                        mean_visits: t.mean_visits(),
+                        success_rate_with_search: t.success_rate_with_search(),
+                    };
+                    (class.clone(), figures)
+                })
+                .collect(),
+        }
+    }
+
     pub fn add(&mut self, o: &FetchOutcome) {
         self.all.add(o);
         self.by_class.entry(o.class.to_string()).or_default().add(o);
@@ -275,4 +302,26 @@ mod tests {
             assert!(shown, "query {i} asks for {:?}", q.class);
         }
     }
+}
+
+/// What `obm eval --task fetch --json` writes for one method (beside what ran): see [`FetchTally`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FetchFigures {
+    pub queries: usize,
+    pub success_rate: f64,
+    pub mean_visits: f64,
+    pub mean_distance: f64,
+    pub empty_plans: usize,
+    pub success_rate_with_search: f64,
+    pub mean_looks_with_search: f64,
+    pub by_class: BTreeMap<String, FetchClassFigures>,
+}
+
+/// The fetch figures of the queries for one class.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FetchClassFigures {
+    pub queries: usize,
+    pub success_rate: f64,
+    pub mean_visits: f64,
+    pub success_rate_with_search: f64,
 }

@@ -1,6 +1,8 @@
 //! The household report: table accuracy, position error and GOSPA at the paper's observation
 //! counts, object recovery, and what the slot a detection updates shows.
 
+use std::collections::BTreeMap;
+
 use obm_world::episode::{Episode, TruthEntry};
 use serde::{Deserialize, Serialize};
 
@@ -284,34 +286,40 @@ impl HouseholdReport {
     }
 
     /// The paper's JSON shape: `{"table_accuracy":{"10":..},"position_error":{"10":..}}`.
-    pub fn to_json(&self) -> serde_json::Value {
-        let by_step = |f: &dyn Fn(&Tally) -> f64| {
-            serde_json::Value::Object(self.at.iter().map(|(s, t)| (s.to_string(), serde_json::json!(f(t)))).collect())
-        };
-        serde_json::json!({
-            "episodes": self.episodes,
-            "table_accuracy": by_step(&|t| t.table_accuracy()),
-            "table_accuracy_one_to_one": by_step(&|t| t.table_accuracy_one_to_one()),
-            "idle_slot_share": by_step(&|t| t.idle_slot_share()),
-            "idle_beside_matched_share": by_step(&|t| t.idle_beside_matched_share()),
-            "position_error": by_step(&|t| t.position_error()),
-            "position_error_per_axis": by_step(&|t| t.position_error_per_axis()),
-            "shared_slot_share": by_step(&|t| t.shared_slot_share()),
-            "shared_slot_position_error": by_step(&|t| t.shared_slot_position_error()),
-            "standard_error": {
-                "table_accuracy": by_step(&|t| t.table_accuracy_standard_error()),
-                "position_error": by_step(&|t| t.position_error_standard_error()),
+    /// The figures a run's JSON holds: each measure by observation count, and the recovery curve.
+    pub fn figures(&self) -> HouseholdFigures {
+        let by_step = |f: fn(&Tally) -> f64| self.at.iter().map(|(s, t)| (*s, f(t))).collect();
+        HouseholdFigures {
+            episodes: self.episodes,
+            table_accuracy: by_step(Tally::table_accuracy),
+            table_accuracy_one_to_one: by_step(Tally::table_accuracy_one_to_one),
+            idle_slot_share: by_step(Tally::idle_slot_share),
+            idle_beside_matched_share: by_step(Tally::idle_beside_matched_share),
+            position_error: by_step(Tally::position_error),
+            position_error_per_axis: by_step(Tally::position_error_per_axis),
+            shared_slot_share: by_step(Tally::shared_slot_share),
+            shared_slot_position_error: by_step(Tally::shared_slot_position_error),
+            standard_error: HouseholdStandardErrors {
+                table_accuracy: by_step(Tally::table_accuracy_standard_error),
+                position_error: by_step(Tally::position_error_standard_error),
             },
-            "gospa": by_step(&|t| t.gospa()),
-            "objects": by_step(&|t| t.objects as f64),
-            "updated_slot_class_accuracy": self.updated_slot_class_accuracy(),
-            "updated_slot_table_accuracy": self.updated_slot_table_accuracy(),
-            "updated_slot_offset_error": self.updated_slot_offset_error(),
-            "recovery": self.recovery.iter().enumerate().map(|(since, t)| serde_json::json!({
-                "steps_since_seen": since, "objects": t.objects, "table_accuracy": t.table_accuracy(),
-                "position_error": t.position_error(),
-            })).collect::<Vec<_>>(),
-        })
+            gospa: by_step(Tally::gospa),
+            objects: by_step(|t| t.objects as f64),
+            updated_slot_class_accuracy: self.updated_slot_class_accuracy(),
+            updated_slot_table_accuracy: self.updated_slot_table_accuracy(),
+            updated_slot_offset_error: self.updated_slot_offset_error(),
+            recovery: self
+                .recovery
+                .iter()
+                .enumerate()
+                .map(|(since, t)| RecoveryPoint {
+                    steps_since_seen: since,
+                    objects: t.objects,
+                    table_accuracy: t.table_accuracy(),
+                    position_error: t.position_error(),
+                })
+                .collect(),
+        }
     }
 
     pub fn tally(&self, steps: usize) -> Option<&Tally> {
@@ -365,4 +373,46 @@ pub fn evaluate_household<E: Estimator>(
         report.episodes += 1;
     }
     Ok(report)
+}
+
+/// A measure by observation count (JSON keys are the counts).
+pub type ByStep = BTreeMap<usize, f64>;
+
+/// What `obm eval --task household --json` writes for one method (beside what ran): see
+/// [`Tally`] for what each measure is. A non-finite figure (no objects at a count) is written `null`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HouseholdFigures {
+    pub episodes: usize,
+    pub table_accuracy: ByStep,
+    pub table_accuracy_one_to_one: ByStep,
+    pub idle_slot_share: ByStep,
+    pub idle_beside_matched_share: ByStep,
+    pub position_error: ByStep,
+    pub position_error_per_axis: ByStep,
+    pub shared_slot_share: ByStep,
+    pub shared_slot_position_error: ByStep,
+    pub standard_error: HouseholdStandardErrors,
+    pub gospa: ByStep,
+    /// The objects scored at each count (a whole number, written as the other figures are).
+    pub objects: ByStep,
+    pub updated_slot_class_accuracy: Option<f64>,
+    pub updated_slot_table_accuracy: Option<f64>,
+    pub updated_slot_offset_error: Option<f64>,
+    pub recovery: Vec<RecoveryPoint>,
+}
+
+/// The standard errors of the headline measures, by observation count.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HouseholdStandardErrors {
+    pub table_accuracy: ByStep,
+    pub position_error: ByStep,
+}
+
+/// One point of the object-recovery curve: the objects last seen `steps_since_seen` steps ago.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecoveryPoint {
+    pub steps_since_seen: usize,
+    pub objects: usize,
+    pub table_accuracy: f64,
+    pub position_error: f64,
 }

@@ -20,6 +20,29 @@ pub struct KitchenReport {
 }
 
 impl KitchenReport {
+    /// The figures a run's JSON holds: the measures by look, and by table after the last look.
+    pub fn figures(&self) -> KitchenFigures {
+        let by_look = |f: fn(&Tally) -> f64| self.by_look.iter().map(f).collect();
+        KitchenFigures {
+            episodes: self.episodes,
+            object_accuracy: by_look(Tally::table_accuracy),
+            position_error: by_look(Tally::position_error),
+            gospa: by_look(Tally::gospa),
+            by_table: self
+                .by_table
+                .iter()
+                .map(|(table, t)| {
+                    let figures = KitchenTableFigures {
+                        objects: t.objects,
+                        object_accuracy: t.table_accuracy(),
+                        position_error: t.position_error(),
+                    };
+                    (*table, figures)
+                })
+                .collect(),
+        }
+    }
+
     /// Scores one episode's steps: `steps[i]` is the memory after observation `i`.
     pub fn add_episode(&mut self, episode: &Episode, steps: &[Vec<Hypothesis>]) {
         for (i, (step, hypotheses)) in episode.steps.iter().zip(steps).enumerate() {
@@ -79,4 +102,23 @@ pub fn evaluate_kitchen<E: Estimator>(
         report.add_episode(ep, &steps);
     }
     Ok(report)
+}
+
+/// What `obm eval --task kitchen --json` writes for one method (beside what ran): each measure by
+/// look (from the first), and by the true table after the episode's last look.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct KitchenFigures {
+    pub episodes: usize,
+    pub object_accuracy: Vec<f64>,
+    pub position_error: Vec<f64>,
+    pub gospa: Vec<f64>,
+    pub by_table: std::collections::BTreeMap<u32, KitchenTableFigures>,
+}
+
+/// The kitchen figures of the objects on one table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct KitchenTableFigures {
+    pub objects: usize,
+    pub object_accuracy: f64,
+    pub position_error: f64,
 }

@@ -255,9 +255,9 @@ fn the_per_axis_position_error_averages_the_coordinates_absolute_errors() {
     let json = {
         let mut r = HouseholdReport::new();
         r.add(10, &hs, &t, |_| 0);
-        r.to_json()
+        r.figures()
     };
-    assert!((json["position_error_per_axis"]["10"].as_f64().unwrap() - 0.0925).abs() < 1e-12);
+    assert!((json.position_error_per_axis[&10] - 0.0925).abs() < 1e-12);
 }
 
 #[test]

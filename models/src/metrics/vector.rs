@@ -175,9 +175,48 @@ impl VectorReport {
         Some((r.nearest.mean(), r.matched.mean(), r.matched_sq.mean()))
     }
 
+    /// The figures a run's JSON holds at each of `steps` observation counts (0 where the report has
+    /// no row: a count past every episode's end).
+    pub fn figures(&self, steps: &[usize]) -> VectorFigures {
+        let by = |measure: &dyn Fn(usize) -> Option<(f64, f64, f64)>, pick: fn((f64, f64, f64)) -> f64| {
+            steps.iter().map(|&s| (s, pick(measure(s).unwrap_or_default()))).collect()
+        };
+        let (mean, se) = (|s| self.errors(s), |s| self.standard_errors(s));
+        VectorFigures {
+            episodes: self.episodes,
+            error: by(&mean, |e| e.0),
+            matched_error: by(&mean, |e| e.1),
+            matched_mse: by(&mean, |e| e.2),
+            standard_error: VectorErrors {
+                error: by(&se, |e| e.0),
+                matched_error: by(&se, |e| e.1),
+                matched_mse: by(&se, |e| e.2),
+            },
+        }
+    }
+
     /// The standard errors across episodes of [`Self::errors`].
     pub fn standard_errors(&self, steps: usize) -> Option<(f64, f64, f64)> {
         let r = self.at.iter().find(|r| r.observations == steps)?;
         Some((r.nearest.standard_error(), r.matched.standard_error(), r.matched_sq.standard_error()))
     }
+}
+
+/// What `obm eval --task clustering|tracking --json` writes for one method (beside what ran): each
+/// error by observation count, and their standard errors across episodes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VectorFigures {
+    pub episodes: usize,
+    pub error: super::ByStep,
+    pub matched_error: super::ByStep,
+    pub matched_mse: super::ByStep,
+    pub standard_error: VectorErrors,
+}
+
+/// The three vector errors by observation count.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VectorErrors {
+    pub error: super::ByStep,
+    pub matched_error: super::ByStep,
+    pub matched_mse: super::ByStep,
 }

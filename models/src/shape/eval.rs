@@ -286,18 +286,18 @@ impl ShapeTally {
         if self.right_class == 0 { f64::NAN } else { self.right_class_iou_sum / self.right_class as f64 }
     }
 
-    fn to_json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "objects": self.objects,
-            "voxel_accuracy": self.accuracy(),
-            "iou": self.iou(),
-            "class_template_voxel_accuracy": self.template_accuracy(),
-            "class_template_iou": self.template_iou(),
-            "class_template_any_pose_voxel_accuracy": self.any_pose_accuracy(),
-            "class_template_any_pose_iou": self.any_pose_iou(),
-            "matched_slot_class_accuracy": self.class_accuracy(),
-            "iou_where_the_slot_class_is_right": self.right_class_iou(),
-        })
+    fn figures(&self) -> ShapeFigures {
+        ShapeFigures {
+            objects: self.objects,
+            voxel_accuracy: self.accuracy(),
+            iou: self.iou(),
+            class_template_voxel_accuracy: self.template_accuracy(),
+            class_template_iou: self.template_iou(),
+            class_template_any_pose_voxel_accuracy: self.any_pose_accuracy(),
+            class_template_any_pose_iou: self.any_pose_iou(),
+            matched_slot_class_accuracy: self.class_accuracy(),
+            iou_where_the_slot_class_is_right: self.right_class_iou(),
+        }
     }
 }
 
@@ -315,13 +315,37 @@ impl ShapeReport {
         self.at.values().next_back().cloned().unwrap_or_default()
     }
 
-    pub fn to_json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "episodes": self.episodes,
-            "at": self.at.iter().map(|(k, v)| (k.to_string(), v.to_json())).collect::<serde_json::Map<_, _>>(),
-            "per_class": self.per_class.iter().map(|(k, v)| (k.to_string(), v.to_json())).collect::<serde_json::Map<_, _>>(),
-        })
+    /// The figures a run's JSON holds: the scores by observation count, and by class at the last.
+    pub fn figures(&self) -> ShapeReportFigures {
+        ShapeReportFigures {
+            episodes: self.episodes,
+            at: self.at.iter().map(|(k, v)| (*k, v.figures())).collect(),
+            per_class: self.per_class.iter().map(|(k, v)| (*k, v.figures())).collect(),
+        }
     }
+}
+
+/// What `obm eval --task shape --json` writes as a head's report: [`ShapeTally`]'s scores by
+/// observation count (`at`) and by class at the last count.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ShapeReportFigures {
+    pub episodes: usize,
+    pub at: BTreeMap<usize, ShapeFigures>,
+    pub per_class: BTreeMap<&'static str, ShapeFigures>,
+}
+
+/// The shape scores of one set of matched objects (see [`ShapeTally`]'s methods).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ShapeFigures {
+    pub objects: usize,
+    pub voxel_accuracy: f64,
+    pub iou: f64,
+    pub class_template_voxel_accuracy: f64,
+    pub class_template_iou: f64,
+    pub class_template_any_pose_voxel_accuracy: f64,
+    pub class_template_any_pose_iou: f64,
+    pub matched_slot_class_accuracy: f64,
+    pub iou_where_the_slot_class_is_right: f64,
 }
 
 /// Scores `head` over `net`'s slots on `episodes` after each of `steps` observations; `progress` is

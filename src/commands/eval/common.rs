@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use obm_models::learned::{LearnedKind, TrainTask};
 use obm_models::methods::{LearnedWeights, Method};
+use obm_world::sim::Configuration;
+use serde::Serialize;
 
 use super::EvalArgs;
 
@@ -54,9 +56,10 @@ impl Loaded {
         Ok(Loaded { methods, weights, nets })
     }
 
-    /// A run's JSON with the checkpoint `method` was evaluated with, if it is learned.
-    pub(super) fn with_weights(&self, method: Method, json: serde_json::Value) -> serde_json::Value {
-        with_weights(json, self.weights_of(method))
+    /// The JSON of `method`'s run: its name, the checkpoint it was evaluated with if it is learned,
+    /// and `figures`.
+    pub(super) fn run<F: Serialize>(&self, method: Method, figures: F) -> Run<F> {
+        Run::of(method.name(), self.weights_of(method), figures)
     }
 
     /// The checkpoint `method` was evaluated with, if it is learned.
@@ -83,19 +86,50 @@ pub(super) fn methods_among(args: &EvalArgs, allowed: &[Method], why_not: &str) 
         .collect()
 }
 
-/// Writes the JSON of the evaluated runs: one object for one method, an array for several.
-pub(super) fn write_runs(path: &Path, mut runs: Vec<serde_json::Value>) -> Result<()> {
-    let json = if runs.len() == 1 { runs.remove(0) } else { serde_json::Value::Array(runs) };
-    std::fs::write(path, serde_json::to_string_pretty(&json)?)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    println!("wrote {}", path.display());
-    Ok(())
+/// One evaluated method as its JSON is written: what ran (the method, and as the task has them its
+/// name, configuration, seed and checkpoint), then the task's figures beside them.
+#[derive(Debug, Serialize)]
+pub(super) struct Run<F> {
+    pub model: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub task: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub config: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weights: Option<String>,
+    #[serde(flatten)]
+    pub figures: F,
 }
 
-/// `json` with `"weights"`: the checkpoint it was evaluated with, if any.
-pub(super) fn with_weights(mut json: serde_json::Value, weights: Option<&PathBuf>) -> serde_json::Value {
-    if let Some(path) = weights {
-        json["weights"] = serde_json::json!(path.display().to_string());
+impl<F> Run<F> {
+    /// `model`'s run with `figures`, evaluated with the checkpoint `weights` if it is learned.
+    pub(super) fn of(model: impl Into<String>, weights: Option<&PathBuf>, figures: F) -> Run<F> {
+        let weights = weights.map(|p| p.display().to_string());
+        Run { model: model.into(), task: None, config: None, seed: None, weights, figures }
     }
-    json
+
+    pub(super) fn task(self, task: impl Into<String>) -> Self {
+        Run { task: Some(task.into()), ..self }
+    }
+
+    pub(super) fn config(self, config: Configuration) -> Self {
+        Run { config: Some(config.to_string()), ..self }
+    }
+
+    pub(super) fn seed(self, seed: u64) -> Self {
+        Run { seed: Some(seed), ..self }
+    }
+}
+
+/// Writes the JSON of the evaluated runs: one object for one method, an array for several.
+pub(super) fn write_runs<T: Serialize>(path: &Path, runs: &[T]) -> Result<()> {
+    let json = match runs {
+        [one] => serde_json::to_string_pretty(one)?,
+        all => serde_json::to_string_pretty(all)?,
+    };
+    std::fs::write(path, json).with_context(|| format!("cannot write {}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
 }

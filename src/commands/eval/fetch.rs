@@ -88,31 +88,12 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
         );
     }
     if let Some(path) = &args.json {
-        let runs: Vec<serde_json::Value> = methods
+        let runs: Vec<_> = methods
             .iter()
             .zip(&reports)
-            .map(|(method, r)| {
-                let json = serde_json::json!({
-                    "model": method.name(),
-                    "task": "fetch",
-                    "config": args.config.to_string(),
-                    "seed": args.seed,
-                    "queries": r.all.queries,
-                    "success_rate": r.all.success_rate(),
-                    "mean_visits": r.all.mean_visits(),
-                    "mean_distance": r.all.mean_distance(),
-                    "empty_plans": r.all.empty_plans,
-                    "success_rate_with_search": r.all.success_rate_with_search(),
-                    "mean_looks_with_search": r.all.mean_looks_with_search(),
-                    "by_class": r.by_class.iter().map(|(c, t)| (c.clone(), serde_json::json!({
-                        "queries": t.queries, "success_rate": t.success_rate(), "mean_visits": t.mean_visits(),
-                        "success_rate_with_search": t.success_rate_with_search(),
-                    }))).collect::<serde_json::Map<_, _>>(),
-                });
-                loaded.with_weights(*method, json)
-            })
+            .map(|(method, r)| loaded.run(*method, r.figures()).task("fetch").config(args.config).seed(args.seed))
             .collect();
-        write_runs(path, runs)?;
+        write_runs(path, &runs)?;
     }
     Ok(())
 }

@@ -2,7 +2,9 @@
 //! meshes, on the true grids (`oracle`) or a learned model's shape head (obm, lstm, set-transformer),
 //! printed as a table per class and optionally written as JSON.
 
-use anyhow::{Context, Result, bail};
+use std::collections::BTreeMap;
+
+use anyhow::{Result, bail};
 use clap::Args;
 use obm_models::grasp::eval::{ClassTally, Reconstructed, true_grid_tallies};
 use obm_models::grasp::{Candidates, Gripper, PlacementRule};
@@ -12,7 +14,23 @@ use obm_world::episode::Split;
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
 use super::EvalArgs;
+use super::common::{Run, write_runs};
 use crate::commands::episode_bar;
+
+/// What a grasp run's JSON holds beside what ran: the grids planned on, the gripper and grasp
+/// settings, and the tallies by class.
+#[derive(serde::Serialize)]
+struct GraspFigures<'a> {
+    source: String,
+    command: String,
+    gripper: Gripper,
+    meshes: usize,
+    success_rate: f64,
+    grasp_levels: &'a [f32],
+    grasp_placement: PlacementRule,
+    grasp_candidates: Candidates,
+    by_class: &'a BTreeMap<String, ClassTally>,
+}
 
 /// The grasp task's own options.
 #[derive(Args, Debug)]
@@ -150,24 +168,20 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
         total(|t| t.no_grasp)
     );
     if let Some(path) = &args.json {
-        let json = serde_json::json!({
-            "task": "grasp",
-            "model": model,
-            "source": source,
-            "command": crate::commands::command_line(),
-            "gripper": gripper,
-            "meshes": meshes,
-            "success_rate": held as f64 / meshes.max(1) as f64,
+        let figures = GraspFigures {
+            source,
+            command: crate::commands::command_line(),
+            gripper,
+            meshes,
+            success_rate: held as f64 / meshes.max(1) as f64,
             // The true grids are planned on alone: they have no other levels.
-            "grasp_levels": if learned { args.grasp.levels.0.as_slice() } else { &[] },
-            "grasp_placement": args.grasp.placement,
+            grasp_levels: if learned { args.grasp.levels.0.as_slice() } else { &[] },
+            grasp_placement: args.grasp.placement,
             // The true grids have no other readings.
-            "grasp_candidates": if learned { args.grasp.candidates } else { Candidates::Threshold },
-            "by_class": tallies,
-        });
-        std::fs::write(path, serde_json::to_string_pretty(&json)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("wrote {}", path.display());
+            grasp_candidates: if learned { args.grasp.candidates } else { Candidates::Threshold },
+            by_class: &tallies,
+        };
+        write_runs(path, &[Run::of(model, None, figures).task("grasp")])?;
     }
     Ok(())
 }

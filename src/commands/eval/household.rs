@@ -101,18 +101,12 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
         );
     }
     if let Some(path) = &args.json {
-        let runs: Vec<serde_json::Value> = methods
+        let runs: Vec<_> = methods
             .iter()
             .zip(&results)
-            .map(|(method, (report, _))| {
-                let mut json = report.to_json();
-                json["model"] = serde_json::json!(method.name());
-                json["config"] = serde_json::json!(args.config.to_string());
-                json["seed"] = serde_json::json!(args.seed);
-                loaded.with_weights(*method, json)
-            })
+            .map(|(method, (report, _))| loaded.run(*method, report.figures()).config(args.config).seed(args.seed))
             .collect();
-        write_runs(path, runs)?;
+        write_runs(path, &runs)?;
     }
     if let Some(dir) = &args.household.report {
         let comparison = HouseholdComparison {

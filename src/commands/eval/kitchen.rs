@@ -80,28 +80,9 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
         );
     }
     if let Some(path) = &args.json {
-        let runs: Vec<serde_json::Value> = methods
-            .iter()
-            .zip(&reports)
-            .map(|(method, r)| {
-                let json = serde_json::json!({
-                    "model": method.name(),
-                    "task": "kitchen",
-                    "seed": args.seed,
-                    "episodes": r.episodes,
-                    "object_accuracy": r.by_look.iter().map(|t| t.table_accuracy()).collect::<Vec<_>>(),
-                    "position_error": r.by_look.iter().map(|t| t.position_error()).collect::<Vec<_>>(),
-                    "gospa": r.by_look.iter().map(|t| t.gospa()).collect::<Vec<_>>(),
-                    "by_table": r.by_table.iter().map(|(t, tally)| (t.to_string(), serde_json::json!({
-                        "objects": tally.objects,
-                        "object_accuracy": tally.table_accuracy(),
-                        "position_error": tally.position_error(),
-                    }))).collect::<serde_json::Map<_, _>>(),
-                });
-                loaded.with_weights(*method, json)
-            })
-            .collect();
-        write_runs(path, runs)?;
+        let runs: Vec<_> =
+            methods.iter().zip(&reports).map(|(method, r)| loaded.run(*method, r.figures()).task("kitchen").seed(args.seed)).collect();
+        write_runs(path, &runs)?;
     }
     Ok(())
 }

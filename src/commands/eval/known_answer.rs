@@ -11,6 +11,13 @@ use obm_world::sim::HouseholdConfig;
 use super::EvalArgs;
 use super::common::{Loaded, methods_among, write_runs};
 
+/// What a known-answer run's JSON holds beside what ran: each episode's share of houses passed.
+#[derive(serde::Serialize)]
+struct KnownAnswerFigures {
+    houses: u64,
+    scores: Vec<Score>,
+}
+
 /// The methods that run without a simulation behind the episode.
 const UNTRACED: [Method; 7] =
     [Method::Strands, Method::DsSlam, Method::Daf, Method::Jpda, Method::SetTransformer, Method::Lstm, Method::Obm];
@@ -61,13 +68,7 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
                 scores.iter().map(|s| format!("{:.3} ({:+.2})", s.share(), s.mean_margin)).collect();
             table.push(format!("| {method} | {} |", cells.join(" | ")));
         }
-        let json = serde_json::json!({
-            "model": method.name(),
-            "config": args.config.to_string(),
-            "houses": args.episodes,
-            "scores": scores,
-        });
-        runs.push(loaded.with_weights(method, json));
+        runs.push(loaded.run(method, KnownAnswerFigures { houses: args.episodes, scores }).config(args.config));
     }
     if args.episodes == 1 {
         println!("| method | episode | answer | margin | the J most confident slots |");
@@ -83,7 +84,7 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
     }
     println!("({:.1} s)", started.elapsed().as_secs_f64());
     if let Some(path) = &args.json {
-        write_runs(path, runs)?;
+        write_runs(path, &runs)?;
     }
     Ok(())
 }

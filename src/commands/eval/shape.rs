@@ -11,12 +11,12 @@ use obm_models::learned::{FilterFn, LearnedNet};
 use obm_models::learned::{LearnedKind, SlotFilter};
 use obm_models::methods::Method;
 use obm_models::shape;
-use obm_models::shape::eval::{ShapeReport, evaluate_shapes};
+use obm_models::shape::eval::{ShapeReport, ShapeReportFigures, evaluate_shapes};
 use obm_world::episode::{Episode, Split};
 use obm_world::sim::{HouseholdConfig, TaskSpec};
 
 use super::EvalArgs;
-use super::common::{learned_weights, methods_among, write_runs};
+use super::common::{Run, learned_weights, methods_among, write_runs};
 use crate::commands::command_line;
 use crate::commands::episode_bar;
 
@@ -75,21 +75,27 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
         let report =
             LearnedNet::load(kind, &filter)?.with(Evaluate { head: &head, episodes: &episodes, steps: &steps, bar })?;
         print_report(kind, &report, started.elapsed().as_secs_f64());
-        runs.push(serde_json::json!({
-            "task": "shape",
-            "model": kind.name(),
-            "config": args.config.to_string(),
-            "seed": args.seed,
-            "filter_weights": filter.display().to_string(),
-            "shape_weights": head.display().to_string(),
-            "command": command_line(),
-            "report": report.to_json(),
-        }));
+        let figures = ShapeRunFigures {
+            filter_weights: filter.display().to_string(),
+            shape_weights: head.display().to_string(),
+            command: command_line(),
+            report: report.figures(),
+        };
+        runs.push(Run::of(kind.name(), None, figures).task("shape").config(args.config).seed(args.seed));
     }
     if let Some(path) = &args.json {
-        write_runs(path, runs)?;
+        write_runs(path, &runs)?;
     }
     Ok(())
+}
+
+/// What a shape run's JSON holds beside what ran: the filter and head evaluated, and the report.
+#[derive(serde::Serialize)]
+struct ShapeRunFigures {
+    filter_weights: String,
+    shape_weights: String,
+    command: String,
+    report: ShapeReportFigures,
 }
 
 fn print_report(kind: LearnedKind, report: &ShapeReport, seconds: f64) {

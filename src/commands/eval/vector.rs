@@ -15,7 +15,7 @@ use obm_world::sim::TaskSpec;
 use rayon::prelude::*;
 
 use super::EvalArgs;
-use super::common::{learned_weights, with_weights, write_runs};
+use super::common::{Run, learned_weights, write_runs};
 
 /// The methods of the vector tasks: the learned models, and the task's references.
 fn vector_methods(args: &EvalArgs, task: &TrainTask) -> Result<Vec<&'static str>> {
@@ -136,30 +136,16 @@ pub(super) fn run(args: &EvalArgs, task: TrainTask) -> Result<()> {
         );
     }
     if let Some(path) = &args.json {
-        let runs: Vec<serde_json::Value> = methods
+        let runs: Vec<_> = methods
             .iter()
             .zip(&reports)
             .map(|(method, report)| {
-                let by = |measure: &dyn Fn(usize) -> Option<(f64, f64, f64)>, pick: fn((f64, f64, f64)) -> f64| {
-                    serde_json::Value::Object(
-                        steps
-                            .iter()
-                            .map(|&s| (s.to_string(), serde_json::json!(pick(measure(s).unwrap_or_default()))))
-                            .collect(),
-                    )
-                };
-                let (mean, se) = (|s| report.errors(s), |s| report.standard_errors(s));
-                let json = serde_json::json!({
-                    "model": method, "task": task.weights_name(), "episodes": report.episodes, "seed": args.seed,
-                    "error": by(&mean, |e| e.0), "matched_error": by(&mean, |e| e.1), "matched_mse": by(&mean, |e| e.2),
-                    "standard_error": {
-                        "error": by(&se, |e| e.0), "matched_error": by(&se, |e| e.1), "matched_mse": by(&se, |e| e.2),
-                    },
-                });
-                with_weights(json, weights_of(method).as_ref())
+                Run::of(*method, weights_of(method).as_ref(), report.figures(&steps))
+                    .task(task.weights_name())
+                    .seed(args.seed)
             })
             .collect();
-        write_runs(path, runs)?;
+        write_runs(path, &runs)?;
     }
     Ok(())
 }
