@@ -1,6 +1,7 @@
-//! `obm serve` as a child process, killed with SIGKILL in the middle of a stream: after a restart every
-//! acknowledged observation is there and the memory ends bit-equal to an uninterrupted run's. And
-//! `obm load` against such a child.
+//! `obm serve` as a child process, killed in the middle of a stream: with SIGKILL between two
+//! answers, and by its test hook right after it logged an observation and before it answered. After a
+//! restart every logged observation is there and the memory ends bit-equal to an uninterrupted run's.
+//! And `obm load` against such a child.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -10,10 +11,12 @@ use obm_world::episode::Split;
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 use serde_json::{Value, json};
 
-/// Starts `obm serve` on a free port; returns the child and its base URL (read from its banner).
-fn serve(data: &Path) -> (Child, String) {
+/// `obm serve` on a free port with `extra` arguments, killed however the test ends; its base URL is
+/// read from its banner.
+fn serve(data: &Path, extra: &[&str]) -> (Server, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_obm"))
         .args(["serve", "--addr", "127.0.0.1:0", "--no-recordings", "--data-dir", data.to_str().unwrap()])
+        .args(extra)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -23,13 +26,26 @@ fn serve(data: &Path) -> (Child, String) {
         banner.split_whitespace().find(|w| w.starts_with("http://")).expect("the address in the banner").to_string();
     // Keep draining stderr so that the child never blocks on a full pipe.
     std::thread::spawn(move || for _ in lines {});
-    (child, url)
+    (Server(child), url)
 }
 
-/// A child server that is killed however the test ends.
-struct KillOnDrop(Child);
+/// A child server that is killed however the test ends (an assertion that fails included).
+struct Server(Child);
 
-impl Drop for KillOnDrop {
+impl Server {
+    /// SIGKILL: no shutdown, no flush.
+    fn kill_9(mut self) {
+        self.0.kill().unwrap();
+        self.0.wait().unwrap();
+    }
+
+    /// Waits for the child to end by itself; whether it succeeded.
+    fn wait(mut self) -> bool {
+        self.0.wait().unwrap().success()
+    }
+}
+
+impl Drop for Server {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
@@ -49,54 +65,52 @@ fn get(a: &ureq::Agent, url: &str) -> Value {
 }
 
 #[test]
-fn kill_9_loses_no_acknowledged_observation() {
+fn a_killed_server_keeps_every_logged_observation_and_ends_bit_equal() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let ep = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 4, 0).episode;
     let obs: Vec<Value> = ep.steps.iter().map(|s| serde_json::to_value(&s.obs).unwrap()).collect();
+    assert!(obs.len() > 26, "the episode is long enough to be cut twice");
     let a = agent();
 
     // The uninterrupted run.
-    let (mut child, base) = serve(&dir.join("straight"));
+    let (server, base) = serve(&dir.join("straight"), &[]);
     let id =
         post(&a, &format!("{base}/v1/sessions"), &json!({ "house": ep.house }))["id"].as_str().unwrap().to_string();
     for o in &obs {
         post(&a, &format!("{base}/v1/sessions/{id}/observations"), o);
     }
     let expected = get(&a, &format!("{base}/v1/sessions/{id}/objects?min_confidence=0"));
-    child.kill().unwrap();
-    child.wait().unwrap();
+    server.kill_9();
 
-    // Killed after 25 acknowledged observations, with the 26th in flight.
-    let (mut child, base) = serve(&dir.join("killed"));
+    // SIGKILL after 10 acknowledged observations: the 10 are there.
+    let data = dir.join("killed");
+    let (server, base) = serve(&data, &[]);
     let id =
         post(&a, &format!("{base}/v1/sessions"), &json!({ "house": ep.house }))["id"].as_str().unwrap().to_string();
+    for o in &obs[..10] {
+        post(&a, &format!("{base}/v1/sessions/{id}/observations"), o);
+    }
+    server.kill_9();
+    let (server, base) = serve(&data, &["--abort-after-logging", "26"]);
+    assert_eq!(get(&a, &format!("{base}/v1/sessions/{id}/objects"))["steps"], 10);
+
+    // Aborted right after the log took the 26th, before its answer: the client saw no answer, and
+    // the observation is in the log all the same.
     let url = format!("{base}/v1/sessions/{id}/observations");
-    for o in &obs[..25] {
+    for o in &obs[10..25] {
         post(&a, &url, o);
     }
-    let in_flight = {
-        let (url, o) = (url.clone(), obs[25].clone());
-        std::thread::spawn(move || agent().post(&url).send_json(&o).is_ok())
-    };
-    std::thread::sleep(std::time::Duration::from_millis(1));
-    child.kill().unwrap(); // SIGKILL: no shutdown, no flush
-    child.wait().unwrap();
-    let acknowledged_26th = in_flight.join().unwrap();
-
-    let (mut child, base) = serve(&dir.join("killed"));
-    let now = get(&a, &format!("{base}/v1/sessions/{id}/objects"));
-    let kept = now["steps"].as_u64().unwrap() as usize;
-    assert!(kept == 25 || kept == 26, "25 acknowledged observations, the 26th maybe; found {kept}");
-    assert!(!acknowledged_26th || kept == 26, "the 26th was acknowledged, so it must be there");
-    for o in &obs[kept..] {
+    assert!(a.post(&url).send_json(&obs[25]).is_err(), "the 26th is never answered");
+    assert!(!server.wait(), "the server aborted");
+    let (_server, base) = serve(&data, &[]);
+    assert_eq!(get(&a, &format!("{base}/v1/sessions/{id}/objects"))["steps"], 26);
+    for o in &obs[26..] {
         post(&a, &format!("{base}/v1/sessions/{id}/observations"), o);
     }
     let after = get(&a, &format!("{base}/v1/sessions/{id}/objects?min_confidence=0"));
     assert_eq!(after["objects"], expected["objects"], "the same memory, to the bit");
     assert_eq!(after["steps"], expected["steps"]);
-    child.kill().unwrap();
-    child.wait().unwrap();
 }
 
 /// `obm load` against a child server: both schedules answer every request and report what they did;
@@ -104,8 +118,7 @@ fn kill_9_loses_no_acknowledged_observation() {
 #[test]
 fn the_load_generator_runs_closed_and_open_loop_and_refuses_what_it_must() {
     let tmp = tempfile::tempdir().unwrap();
-    let (child, base) = serve(tmp.path());
-    let _server = KillOnDrop(child);
+    let (_server, base) = serve(tmp.path(), &[]);
     let load = |extra: &[&str]| {
         let mut args = vec!["load", "--addr", &base, "--sessions", "3", "--observations", "7"];
         args.extend_from_slice(extra);

@@ -61,6 +61,11 @@ pub struct ServerConfig {
     pub durability: Durability,
     /// A memory snapshot every this many observations of a session bounds its replay on restart.
     pub snapshot_every: u64,
+    /// A test hook, `None` in service: the process aborts once a session's log holds this many
+    /// observations, after the commit and before the answer (`obm serve --abort-after-logging N`,
+    /// hidden). It makes "in the log, never acknowledged" happen at one exact request every run, where
+    /// a SIGKILL from outside lands wherever the scheduler puts it.
+    pub abort_after_logging: Option<u64>,
 }
 
 impl ServerConfig {
@@ -76,6 +81,7 @@ impl ServerConfig {
             model_threads: std::thread::available_parallelism().map_or(2, |n| n.get()),
             durability: Durability::Process,
             snapshot_every: session::SNAPSHOT_EVERY,
+            abort_after_logging: None,
         }
     }
 

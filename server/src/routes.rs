@@ -180,6 +180,10 @@ pub async fn post_observations(
     let views = with_session(&app, &id, move |s, app| {
         let first = s.accepted();
         let steps = s.observe(&batch, &app.store, &app.metrics)?;
+        if app.config.abort_after_logging.is_some_and(|n| s.accepted() >= n) {
+            tracing::error!(session = %s.id, "aborting after the log took observation {} (test hook)", s.accepted());
+            std::process::exit(1);
+        }
         Ok(steps
             .iter()
             .zip(&batch)

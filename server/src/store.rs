@@ -17,6 +17,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -53,6 +54,9 @@ const CHECKPOINT_EVERY: Duration = Duration::from_millis(250);
 struct Checkpointer {
     stop: mpsc::Sender<()>,
     thread: Option<std::thread::JoinHandle<()>>,
+    /// Rounds completed without an error (what a test waits on instead of sleeping).
+    #[cfg_attr(not(test), allow(dead_code))]
+    rounds: Arc<AtomicU64>,
 }
 
 impl Checkpointer {
@@ -63,6 +67,8 @@ impl Checkpointer {
             conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()))
         };
         let (stop, stopped) = mpsc::channel::<()>();
+        let rounds = Arc::new(AtomicU64::new(0));
+        let counted = rounds.clone();
         let thread = std::thread::Builder::new().name("obm-checkpoint".into()).spawn(move || {
             loop {
                 let last = !matches!(stopped.recv_timeout(CHECKPOINT_EVERY), Err(RecvTimeoutError::Timeout));
@@ -70,6 +76,9 @@ impl Checkpointer {
                     let _no_commits = writer.lock().unwrap_or_else(|p| p.into_inner());
                     checkpoint(&conn)
                 });
+                if round.is_ok() {
+                    counted.fetch_add(1, Ordering::Release);
+                }
                 if let Err(e) = round {
                     tracing::warn!("checkpointing {} failed (retrying): {e:#}", path.display());
                 }
@@ -79,7 +88,7 @@ impl Checkpointer {
             }
         })
         .map_err(|cause| Error::Io { what: "cannot start the checkpoint thread", cause })?;
-        Ok(Checkpointer { stop, thread: Some(thread) })
+        Ok(Checkpointer { stop, thread: Some(thread), rounds })
     }
 }
 
@@ -249,7 +258,15 @@ mod tests {
         for seq in 0..2000 {
             store.append("a", seq, std::slice::from_ref(&row)).unwrap();
         }
-        std::thread::sleep(3 * CHECKPOINT_EVERY);
+        // Two whole rounds after the last append (the first may have begun before it), waited for
+        // with a deadline rather than slept for.
+        let rounds = &store._checkpointer.rounds;
+        let target = rounds.load(Ordering::Acquire) + 2;
+        let deadline = std::time::Instant::now() + 40 * CHECKPOINT_EVERY;
+        while rounds.load(Ordering::Acquire) < target {
+            assert!(std::time::Instant::now() < deadline, "the checkpointer ran no two rounds in 10 s");
+            std::thread::sleep(CHECKPOINT_EVERY / 10);
+        }
         store.append("a", 2000, std::slice::from_ref(&row)).unwrap();
         // (busy, frames in the WAL, frames checkpointed), asked without changing anything.
         let (busy, frames): (i64, i64) =

@@ -46,6 +46,9 @@ pub struct ServeArgs {
     /// A memory snapshot every this many observations of a session bounds its replay on restart.
     #[arg(long, default_value_t = obm_server::session::SNAPSHOT_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
     pub snapshot_every: u64,
+    /// Test hook: abort once a session's log holds N observations, after the commit, before the answer.
+    #[arg(long, hide = true, value_name = "N")]
+    pub abort_after_logging: Option<u64>,
 }
 
 pub fn config_of(args: &ServeArgs) -> ServerConfig {
@@ -57,6 +60,7 @@ pub fn config_of(args: &ServeArgs) -> ServerConfig {
     }
     config.queue = args.queue;
     config.snapshot_every = args.snapshot_every;
+    config.abort_after_logging = args.abort_after_logging;
     if let Some(n) = args.model_threads {
         config.model_threads = n.max(1);
     }
