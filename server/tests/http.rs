@@ -297,6 +297,56 @@ fn every_other_refusal_names_its_code_and_changes_nothing_even_after_a_restart()
     server.stop().unwrap();
 }
 
+/// The two failures that are the server's, not the request's: a log that cannot take a batch
+/// (another writer holds the database) answers 500 `internal`, and while that request holds the only
+/// permit of model work, any other gets 503 `busy`. Neither changes the session, in memory or in the
+/// log.
+#[test]
+fn a_log_that_refuses_answers_internal_and_a_full_queue_busy_and_neither_changes_anything() {
+    let tmp = scratch("internal-busy");
+    let dir = tmp.path();
+    let a = agent();
+    let Twenty { server, id, obs, before, .. } = twenty_steps_in(dir, &a);
+    server.stop().unwrap();
+    let server = RunningServer::start(ServerConfig { queue: 1, ..config(dir, None) }).unwrap();
+    let base = server.url();
+
+    // Another writer takes the database's write lock: the server's append waits out SQLite's busy
+    // timeout, then fails.
+    let db = rusqlite::Connection::open(dir.join("data/obm.sqlite3")).unwrap();
+    db.execute_batch("BEGIN IMMEDIATE").unwrap();
+    let blocked = {
+        let (url, body) = (format!("{base}/v1/sessions/{id}/observations"), serde_json::to_string(&obs[20]).unwrap());
+        std::thread::spawn(move || call(&agent(), "POST", &url, Some(&body)))
+    };
+    // While it waits it holds the one permit: any request that needs model work is refused at once.
+    // (Asked until the blocked request has taken the permit, with a deadline well inside the timeout.)
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(3);
+    let busy = loop {
+        let (status, v) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/objects?min_confidence=0"), None);
+        if status == 503 {
+            break v;
+        }
+        assert_eq!(status, 200, "{v}");
+        assert!(std::time::Instant::now() < deadline, "the blocked request never took the permit");
+    };
+    assert_eq!(busy["error"]["code"], "busy", "{busy}");
+    let (status, refused) = blocked.join().unwrap();
+    assert_eq!((status, refused["error"]["code"].as_str()), (500, Some("internal")), "{refused}");
+    db.execute_batch("ROLLBACK").unwrap();
+    drop(db);
+
+    let (status, v) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/objects?min_confidence=0"), None);
+    assert_eq!((status, &v["steps"]), (200, &json!(20)), "{v}");
+    assert_eq!(v["objects"], before, "the refused batch left the memory as it was");
+    server.stop().unwrap();
+    // Nor did it reach the log: after a restart the next observation is still step 20.
+    let server = start(dir, None);
+    assert_eq!(objects(&a, &server.url(), &id), before);
+    assert_eq!(observe(&a, &server.url(), &id, &obs[20..21])[0].step, 20);
+    server.stop().unwrap();
+}
+
 #[test]
 fn a_token_is_enforced_when_set() {
     let tmp = scratch("token");
