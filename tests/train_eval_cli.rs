@@ -79,13 +79,26 @@ fn train_resume_and_evaluate_a_checkpoint() {
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("| obm |"), "{table}");
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    for key in ["10", "25", "50"] {
-        let acc = report["table_accuracy"][key].as_f64().unwrap();
-        assert!((0.0..=1.0).contains(&acc));
-        assert!(report["position_error"][key].as_f64().unwrap() <= 0.15 + 1e-9);
-    }
     assert_eq!(report["model"], "obm");
     assert_eq!(report["episodes"], 4);
+    // The figures are those of the library's evaluation of the same weights on the same episodes
+    // (the default seed, 1): the CLI wrote the report of the checkpoint it was given. (The CLI sums
+    // episodes in parallel, in another order: equal to the last few digits.)
+    use obm_world::sim::{Configuration, HouseholdConfig, household};
+    let net = obm_models::learned::LearnedNet::load(obm_models::learned::LearnedKind::Obm, &weights).unwrap();
+    let config = HouseholdConfig::new(Configuration::B);
+    let episodes: Vec<_> =
+        (0..4).map(|i| household::generate(&config, obm_world::episode::Split::Test, 1, i).episode).collect();
+    let want = obm_models::metrics::evaluate_household(&episodes, |_| net.estimator().unwrap()).unwrap().figures();
+    for (key, want) in
+        [("table_accuracy", &want.table_accuracy), ("position_error", &want.position_error), ("gospa", &want.gospa)]
+    {
+        assert_eq!(want.len(), 3, "{key} at 10, 25 and 50 observations");
+        for (steps, want) in want {
+            let got = report[key][steps.to_string()].as_f64().unwrap();
+            assert!((got - want).abs() < 1e-9, "{key} at {steps}: the CLI wrote {got}, the library gives {want}");
+        }
+    }
 }
 
 /// A run stopped after 2 of 4 iterations and resumed ends with the weights and optimiser state of
@@ -287,8 +300,10 @@ fn fetch_eval_plays_queries_and_refuses_methods_without_classes() {
     // The oracle knows where every seen object is and of what class: it nearly always finds one.
     let success = report["success_rate"].as_f64().unwrap();
     assert!(success >= 0.8, "oracle fetch success {success}");
+    // And it looks where the object is first: about one slot visited when found (a plan in another
+    // order visits several of the ten).
     let visits = report["mean_visits"].as_f64().unwrap();
-    assert!((1.0..=10.0).contains(&visits), "{visits}");
+    assert!((1.0..1.5).contains(&visits), "the oracle visits {visits} slots when it finds the object");
     obm_refused(&["eval", "--task", "fetch", "--model", "daf", "--episodes", "1"], "daf predicts no classes");
 }
 
@@ -484,30 +499,29 @@ fn a_shape_head_trains_on_a_frozen_filter_and_evaluates_beside_the_class_templat
     obm_refused(&["train-shape", "--model", "lstm", "--pairing", "holding"], "--pairing holding needs slot attention");
     obm_refused(&["train-shape", "--pairing", "nearest"], "unknown pairing \"nearest\"");
 
-    let json = scratch("shape.json");
-    obm(&[
-        "eval",
-        "--task",
-        "shape",
-        "--model",
-        "obm",
-        "--shape-weights",
-        h,
-        "--episodes",
-        "2",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let at50 = &run["report"]["at"]["50"];
+    let evaluate = |head: &str, name: &str| -> serde_json::Value {
+        let json = scratch(name);
+        let args = ["eval", "--task", "shape", "--model", "obm", "--shape-weights", head, "--episodes", "2", "--json"];
+        obm(&[&args[..], &[json.to_str().unwrap()]].concat());
+        let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        run["report"]["at"]["50"].clone()
+    };
+    let (at50, other_head) = (evaluate(h, "shape.json"), evaluate(holding.to_str().unwrap(), "holding.json"));
     let spec =
         obm_world::sim::TaskSpec::Household(obm_world::sim::HouseholdConfig::new(obm_world::sim::Configuration::A));
     let objects: usize =
         spec.generate_range(obm_world::episode::Split::Test, 1, 0..2).iter().map(|e| e.steps[49].truth.len()).sum();
     assert_eq!(at50["objects"], objects as u64, "every true object after 50 observations is scored");
-    for key in ["voxel_accuracy", "iou", "class_template_voxel_accuracy", "class_template_iou"] {
-        let v = at50[key].as_f64().unwrap();
-        assert!((0.0..=1.0).contains(&v), "{key} = {v}");
+    // The class template's scores depend on the true meshes alone: the same beside either head.
+    for key in ["class_template_voxel_accuracy", "class_template_iou", "class_template_any_pose_iou"] {
+        assert_eq!(at50[key], other_head[key], "{key} does not depend on the head");
+    }
+    // Two or three iterations leave a head that marks every voxel occupied: its voxel accuracy is the
+    // share of occupied voxels, which is then its IoU too, and a template beats it. (What a trained
+    // head scores is tested on the shipped heads, tests/shipped_weights.rs.)
+    for head in [&at50, &other_head] {
+        assert_eq!(head["voxel_accuracy"], head["iou"], "{head}");
+        assert!(head["iou"].as_f64().unwrap() < head["class_template_iou"].as_f64().unwrap(), "{head}");
     }
 
     obm_refused(&["eval", "--task", "shape", "--model", "daf"], "no shape head");
