@@ -51,7 +51,8 @@ pub struct ObmConfig {
     /// `u_k = tanh(update(...))` instead of the linear output: with the convex update of step 5 and the
     /// GRU, slot states then stay in [-1, 1]. Unbounded, they reach 20-55 in the shipped household
     /// weights, and the gradients through the recurrence explode (norms up to 10^5 before clipping).
-    /// Off in the shipped checkpoints (absent from their configs); `obm train --bounded-update`.
+    /// On in the shipped household checkpoints; `obm train --bounded-update` (absent from a config:
+    /// off).
     #[serde(default)]
     pub bounded_update: bool,
     /// Adds to each slot's attention logit a learnt linear function (`attend_geometry`, 3 -> 1) of how
@@ -62,7 +63,7 @@ pub struct ObmConfig {
     /// the paper, whose attention must find the slot's place inside `s_k` with an MLP; this is the
     /// gate of a classical data-association filter, handed to the learnt one, for telling apart two
     /// objects on one table (or two tracks near each other). The features are not detached: their
-    /// gradient reaches the decoder too. Off in the shipped checkpoints (absent from their configs):
+    /// gradient reaches the decoder too. On in the shipped tracking checkpoint, off in the others:
     /// `obm train --attend-geometry`, and `--warm-start` to add it to a trained checkpoint (from a
     /// fresh initialisation it learnt the wrong signs: docs/training.md).
     #[serde(default)]

@@ -105,7 +105,8 @@ pub struct TrainConfig {
     /// slot its last detection went to, and one of a new object to a slot that holds no other object.
     /// After 10 observations on A, 15% of the objects seen have had their slot written over by another
     /// object's detection, mostly on the same table (`lab/examples/stale_slots.rs`). Not in the
-    /// paper; 0 (off) in every shipped recipe; OBM-Net only.
+    /// paper; 0.5 in the shipped household-a recipe and 1 in tracking's, 0 (off) in the others;
+    /// OBM-Net only.
     #[serde(default)]
     pub detection_association_weight: f64,
     /// The teleporting class's jump probability per dynamics step in the training episodes (None:
