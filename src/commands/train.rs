@@ -110,7 +110,7 @@ pub struct TrainArgs {
     pub paper_obj_weighting: bool,
     /// Use the share-capped L_obj weighting 1/(min(J c, 1) + eps) (the household default) on the
     /// clustering and tracking tasks too: it keeps the confidence from piling into one slot (see
-    /// docs/training.md, "Why L_obj caps the credit").
+    /// docs/training.md, "The choices the paper leaves open").
     #[arg(long, conflicts_with = "paper_obj_weighting")]
     pub capped_obj_weighting: bool,
     /// Clip each tensor's gradient to the norm on its own (`per-tensor`) instead of the global norm

@@ -65,7 +65,7 @@ pub struct ObmConfig {
     /// objects on one table (or two tracks near each other). The features are not detached: their
     /// gradient reaches the decoder too. On in the shipped tracking checkpoint, off in the others:
     /// `obm train --attend-geometry`, and `--warm-start` to add it to a trained checkpoint (from a
-    /// fresh initialisation it learnt the wrong signs: docs/training.md).
+    /// fresh initialisation it learnt the wrong signs: lab/TRAINING-NOTEBOOK.md).
     #[serde(default)]
     pub attend_geometry: bool,
 }

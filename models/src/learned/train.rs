@@ -96,7 +96,7 @@ pub struct TrainConfig {
     /// it loses is the blend of a slot's old and new decodings, which on the shipped household-a sits
     /// 4 cm from the detection and on its table 70% of the time when `r a < 0.3`, against 1 cm and
     /// 100% when `r a > 0.8`. Fine-tunes with it make the write almost exact and move none of the
-    /// household metrics (docs/training.md). Not in the paper; 0 (off) in every shipped recipe;
+    /// household metrics (lab/TRAINING-NOTEBOOK.md). Not in the paper; 0 (off) in every shipped recipe;
     /// OBM-Net only (the baselines have no attention).
     #[serde(default)]
     pub detection_commit_weight: f64,

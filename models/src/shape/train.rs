@@ -59,7 +59,7 @@ pub struct ShapeTrainConfig {
     pub match_every: usize,
     pub lr: f64,
     /// With a value, the learning rate decays from `lr` to it along a cosine over the iterations;
-    /// without, it stays at `lr` (a constant rate levels off early: docs/training.md).
+    /// without, it stays at `lr` (a constant rate levels off early: lab/TRAINING-NOTEBOOK.md).
     #[serde(default)]
     pub lr_min: Option<f64>,
     pub weight_decay: f64,
