@@ -192,19 +192,7 @@ impl FetchReport {
             empty_plans: t.empty_plans,
             success_rate_with_search: t.success_rate_with_search(),
             mean_looks_with_search: t.mean_looks_with_search(),
-            by_class: self
-                .by_class
-                .iter()
-                .map(|(class, t)| {
-                    let figures = FetchClassFigures {
-                        queries: t.queries,
-                        success_rate: t.success_rate(),
-                        mean_visits: t.mean_visits(),
-                        success_rate_with_search: t.success_rate_with_search(),
-                    };
-                    (class.clone(), figures)
-                })
-                .collect(),
+            by_class: self.by_class.iter().map(|(class, t)| (class.clone(), t.into())).collect(),
         }
     }
 
@@ -324,4 +312,15 @@ pub struct FetchClassFigures {
     pub success_rate: f64,
     pub mean_visits: f64,
     pub success_rate_with_search: f64,
+}
+
+impl From<&FetchTally> for FetchClassFigures {
+    fn from(t: &FetchTally) -> Self {
+        FetchClassFigures {
+            queries: t.queries,
+            success_rate: t.success_rate(),
+            mean_visits: t.mean_visits(),
+            success_rate_with_search: t.success_rate_with_search(),
+        }
+    }
 }

@@ -112,7 +112,8 @@ pub const NEAR: f64 = 0.05;
 pub fn episodes(config: Configuration, seed: u64, index: u64) -> Result<Option<Vec<KnownAnswer>>> {
     let sim_config = HouseholdConfig::new(config);
     let sim = household::generate(&sim_config, Split::Test, seed, index);
-    let house = sim.episode.house.clone().ok_or_else(|| crate::Error::Invalid("a household episode has a house".into()))?;
+    let house =
+        sim.episode.house.clone().ok_or_else(|| crate::Error::Invalid("a household episode has a house".into()))?;
     let first_cloud = |class: ObjectClass| -> Option<Cloud> {
         sim.frames.iter().zip(&sim.episode.steps).find_map(|(frame, step)| match (&step.obs, frame.observed) {
             (Observation::Detection { detection: d, .. }, Some(i)) if frame.objects[i].class == class => {
@@ -123,7 +124,11 @@ pub fn episodes(config: Configuration, seed: u64, index: u64) -> Result<Option<V
     };
     let habits = config.classes();
     let class_where = |habit: fn(&ClassDynamics) -> bool| {
-        habits.iter().find(|d| habit(d)).map(|d| d.class).ok_or_else(|| crate::Error::Invalid("every configuration has each habit".into()))
+        habits
+            .iter()
+            .find(|d| habit(d))
+            .map(|d| d.class)
+            .ok_or_else(|| crate::Error::Invalid("every configuration has each habit".into()))
     };
     let (sideways, forward, jumper) = (
         class_where(|d| d.motion == Motion::Horizontal)?,

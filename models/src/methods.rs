@@ -91,7 +91,9 @@ impl LearnedWeights {
 
     /// A fresh memory over the loaded weights of `kind`.
     pub fn estimator(&self, kind: LearnedKind) -> Result<Box<dyn Estimator>> {
-        let Some(net) = self.nets.iter().find(|n| n.kind() == kind) else { fail!(Unsupported, "{} needs weights", kind.title()) };
+        let Some(net) = self.nets.iter().find(|n| n.kind() == kind) else {
+            fail!(Unsupported, "{} needs weights", kind.title())
+        };
         net.estimator()
     }
 }
@@ -103,7 +105,8 @@ pub fn household_estimator(
     sim: &SimulatedContext<'_>,
     weights: &LearnedWeights,
 ) -> Result<Box<dyn Estimator>> {
-    let house = sim.episode.house.as_ref().ok_or_else(|| crate::Error::Invalid("a household episode has a house".into()))?;
+    let house =
+        sim.episode.house.as_ref().ok_or_else(|| crate::Error::Invalid("a household episode has a house".into()))?;
     Ok(match method {
         Method::Oracle => Box::new(Oracle::new(sim.episode, sim.frames, sim.config.dynamics, MAX_OBJECTS_SEEN)),
         Method::Clustering => Box::new(Clustering::new(house, object_counts(sim.episode), MAX_OBJECTS_SEEN)),
@@ -156,7 +159,10 @@ pub fn kitchen_estimator(method: Method, episode: &Episode, weights: &LearnedWei
     Ok(match method {
         Method::Clustering => Box::new(Clustering::new(house, object_counts(episode), MAX_OBJECTS_SEEN)),
         Method::Daf | Method::Jpda | Method::Oracle => {
-            fail!(Unsupported, "{method} needs the household simulator's models and trace, which the kitchen does not have")
+            fail!(
+                Unsupported,
+                "{method} needs the household simulator's models and trace, which the kitchen does not have"
+            )
         }
         _ => from_observations(method, house, weights)?,
     })

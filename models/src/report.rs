@@ -7,16 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::metrics::{GOSPA_ALPHA, GOSPA_CUTOFF, GOSPA_ORDER, HouseholdReport, REPORT_STEPS};
 
-/// Share of objects recovered (matched on the right table) at one number of steps since last seen.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct RecoveryPoint {
-    pub steps_since_seen: usize,
-    pub objects: usize,
-    pub table_accuracy: f64,
-    /// Absent in reports written before it.
-    #[serde(default)]
-    pub position_error: f64,
-}
+pub use crate::metrics::RecoveryPoint;
 
 /// One method's results. Maps are keyed by the number of observations ("10", "25", "50").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,17 +68,7 @@ impl MethodResult {
             table_accuracy_standard_error: by_step(&|t| t.table_accuracy_standard_error()),
             position_error_standard_error: by_step(&|t| t.position_error_standard_error()),
             objects: report.at.iter().map(|(s, t)| (s.to_string(), t.objects)).collect(),
-            recovery: report
-                .recovery
-                .iter()
-                .enumerate()
-                .map(|(since, t)| RecoveryPoint {
-                    steps_since_seen: since,
-                    objects: t.objects,
-                    table_accuracy: t.table_accuracy(),
-                    position_error: t.position_error(),
-                })
-                .collect(),
+            recovery: report.recovery_curve(),
             seconds,
         }
     }

@@ -34,9 +34,9 @@ use rand::Rng;
 use tokio::sync::Semaphore;
 
 use crate::error::{ApiError, Error, Result};
-use obm_models::OnFile;
 use crate::session::{Session, SessionSpec};
 use crate::store::{Durability, Store};
+use obm_models::OnFile;
 
 /// Largest request body accepted (413 beyond).
 pub const MAX_BODY: usize = 1 << 20;
@@ -291,7 +291,9 @@ pub async fn serve(
         .with_graceful_shutdown(shutdown)
         .await
         .map_err(|cause| Error::Io { what: "the server failed", cause })?;
-    tokio::task::spawn_blocking(move || app.close_all()).await.map_err(|_| Error::Thread("closing the sessions panicked"))?;
+    tokio::task::spawn_blocking(move || app.close_all())
+        .await
+        .map_err(|_| Error::Thread("closing the sessions panicked"))?;
     Ok(())
 }
 
@@ -326,34 +328,37 @@ impl RunningServer {
     pub fn start(config: ServerConfig) -> Result<RunningServer> {
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<SocketAddr>>();
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let thread = std::thread::Builder::new().name("obm-server".into()).spawn(move || -> Result<()> {
-            let runtime = config.runtime().map_err(|cause| Error::Io { what: "cannot start the runtime", cause })?;
-            runtime.block_on(async move {
-                let started = async {
-                    let app = AppState::open(config.clone())?;
-                    let listener = tokio::net::TcpListener::bind(config.addr)
-                        .await
-                        .map_err(|cause| Error::Io { what: "cannot bind", cause })?;
-                    Ok::<_, Error>((app, listener))
-                }
-                .await;
-                let (app, listener) = match started {
-                    Ok(v) => v,
-                    // The error goes to the caller of `start`, which returns it; nobody joins this thread.
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(e));
-                        return Ok(());
+        let thread = std::thread::Builder::new()
+            .name("obm-server".into())
+            .spawn(move || -> Result<()> {
+                let runtime =
+                    config.runtime().map_err(|cause| Error::Io { what: "cannot start the runtime", cause })?;
+                runtime.block_on(async move {
+                    let started = async {
+                        let app = AppState::open(config.clone())?;
+                        let listener = tokio::net::TcpListener::bind(config.addr)
+                            .await
+                            .map_err(|cause| Error::Io { what: "cannot bind", cause })?;
+                        Ok::<_, Error>((app, listener))
                     }
-                };
-                let addr = listener.local_addr().map_err(|cause| Error::Io { what: "cannot bind", cause })?;
-                let _ = ready_tx.send(Ok(addr));
-                serve(listener, app, async {
-                    let _ = stop_rx.await;
+                    .await;
+                    let (app, listener) = match started {
+                        Ok(v) => v,
+                        // The error goes to the caller of `start`, which returns it; nobody joins this thread.
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return Ok(());
+                        }
+                    };
+                    let addr = listener.local_addr().map_err(|cause| Error::Io { what: "cannot bind", cause })?;
+                    let _ = ready_tx.send(Ok(addr));
+                    serve(listener, app, async {
+                        let _ = stop_rx.await;
+                    })
+                    .await
                 })
-                .await
             })
-        })
-        .map_err(|cause| Error::Io { what: "cannot start the server thread", cause })?;
+            .map_err(|cause| Error::Io { what: "cannot start the server thread", cause })?;
         let addr = ready_rx.recv().map_err(|_| Error::Thread("ended before it was ready"))??;
         Ok(RunningServer { addr, stop: Some(stop_tx), thread: Some(thread) })
     }

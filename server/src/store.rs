@@ -16,8 +16,8 @@
 //! tail (docs/BENCHMARKS.md). See [`Checkpointer`].
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -63,31 +63,31 @@ impl Checkpointer {
     fn start(path: PathBuf, durability: Durability, writer: Arc<Mutex<Connection>>) -> Result<Checkpointer> {
         let conn = Connection::open(&path).on_file("open the database", &path)?;
         conn.pragma_update(None, "synchronous", if durability == Durability::Power { "FULL" } else { "OFF" })?;
-        let checkpoint = |conn: &Connection| {
-            conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()))
-        };
+        let checkpoint = |conn: &Connection| conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()));
         let (stop, stopped) = mpsc::channel::<()>();
         let rounds = Arc::new(AtomicU64::new(0));
         let counted = rounds.clone();
-        let thread = std::thread::Builder::new().name("obm-checkpoint".into()).spawn(move || {
-            loop {
-                let last = !matches!(stopped.recv_timeout(CHECKPOINT_EVERY), Err(RecvTimeoutError::Timeout));
-                let round = checkpoint(&conn).and_then(|_| {
-                    let _no_commits = writer.lock().unwrap_or_else(|p| p.into_inner());
-                    checkpoint(&conn)
-                });
-                if round.is_ok() {
-                    counted.fetch_add(1, Ordering::Release);
+        let thread = std::thread::Builder::new()
+            .name("obm-checkpoint".into())
+            .spawn(move || {
+                loop {
+                    let last = !matches!(stopped.recv_timeout(CHECKPOINT_EVERY), Err(RecvTimeoutError::Timeout));
+                    let round = checkpoint(&conn).and_then(|_| {
+                        let _no_commits = writer.lock().unwrap_or_else(|p| p.into_inner());
+                        checkpoint(&conn)
+                    });
+                    if round.is_ok() {
+                        counted.fetch_add(1, Ordering::Release);
+                    }
+                    if let Err(e) = round {
+                        tracing::warn!("checkpointing {} failed (retrying): {e:#}", path.display());
+                    }
+                    if last {
+                        break;
+                    }
                 }
-                if let Err(e) = round {
-                    tracing::warn!("checkpointing {} failed (retrying): {e:#}", path.display());
-                }
-                if last {
-                    break;
-                }
-            }
-        })
-        .map_err(|cause| Error::Io { what: "cannot start the checkpoint thread", cause })?;
+            })
+            .map_err(|cause| Error::Io { what: "cannot start the checkpoint thread", cause })?;
         Ok(Checkpointer { stop, thread: Some(thread), rounds })
     }
 }

@@ -285,7 +285,8 @@ impl MemoryRecorder {
         let (mut positions, mut labels) = (vec![], vec![]);
         for entry in truth {
             let TruthEntry::Object { object, class, table, offset, mesh, .. } = entry else { continue };
-            let table = self.house.table(*table).ok_or_else(|| Error::Invalid("the truth names an unknown table".into()))?;
+            let table =
+                self.house.table(*table).ok_or_else(|| Error::Invalid("the truth names an unknown table".into()))?;
             positions.push(table.to_world([offset[0], offset[1], SLOT_HEIGHT]).map(|v| v as f32));
             labels.push(format!("true {object}: {class} {mesh}"));
         }

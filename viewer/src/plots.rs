@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::sync::Once;
 
-use crate::error::{Result};
+use crate::error::Result;
 use obm_models::OnFile;
 use obm_models::report::MethodResult;
 use plotters::prelude::*;

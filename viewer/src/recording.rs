@@ -55,7 +55,8 @@ impl EncodedBlueprint {
                 _ => {}
             }
         }
-        let activation = activation.ok_or_else(|| Error::Invalid("rerun sent no activation command with the blueprint".into()))?;
+        let activation =
+            activation.ok_or_else(|| Error::Invalid("rerun sent no activation command with the blueprint".into()))?;
         Ok(EncodedBlueprint { messages, activation })
     }
 
@@ -83,10 +84,9 @@ pub fn memory_layout(roots: &[&str]) -> Result<Arc<EncodedBlueprint>> {
 pub fn open(recording_id: &str, sinks: &Sinks, blueprint: &EncodedBlueprint) -> Result<RecordingStream> {
     let builder = RecordingStreamBuilder::new(APPLICATION_ID).recording_id(recording_id).send_properties(true);
     let grpc = |url: &str| -> Result<GrpcSink> {
-        let uri =
-            url.parse().map_err(|e| {
-                Error::Invalid(format!("{url:?} is not a Rerun viewer URL (try {DEFAULT_VIEWER_URL}): {e}"))
-            })?;
+        let uri = url.parse().map_err(|e| {
+            Error::Invalid(format!("{url:?} is not a Rerun viewer URL (try {DEFAULT_VIEWER_URL}): {e}"))
+        })?;
         Ok(GrpcSink::new(uri))
     };
     let file = |path: &PathBuf| {

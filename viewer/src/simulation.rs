@@ -152,7 +152,9 @@ pub fn log_household_episode(rec: &RecordingStream, sim: &SimulatedEpisode, dyna
         match (&ep_step.obs, frame.observed) {
             (Observation::Detection { detection, .. }, Some(i)) => {
                 let o = &frame.objects[i];
-                let table = house.table(detection.table).ok_or_else(|| Error::Invalid("detection on an unknown table".into()))?;
+                let table = house
+                    .table(detection.table)
+                    .ok_or_else(|| Error::Invalid("detection on an unknown table".into()))?;
                 line += &format!("table {} object {} ({}, {})", detection.table, o.id, o.class, o.mesh);
                 match &detection.points {
                     Some(points) => {

@@ -11,8 +11,8 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use super::SlotFilter;
-use crate::error::{OnFile, Result, ensure};
 use crate::Error;
+use crate::error::{OnFile, Result, ensure};
 
 /// The repository's `models/weights`, where `obm train` writes and everything else finds the shipped
 /// checkpoints: `$OBM_WEIGHTS_DIR` if set, else `models/weights` in the working directory (the
@@ -105,9 +105,8 @@ pub fn load_meta(weights: &Path) -> Result<CheckpointMeta> {
 /// model.
 pub fn load<M: SlotFilter>(weights: &Path, device: &Device) -> Result<(M, VarMap, CheckpointMeta)> {
     let meta = load_meta(weights)?;
-    let config = meta
-        .config_of::<M>()
-        .map_err(|e| Error::Checkpoint(format!("cannot load {}: {e}", weights.display())))?;
+    let config =
+        meta.config_of::<M>().map_err(|e| Error::Checkpoint(format!("cannot load {}: {e}", weights.display())))?;
     let mut varmap = VarMap::new();
     let net = M::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
     varmap.load(weights).on_file("load weights from", weights)?;

@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Instant;
 
-use crate::error::{OnFile, Result, ensure};
 use crate::Error;
+use crate::error::{OnFile, Result, ensure};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use obm_world::episode::{Episode, Split};
@@ -413,7 +413,11 @@ fn train_model<M: SlotFilter>(
     match how {
         Start::Resume if weights.exists() => {
             let meta = checkpoint::load_meta(weights)?;
-            ensure!(meta.config_of::<M>()? == model, Checkpoint, "the checkpoint's architecture differs from this run's");
+            ensure!(
+                meta.config_of::<M>()? == model,
+                Checkpoint,
+                "the checkpoint's architecture differs from this run's"
+            );
             let mut vm = varmap.clone();
             vm.load(weights).on_file("resume from", weights)?;
             opt.load(&checkpoint::optimizer_path(weights))?;

@@ -308,18 +308,20 @@ impl HouseholdReport {
             updated_slot_class_accuracy: self.updated_slot_class_accuracy(),
             updated_slot_table_accuracy: self.updated_slot_table_accuracy(),
             updated_slot_offset_error: self.updated_slot_offset_error(),
-            recovery: self
-                .recovery
-                .iter()
-                .enumerate()
-                .map(|(since, t)| RecoveryPoint {
-                    steps_since_seen: since,
-                    objects: t.objects,
-                    table_accuracy: t.table_accuracy(),
-                    position_error: t.position_error(),
-                })
-                .collect(),
+            recovery: self.recovery_curve(),
         }
+    }
+
+    /// The object-recovery curve: by steps since each object was last seen, how many there were and
+    /// how well they were found.
+    pub fn recovery_curve(&self) -> Vec<RecoveryPoint> {
+        let point = |(since, t): (usize, &Tally)| RecoveryPoint {
+            steps_since_seen: since,
+            objects: t.objects,
+            table_accuracy: t.table_accuracy(),
+            position_error: t.position_error(),
+        };
+        self.recovery.iter().enumerate().map(point).collect()
     }
 
     pub fn tally(&self, steps: usize) -> Option<&Tally> {
@@ -408,11 +410,14 @@ pub struct HouseholdStandardErrors {
     pub position_error: ByStep,
 }
 
-/// One point of the object-recovery curve: the objects last seen `steps_since_seen` steps ago.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// One point of the object-recovery curve: the objects last seen `steps_since_seen` steps ago, and
+/// the share of them matched on the right table.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RecoveryPoint {
     pub steps_since_seen: usize,
     pub objects: usize,
     pub table_accuracy: f64,
+    /// Absent in reports written before it.
+    #[serde(default)]
     pub position_error: f64,
 }

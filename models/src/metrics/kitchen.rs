@@ -28,18 +28,7 @@ impl KitchenReport {
             object_accuracy: by_look(Tally::table_accuracy),
             position_error: by_look(Tally::position_error),
             gospa: by_look(Tally::gospa),
-            by_table: self
-                .by_table
-                .iter()
-                .map(|(table, t)| {
-                    let figures = KitchenTableFigures {
-                        objects: t.objects,
-                        object_accuracy: t.table_accuracy(),
-                        position_error: t.position_error(),
-                    };
-                    (*table, figures)
-                })
-                .collect(),
+            by_table: self.by_table.iter().map(|(table, t)| (*table, t.into())).collect(),
         }
     }
 
@@ -121,4 +110,14 @@ pub struct KitchenTableFigures {
     pub objects: usize,
     pub object_accuracy: f64,
     pub position_error: f64,
+}
+
+impl From<&Tally> for KitchenTableFigures {
+    fn from(t: &Tally) -> Self {
+        KitchenTableFigures {
+            objects: t.objects,
+            object_accuracy: t.table_accuracy(),
+            position_error: t.position_error(),
+        }
+    }
 }

@@ -31,7 +31,9 @@ pub use household::{
 pub use kitchen::{KitchenFigures, KitchenReport, KitchenTableFigures, evaluate_kitchen};
 pub(crate) use matching::assign_min;
 pub use matching::{IdleSlots, ObjectScore, correct_one_to_one, idle_slot_ids, idle_slots, score};
-pub use vector::{EpisodeMean, VectorErrors, VectorFigures, VectorReport, VectorRow, VectorScore, evaluate_vector, vector_score};
+pub use vector::{
+    EpisodeMean, VectorErrors, VectorFigures, VectorReport, VectorRow, VectorScore, evaluate_vector, vector_score,
+};
 
 /// The position error charged for a wrong table: half the 0.3 table.
 pub const WRONG_TABLE_PENALTY: f64 = 0.15;

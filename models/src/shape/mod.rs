@@ -165,7 +165,13 @@ impl ShapeHead {
         let clouds = clouds.ok_or_else(|| {
             crate::Error::Unsupported("this shape head reads the slots' cloud memory, which only OBM-Net keeps".into())
         })?;
-        ensure!(clouds.len() == features.len(), Invalid, "{} cloud memories for {} slots", clouds.len(), features.len());
+        ensure!(
+            clouds.len() == features.len(),
+            Invalid,
+            "{} cloud memories for {} slots",
+            clouds.len(),
+            features.len()
+        );
         Ok(features.iter().zip(clouds).map(|(f, c)| [f.as_slice(), c.as_slice()].concat()).collect())
     }
 
@@ -358,10 +364,8 @@ pub fn load(weights: &Path, device: &Device) -> crate::Result<(ShapeHead, Checkp
         weights.display(),
         meta.model
     );
-    let config: ShapeHeadConfig =
-        serde_json::from_value(meta.config.clone()).map_err(|e| {
-            crate::Error::Checkpoint(format!("the shape head's architecture is unreadable: {e}"))
-        })?;
+    let config: ShapeHeadConfig = serde_json::from_value(meta.config.clone())
+        .map_err(|e| crate::Error::Checkpoint(format!("the shape head's architecture is unreadable: {e}")))?;
     let mut varmap = VarMap::new();
     let head = ShapeHead::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
     varmap.load(weights).on_file("load weights from", weights)?;

@@ -22,8 +22,8 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
-use crate::error::{OnFile, Result, ensure, fail};
 use crate::Error;
+use crate::error::{OnFile, Result, ensure, fail};
 use candle_core::{Device, Tensor};
 use obm_world::episode::Split;
 use obm_world::object::MeshId;
@@ -225,8 +225,7 @@ fn resume_from(
     let (held_head, meta) = super::load(weights, &Device::Cpu).map_err(|e| cannot(&e))?;
     let training = &meta.training;
     let command = training["command"].as_str().unwrap_or("?").to_owned();
-    let held: ShapeTrainConfig =
-        serde_json::from_value(training["train_config"].clone()).map_err(|e| cannot(&e))?;
+    let held: ShapeTrainConfig = serde_json::from_value(training["train_config"].clone()).map_err(|e| cannot(&e))?;
     let held_filter = training["filter_weights"].as_str().unwrap_or("?");
     let filter_name = filter_weights.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
     ensure!(
@@ -263,10 +262,9 @@ fn resume_from(
         "{} has already trained for {iteration} iterations: pass a larger --iterations to train it further",
         weights.display()
     );
-    let rng_word_pos = training["rng_word_pos"]
-        .as_str()
-        .and_then(|s| s.parse().ok())
-        .ok_or_else(|| Error::Checkpoint(format!("{} was written before train-shape could resume", weights.display())))?;
+    let rng_word_pos = training["rng_word_pos"].as_str().and_then(|s| s.parse().ok()).ok_or_else(|| {
+        Error::Checkpoint(format!("{} was written before train-shape could resume", weights.display()))
+    })?;
     varmap.load(weights).map_err(|e| cannot(&e))?;
     let optimizer = checkpoint::optimizer_path(weights);
     opt.load(&optimizer).on_file("read the optimiser state", &optimizer)?;

@@ -80,8 +80,11 @@ pub(super) fn run(args: &EvalArgs) -> Result<()> {
         );
     }
     if let Some(path) = &args.json {
-        let runs: Vec<_> =
-            methods.iter().zip(&reports).map(|(method, r)| loaded.run(*method, r.figures()).task("kitchen").seed(args.seed)).collect();
+        let runs: Vec<_> = methods
+            .iter()
+            .zip(&reports)
+            .map(|(method, r)| loaded.run(*method, r.figures()).task("kitchen").seed(args.seed))
+            .collect();
         write_runs(path, &runs)?;
     }
     Ok(())
