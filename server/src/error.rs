@@ -76,6 +76,15 @@ impl ApiError {
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", format!("internal error: {err}"))
     }
 
+    /// 500: a stored session that the server could not rebuild on start (its log is kept).
+    pub fn unrestored(id: &str, why: &str) -> Self {
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "unrestored",
+            format!("session {id:?} is stored but could not be restored on start ({why}); its log is kept: DELETE it to drop it"),
+        )
+    }
+
     /// 503: the server is at its bound of queued model work; retry later.
     pub fn busy() -> Self {
         Self::new(StatusCode::SERVICE_UNAVAILABLE, "busy", "the server is at its bound of queued work; retry shortly")

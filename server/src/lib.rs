@@ -16,7 +16,7 @@ pub mod routes;
 pub mod session;
 pub mod store;
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::ops::Deref;
 use std::path::PathBuf;
@@ -101,6 +101,9 @@ pub struct Inner {
     pub metrics: metrics::Metrics,
     pub work: Arc<Semaphore>,
     sessions: RwLock<HashMap<String, SessionHandle>>,
+    /// Stored sessions that could not be rebuilt on start, with why: their logs stay in the database,
+    /// requests to them are answered `unrestored`, and deleting one removes its log.
+    unrestored: RwLock<BTreeMap<String, String>>,
     nets: Mutex<HashMap<(LearnedKind, Configuration), LearnedNet>>,
 }
 
@@ -128,6 +131,7 @@ impl AppState {
             store,
             metrics: metrics::Metrics::default(),
             sessions: RwLock::new(HashMap::new()),
+            unrestored: RwLock::new(BTreeMap::new()),
             nets: Mutex::new(HashMap::new()),
         }));
         for stored in app.store.sessions()? {
@@ -144,7 +148,10 @@ impl AppState {
                     app.sessions_mut().insert(stored.id, Arc::new(Mutex::new(Some(s))));
                 }
                 // One unreadable session must not keep the others down; its log stays in the database.
-                Err(e) => tracing::error!(session = %stored.id, "not restored (its log stays in the database): {e:#}"),
+                Err(e) => {
+                    tracing::error!(session = %stored.id, "not restored (its log stays in the database): {e}");
+                    app.unrestored.write().unwrap_or_else(|p| p.into_inner()).insert(stored.id, e.to_string());
+                }
             }
         }
         app.metrics.sessions.set(app.session_count() as i64);
@@ -157,7 +164,29 @@ impl AppState {
 
     pub fn session(&self, id: &str) -> Result<SessionHandle, ApiError> {
         let sessions = self.sessions.read().unwrap_or_else(|p| p.into_inner());
-        sessions.get(id).cloned().ok_or_else(|| ApiError::not_found(format!("session {id:?}")))
+        if let Some(handle) = sessions.get(id) {
+            return Ok(handle.clone());
+        }
+        match self.unrestored.read().unwrap_or_else(|p| p.into_inner()).get(id) {
+            Some(why) => Err(ApiError::unrestored(id, why)),
+            None => Err(ApiError::not_found(format!("session {id:?}"))),
+        }
+    }
+
+    /// The stored sessions that could not be rebuilt on start, and why.
+    pub fn unrestored(&self) -> BTreeMap<String, String> {
+        self.unrestored.read().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// Deletes the log of a session that could not be restored; false if `id` is not one.
+    pub fn delete_unrestored(&self, id: &str) -> Result<bool, ApiError> {
+        let mut unrestored = self.unrestored.write().unwrap_or_else(|p| p.into_inner());
+        if !unrestored.contains_key(id) {
+            return Ok(false);
+        }
+        self.store.delete_session(id).map_err(ApiError::internal)?;
+        unrestored.remove(id);
+        Ok(true)
     }
 
     pub fn session_count(&self) -> usize {

@@ -305,14 +305,27 @@ pub async fn get_recording(State(app): State<AppState>, Path(id): Path<String>) 
 
 /// `DELETE /v1/sessions/{id}`: forgets the session and its log; its recording file is finalised and kept.
 pub async fn delete_session(State(app): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+    let app2 = app.clone();
+    let unrestored_id = id.clone();
+    if tokio::task::spawn_blocking(move || app2.delete_unrestored(&unrestored_id)).await.map_err(ApiError::internal)?? {
+        return Ok(StatusCode::NO_CONTENT);
+    }
     let session: SessionHandle = app.session(&id)?;
     let app2 = app.clone();
     tokio::task::spawn_blocking(move || app2.delete(&id, &session)).await.map_err(ApiError::internal)??;
     Ok(StatusCode::NO_CONTENT)
 }
 
+/// `{"status": "ok", "sessions": n}`; "degraded", with `unrestored: [{id, error}]`, while stored
+/// sessions that could not be rebuilt on start remain.
 pub async fn healthz(State(app): State<AppState>) -> Json<Value> {
-    Json(json!({ "status": "ok", "sessions": app.session_count() }))
+    let unrestored: Vec<Value> =
+        app.unrestored().into_iter().map(|(id, error)| json!({ "id": id, "error": error })).collect();
+    if unrestored.is_empty() {
+        Json(json!({ "status": "ok", "sessions": app.session_count() }))
+    } else {
+        Json(json!({ "status": "degraded", "sessions": app.session_count(), "unrestored": unrestored }))
+    }
 }
 
 pub async fn metrics(State(app): State<AppState>) -> Response {

@@ -319,17 +319,21 @@ fn a_log_that_refuses_answers_internal_and_a_full_queue_busy_and_neither_changes
         let (url, body) = (format!("{base}/v1/sessions/{id}/observations"), serde_json::to_string(&obs[20]).unwrap());
         std::thread::spawn(move || call(&agent(), "POST", &url, Some(&body)))
     };
-    // While it waits it holds the one permit: any request that needs model work is refused at once.
-    // (Asked until the blocked request has taken the permit, with a deadline well inside the timeout.)
+    // It has stepped (the step phase is timed before the append) and waits on the lock, holding the
+    // one permit. Waited for on `/metrics`, which needs no permit: a request that needs one would
+    // race the blocked one for it.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(3);
-    let busy = loop {
-        let (status, v) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/objects?min_confidence=0"), None);
-        if status == 503 {
-            break v;
+    loop {
+        let response = a.get(&format!("{base}/metrics")).call().unwrap();
+        let text = response.into_body().read_to_string().unwrap();
+        if text.contains("obm_phase_duration_seconds_count{phase=\"step\"} 1") {
+            break;
         }
-        assert_eq!(status, 200, "{v}");
-        assert!(std::time::Instant::now() < deadline, "the blocked request never took the permit");
-    };
+        assert!(std::time::Instant::now() < deadline, "the blocked request never stepped:\n{text}");
+    }
+    // Now any request that needs model work is refused at once.
+    let (status, busy) = call(&a, "GET", &format!("{base}/v1/sessions/{id}/objects?min_confidence=0"), None);
+    assert_eq!(status, 503, "{busy}");
     assert_eq!(busy["error"]["code"], "busy", "{busy}");
     let (status, refused) = blocked.join().unwrap();
     assert_eq!((status, refused["error"]["code"].as_str()), (500, Some("internal")), "{refused}");
@@ -344,6 +348,49 @@ fn a_log_that_refuses_answers_internal_and_a_full_queue_busy_and_neither_changes
     let server = start(dir, None);
     assert_eq!(objects(&a, &server.url(), &id), before);
     assert_eq!(observe(&a, &server.url(), &id, &obs[20..21])[0].step, 20);
+    server.stop().unwrap();
+}
+
+/// A stored session whose log no longer parses does not keep the others down: they come back as
+/// they were, it is reported by `/healthz` and answered `unrestored` (its log kept) until deleted.
+#[test]
+fn a_corrupt_stored_session_is_reported_and_the_others_come_back() {
+    let tmp = scratch("corrupt");
+    let dir = tmp.path();
+    let a = agent();
+    let Twenty { server, ep, id, obs, before } = twenty_steps_in(dir, &a);
+    let broken = create(&a, &server.url(), &ep);
+    observe(&a, &server.url(), &broken, &obs[..5]);
+    server.stop().unwrap();
+    let db = rusqlite::Connection::open(dir.join("data/obm.sqlite3")).unwrap();
+    let changed =
+        db.execute("UPDATE observations SET obs = '{\"t\": ' WHERE session = ?1 AND seq = 3", [&broken]).unwrap();
+    assert_eq!(changed, 1);
+    drop(db);
+
+    let server = start(dir, None);
+    let base = server.url();
+    assert_eq!(objects(&a, &base, &id), before, "the intact session is as it was");
+    let (_, health) = call(&a, "GET", &format!("{base}/healthz"), None);
+    assert_eq!(health["status"], "degraded", "{health}");
+    assert_eq!(health["sessions"], 1, "{health}");
+    assert_eq!(health["unrestored"][0]["id"], broken.as_str(), "{health}");
+    assert!(health["unrestored"][0]["error"].as_str().unwrap().contains("does not parse"), "{health}");
+    for (method, url, body) in [
+        ("GET", format!("{base}/v1/sessions/{broken}/objects"), None),
+        ("POST", format!("{base}/v1/sessions/{broken}/observations"), Some(serde_json::to_string(&obs[5]).unwrap())),
+    ] {
+        let (status, v) = call(&a, method, &url, body.as_deref());
+        assert_eq!((status, v["error"]["code"].as_str()), (500, Some("unrestored")), "{method} {url}: {v}");
+    }
+    // The intact one goes on; deleting the broken one drops its log, and the server is healthy again.
+    assert_eq!(observe(&a, &base, &id, &obs[20..21])[0].step, 20);
+    assert_eq!(call(&a, "DELETE", &format!("{base}/v1/sessions/{broken}"), None).0, 204);
+    assert_eq!(call(&a, "GET", &format!("{base}/healthz"), None).1, json!({ "status": "ok", "sessions": 1 }));
+    assert_eq!(call(&a, "GET", &format!("{base}/v1/sessions/{broken}/objects"), None).0, 404);
+    server.stop().unwrap();
+    let server = start(dir, None);
+    assert_eq!(call(&a, "GET", &format!("{server_url}/healthz", server_url = server.url()), None).1["status"], "ok");
     server.stop().unwrap();
 }
 
