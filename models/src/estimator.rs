@@ -110,6 +110,14 @@ pub struct Step {
     pub relevance: f64,
 }
 
+impl Step {
+    /// The step of a method without attention (every hand-built one): the hypotheses, with every
+    /// observation taken in full.
+    pub fn unattended(hypotheses: Vec<Hypothesis>) -> Step {
+        Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 }
+    }
+}
+
 /// Why an estimator refused an observation, or a snapshot. The memory is unchanged after any of
 /// them: a caller may go on with the next observation.
 #[derive(Debug, thiserror::Error)]

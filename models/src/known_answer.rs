@@ -353,7 +353,7 @@ mod tests {
 
     impl Estimator for Fixed {
         fn observe(&mut self, _: &Observation) -> Result<Step, EstimatorError> {
-            Ok(Step { hypotheses: self.0.clone(), attention_raw: vec![], attention: vec![], relevance: 1.0 })
+            Ok(Step::unattended(self.0.clone()))
         }
 
         fn hypotheses(&self) -> &[Hypothesis] {

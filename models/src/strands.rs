@@ -135,7 +135,7 @@ impl Estimator for Strands {
             .collect();
         pad_slots(&mut hypotheses, self.slots, Some(&self.house));
         self.last = hypotheses.clone();
-        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
+        Ok(Step::unattended(hypotheses))
     }
 
     fn name(&self) -> &str {

@@ -198,7 +198,7 @@ impl Estimator for ConstantVelocityTracker {
             .collect();
         pad_slots(&mut hypotheses, self.slots, None);
         self.last = hypotheses.clone();
-        Ok(Step { hypotheses, attention_raw: vec![], attention: vec![], relevance: 1.0 })
+        Ok(Step::unattended(hypotheses))
     }
 
     fn name(&self) -> &str {

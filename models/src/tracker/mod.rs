@@ -262,7 +262,7 @@ impl Estimator for Tracker {
             self.update(&[m]);
         }
         self.last = self.current_hypotheses();
-        Ok(Step { hypotheses: self.last.clone(), attention_raw: vec![], attention: vec![], relevance: 1.0 })
+        Ok(Step::unattended(self.last.clone()))
     }
 
     fn name(&self) -> &str {
