@@ -81,7 +81,9 @@ impl ApiError {
         Self::new(
             StatusCode::INTERNAL_SERVER_ERROR,
             "unrestored",
-            format!("session {id:?} is stored but could not be restored on start ({why}); its log is kept: DELETE it to drop it"),
+            format!(
+                "session {id:?} is stored but could not be restored on start ({why}); its log is kept: DELETE it to drop it"
+            ),
         )
     }
 

@@ -307,7 +307,10 @@ pub async fn get_recording(State(app): State<AppState>, Path(id): Path<String>) 
 pub async fn delete_session(State(app): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
     let app2 = app.clone();
     let unrestored_id = id.clone();
-    if tokio::task::spawn_blocking(move || app2.delete_unrestored(&unrestored_id)).await.map_err(ApiError::internal)?? {
+    if tokio::task::spawn_blocking(move || app2.delete_unrestored(&unrestored_id))
+        .await
+        .map_err(ApiError::internal)??
+    {
         return Ok(StatusCode::NO_CONTENT);
     }
     let session: SessionHandle = app.session(&id)?;
