@@ -8,11 +8,10 @@ use obm_models::estimator::Step;
 use obm_models::learned::obm_net::build;
 use obm_models::learned::{ObmConfig, ObmEstimator};
 use obm_models::shape::SlotReadings;
-use obm_viewer::memory::{slot_position, slot_radius};
 use obm_viewer::recording::{self, Sinks};
 use obm_viewer::{MemoryRecorder, memory_layout};
 use obm_world::House;
-use obm_world::episode::Split;
+use obm_world::episode::{Split, TruthEntry};
 use obm_world::sim::{Configuration, HouseholdConfig, household};
 use rerun::external::re_log_encoding::RawRrdManifest;
 use rerun::{ChunkStore, ChunkStoreConfig, StoreKind};
@@ -110,23 +109,53 @@ fn a_recording_holds_every_step_of_the_memory_as_the_estimator_gave_it() {
     let pos = series::<rerun::components::Position3D>(store, "/world/slots", "Points3D:positions");
     let radii = series::<rerun::components::Radius>(store, "/world/slots", "Points3D:radii");
     assert_eq!((conf.len(), pos.len(), radii.len()), (steps.len(), steps.len(), steps.len()));
+    // Where a belief is drawn, computed here from the estimator's own numbers: on the table it gives
+    // the most probability, at its offset turned and moved by that table's pose, 3 cm up.
+    let on_table = |table: usize, offset: [f64; 2]| {
+        let t = house.tables.iter().find(|t| t.id as usize == table).expect("a table of the house");
+        let (sin, cos) = t.pose.yaw.sin_cos();
+        let [x, y] = [t.pose.x + cos * offset[0] - sin * offset[1], t.pose.y + sin * offset[0] + cos * offset[1]];
+        [x as f32, y as f32, (t.height + 0.03) as f32]
+    };
     for (t, step) in steps.iter().enumerate() {
         assert_eq!((conf[t].1.len(), pos[t].1.len(), radii[t].1.len()), (k, k, k), "one instance per slot");
         for (slot, h) in step.hypotheses.iter().enumerate() {
             assert_eq!(conf[t].1[slot].0.0, h.confidence, "slot {slot} step {t}");
-            let [x, y, z] = slot_position(&house, h).unwrap();
+            // The first of the most probable tables (an untrained model ties some).
+            let most = h.table_probs.iter().copied().fold(f64::MIN, f64::max);
+            let likeliest = h.table_probs.iter().position(|&p| p == most).unwrap();
+            let [x, y, z] = on_table(likeliest, h.offset);
             let p = pos[t].1[slot];
-            assert_eq!((p.x(), p.y(), p.z()), (x, y, z), "slot {slot} step {t}");
-            assert_eq!(radii[t].1[slot].0.0, slot_radius(h.confidence));
+            for (got, want) in [(p.x(), x), (p.y(), y), (p.z(), z)] {
+                assert!((got - want).abs() < 1e-5, "slot {slot} step {t}: drawn at {p:?}, belief at {:?}", [x, y, z]);
+            }
         }
+        // A marker's size grows with its slot's confidence.
+        let mut by_confidence: Vec<(f64, f32)> =
+            step.hypotheses.iter().zip(&radii[t].1).map(|(h, r)| (h.confidence, r.0.0)).collect();
+        by_confidence.sort_by(|a, b| a.0.total_cmp(&b.0));
+        assert!(by_confidence.windows(2).all(|w| w[0].1 <= w[1].1), "step {t}: {by_confidence:?}");
     }
+    // Each true object where the simulator put it.
     let truth = series::<rerun::components::Position3D>(store, "/world/truth", "Points3D:positions");
     let sim = household::generate(&HouseholdConfig::new(Configuration::A), Split::Test, 3, 0);
+    assert_eq!(truth.len(), sim.episode.steps.len());
     for (t, s) in sim.episode.steps.iter().enumerate() {
         assert_eq!(truth[t].1.len(), s.truth.len(), "every object seen so far at step {t}");
+        for (drawn, entry) in truth[t].1.iter().zip(&s.truth) {
+            let TruthEntry::Object { table, offset, .. } = entry else { panic!("a household object") };
+            let [x, y, z] = on_table(*table as usize, *offset);
+            assert!((drawn.x() - x).abs() < 1e-5 && (drawn.y() - y).abs() < 1e-5 && (drawn.z() - z).abs() < 1e-5);
+        }
     }
+    // The attention bars are the step's attention, slot by slot.
     let attention = series::<rerun::components::TensorData>(store, "/memory/attention", "BarChart:values");
     assert_eq!(attention.len(), steps.len());
+    for ((_, bars), step) in attention.iter().zip(&steps) {
+        let rerun::datatypes::TensorBuffer::F64(values) = &bars[0].0.buffer else { panic!("f64 bars") };
+        let values: Vec<f64> = values.iter().copied().collect();
+        assert_eq!(values, step.attention, "the drawn attention");
+    }
 }
 
 #[test]
