@@ -55,8 +55,8 @@ fn share(config: Configuration, method: &str, episode: &str) -> f64 {
 const LEARNED: [&str; 3] = ["obm", "lstm", "set-transformer"];
 const HAND_BUILT: [&str; 4] = ["strands", "ds-slam", "daf", "jpda"];
 
-/// Measured over 1,000 houses: every memory at least .94 on both (the lowest: the weights of C shipped
-/// before 2026-12-20, three tables).
+/// Measured over 1,000 houses: every memory at least .94 on both (the lowest: an earlier C checkpoint,
+/// three tables).
 #[test]
 fn every_shipped_memory_gets_a_repeated_sighting_and_three_tables_right() {
     for config in Configuration::ALL {

@@ -374,13 +374,9 @@ fn shipped_shape_head_a_keeps_its_grasps() {
 /// Measured .77 on this set (75 objects) with the shipped filter and head, the grasps planned on every
 /// reading of the head's grid, ranked by agreement across them and placed by the slot's class (plants
 /// low; the defaults); .79 planned on the threshold's reading and, where it offers none, the nearest
-/// level's (`--grasp-candidates nearest-with-grasps`), .71 on the threshold's alone (`threshold`, the
-/// planning before 2026-12-24), .72 so with the 64-wide head before it
-/// (`runs/shape-household-a-extra-6k`), and .55 with that head and every class placed by robustness
-/// (`--grasp-placement robust`, the ranking before 2026-12-21). The head before
-/// (`runs/shape-household-a-assoc05`) measured .53 here by robustness, the filter and head before
-/// those .52, .45 ranked on the head's threshold alone (`--grasp-levels none`). The floor is about
-/// 1.5 standard errors (.048 on 75 objects) below the figure; B's and C's floors are the ones the
+/// level's (`--grasp-candidates nearest-with-grasps`), .71 on the threshold's alone (`threshold`).
+/// Earlier heads and rankings scored .45-.72 here (lab/WEIGHTS-HISTORY.md). The floor is about 1.5
+/// standard errors (.048 on 75 objects) below the figure; B's and C's floors are the ones the
 /// threshold's reading alone fails.
 const GRASP_FLOOR_A: f64 = 0.70;
 
@@ -404,7 +400,7 @@ fn shipped_shape_head_b_keeps_its_grasps() {
 
 /// Measured .66 on this set (76 objects) with the shipped head, 128 wide, and the defaults, .61 nearest
 /// with grasps (`--grasp-candidates nearest-with-grasps`), and .47 on the threshold's reading alone
-/// (`--grasp-candidates threshold`, the planning before 2026-12-24), which fails the floor, two
+/// (`--grasp-candidates threshold`), which fails the floor, two
 /// standard errors (about .054 each) below. On the threshold alone: .53 here with the 64-wide head
 /// before it (`runs/shape-household-b-holding-extra-6k`;
 /// placed by class or by robustness alike: B has no plants), trained on the slots that hold the

@@ -1,6 +1,6 @@
 //! Grasp planning on one predicted occupancy grid (`grasp::plan_on_grid`, what `obm eval --task grasp`
 //! does per object): on the threshold's reading alone against every reading pooled (the threshold's
-//! and the four agreement levels', the default since 2026-12-24). The grid is a head-like one: a
+//! and the four agreement levels', the default). The grid is a head-like one: a
 //! 6 cm cylinder 7 cm tall whose occupancy falls off over a few millimetres around its surface.
 //! `RAYON_NUM_THREADS=1 cargo bench -p obm-models --bench grasp`.
 

@@ -89,12 +89,8 @@ impl Estimator for BatchClustering {
             .into_iter()
             .take(self.slots)
             .enumerate()
-            .map(|(slot, (mean, weight))| Hypothesis {
-                slot,
-                confidence: weight,
-                table_probs: vec![],
-                offset: [mean[0], mean.get(1).copied().unwrap_or(0.0)],
-                class_probs: vec![],
+            .map(|(slot, (mean, weight))| {
+                Hypothesis::point(slot, weight, [mean[0], mean.get(1).copied().unwrap_or(0.0)])
             })
             .collect();
         pad_slots(&mut hypotheses, self.slots, None);

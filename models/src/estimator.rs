@@ -35,6 +35,11 @@ impl Hypothesis {
         (!self.class_probs.is_empty()).then(|| ObjectClass::ALL[argmax(&self.class_probs)])
     }
 
+    /// A slot of a vector task (clustering, tracking): a point, no table or class.
+    pub fn point(slot: usize, confidence: f64, point: [f64; 2]) -> Self {
+        Hypothesis { slot, confidence, table_probs: vec![], offset: point, class_probs: vec![] }
+    }
+
     /// A slot that believes nothing: no confidence, every table of `house` equally likely (no table
     /// distribution at all without a house: vector tasks).
     pub fn unused(slot: usize, house: Option<&House>) -> Self {

@@ -188,13 +188,7 @@ impl Estimator for ConstantVelocityTracker {
             .iter()
             .zip(confidence)
             .enumerate()
-            .map(|(slot, (t, confidence))| Hypothesis {
-                slot,
-                confidence,
-                table_probs: vec![],
-                offset: [t.axes[0].mean[0], t.axes[1].mean[0]],
-                class_probs: vec![],
-            })
+            .map(|(slot, (t, confidence))| Hypothesis::point(slot, confidence, [t.axes[0].mean[0], t.axes[1].mean[0]]))
             .collect();
         pad_slots(&mut hypotheses, self.slots, None);
         self.last = hypotheses.clone();
