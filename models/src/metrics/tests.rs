@@ -237,6 +237,13 @@ fn one_to_one_matching_gives_each_slot_one_object_at_most() {
     let idle = idle_slots(&twins, &apart);
     assert_eq!(idle, IdleSlots { used: 2, idle: 1, beside_matched: 1 });
     assert_eq!(idle_slot_ids(&twins, &apart), vec![1], "the less confident twin");
+    // Slot ids, not positions: slots 4 and 7 on object 3's table. Each object takes its cheapest slot,
+    // slot 7 for both (object 9's table is neither's, and slot 7 is nearer), so slot 4 is idle; with
+    // slot 4 on object 9's table, none is.
+    let renumbered = vec![hyp(4, 0.4, 2, [0.03, 0.0]), hyp(7, 0.6, 2, [0.0, 0.0])];
+    assert_eq!(idle_slot_ids(&renumbered, &apart), vec![4]);
+    let each_its_own = vec![hyp(4, 0.4, 5, [0.0, 0.0]), hyp(7, 0.6, 2, [0.0, 0.0])];
+    assert_eq!(idle_slot_ids(&each_its_own, &apart), Vec::<usize>::new());
 }
 
 #[test]
@@ -294,4 +301,16 @@ fn the_assignment_is_the_optimum_where_greedy_is_not() {
     let (total, columns) = assign_min(3, 1, |i, _| [1.0, 1.0, 0.5][i]);
     assert!((total - 0.5).abs() < 1e-9, "{total}");
     assert_eq!(columns, [None, None, Some(0)]);
+}
+
+/// Both offsets away from the table's centre, so that a sign flipped in a difference shows: slot at
+/// (5, 2) cm, object at (2, 6) cm: differences 3 and -4 cm, distance 5 cm, per axis (3 + 4) / 2 = 3.5 cm.
+#[test]
+fn the_position_errors_measure_the_difference_of_two_offsets() {
+    assert!((offset_distance([0.05, 0.02], [0.02, 0.06]) - 0.05).abs() < 1e-12);
+    assert!((per_axis_error([0.05, 0.02], [0.02, 0.06]) - 0.035).abs() < 1e-12);
+    let s = score(&[hyp(0, 1.0, 2, [0.05, 0.02])], &[truth(3, 2, [0.02, 0.06])]);
+    assert_eq!(s.len(), 1);
+    assert!((s[0].position_error - 0.05).abs() < 1e-12, "{s:?}");
+    assert!((s[0].position_error_per_axis - 0.035).abs() < 1e-12, "{s:?}");
 }
