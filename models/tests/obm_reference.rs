@@ -136,8 +136,24 @@ fn reference_step(
             x
         })
         .collect();
-    // 2. Attention and top-M suppression.
-    let logits: Vec<f64> = inputs.iter().map(|x| w.mlp2("attend", x, false)[0]).collect();
+    // 2. Attention and top-M suppression. With the geometric term, each logit also gets a learnt
+    // linear function of how well the slot's belief before the update explains the detection: the
+    // log-probability of its table (at least -10), the offset distance in units of 2 cm, its square.
+    let mut logits: Vec<f64> = inputs.iter().map(|x| w.mlp2("attend", x, false)[0]).collect();
+    if c.attend_geometry {
+        const GEOMETRY_SCALE: f64 = 0.02;
+        for (logit, slot) in logits.iter_mut().zip(s) {
+            let y = w.mlp2("decoder", slot, false);
+            let table_logits = &y[..dims.tables];
+            let max = table_logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let log_total = max + table_logits.iter().map(|v| (v - max).exp()).sum::<f64>().ln();
+            let fit: f64 = table_logits.iter().zip(&f.table).map(|(l, &t)| (l - log_total) * f64::from(t)).sum();
+            let (dx, dy) =
+                (y[dims.tables] / SCALE - f64::from(f.offset[0]), y[dims.tables + 1] / SCALE - f64::from(f.offset[1]));
+            let distance = (dx * dx + dy * dy + 1e-8).sqrt() / GEOMETRY_SCALE;
+            *logit += w.dense("attend_geometry", &[fit.clamp(-10.0, 0.0), distance, distance * distance])[0];
+        }
+    }
     let attention_raw = softmax(&logits);
     let mut sorted = attention_raw.clone();
     sorted.sort_by(|a, b| b.total_cmp(a));
@@ -239,4 +255,9 @@ fn obm_net_steps_as_an_independent_implementation_of_the_spec() {
 #[test]
 fn the_bounded_update_steps_as_the_reference_too() {
     check_against_the_reference(ObmConfig { bounded_update: true, ..ObmConfig::default() }, 4);
+}
+
+#[test]
+fn the_geometric_attention_term_steps_as_the_reference_too() {
+    check_against_the_reference(ObmConfig { attend_geometry: true, ..ObmConfig::default() }, 5);
 }
