@@ -39,6 +39,8 @@ fn tiny_net() -> ObmNet {
         attend_geometry: false,
     };
     let (net, varmap) = build(config, 7, &Device::Cpu).unwrap();
+    // The model reports the architecture it was built with (what the estimator sizes its inputs by).
+    assert_eq!((net.config(), net.dims()), (&config, config.dims));
     let data = varmap.data().lock().unwrap();
     for (name, var) in data.iter() {
         if !name.starts_with("encoder") {
@@ -104,6 +106,9 @@ fn two_steps_of_a_hand_set_obm_net_give_the_numbers_worked_out_by_hand() {
     // s'_1 = [0, 0] (no attention); s'_2 = [2, 0] + 0.548294 * [-1.6, 0.2].
     let updated = [0.878976360, 0.040341213, 0.0, 0.0, 1.122729706, 0.109658787];
     assert_close("step 1 updated slots (their features)", &row(&out.slot_features), &updated);
+    // A slot's feature is its state (2 wide; a vector task decodes no classes to add to it), and the
+    // model says so to the shape head it would feed.
+    assert_eq!((out.slot_features.dims(), net.slot_feature_dim()), (&[1, 3, 2][..], 2));
     assert_close("step 1 decoded positions", &row(&out.offset), &updated);
     // n' = 0.01 + a = [0.278941, 0.01, 0.741059], summing to 1.03.
     assert_close("step 1 counts", &row(&after.n), &[0.278941421, 0.01, 0.741058579]);
