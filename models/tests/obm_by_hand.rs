@@ -152,3 +152,27 @@ fn an_invalid_observation_leaves_slots_and_counts_as_they_were_before_the_transi
     assert_close("confidence after an empty look", &row(&out.confidence), &[1. / 3., 1. / 3., 1. / 3.]);
     assert_close("transition after an empty look", &row(&after.s), &[0.5, 0., 0., 0., 1., 0.]);
 }
+
+#[test]
+fn a_household_slot_feature_is_its_state_then_its_class_distribution() {
+    // The shipped household architecture (48-wide slots, seven classes) on any encoding.
+    let config = ObmConfig::default();
+    let (net, _) = build(config, 3, &Device::Cpu).unwrap();
+    let obs = EncodedStep {
+        e: Tensor::ones((1, config.hidden), DType::F32, &Device::Cpu).unwrap(),
+        valid: Tensor::ones((1, 1), DType::F32, &Device::Cpu).unwrap(),
+        place: None,
+    };
+    let (_, out) = net.step(&net.initial_state(1).unwrap(), &obs, None).unwrap();
+    let (d, classes) = (config.slot_dim, config.dims.classes);
+    assert_eq!(net.slot_feature_dim(), d + classes);
+    assert_eq!(out.slot_features.dims(), &[1, config.slots, d + classes]);
+    let features = out.slot_features.get(0).unwrap().to_dtype(DType::F64).unwrap().to_vec2::<f64>().unwrap();
+    let class_logits = out.class_logits.get(0).unwrap().to_dtype(DType::F64).unwrap().to_vec2::<f64>().unwrap();
+    for (feature, logits) in features.iter().zip(&class_logits) {
+        // The last seven numbers are the softmax of the slot's class logits.
+        let total: f64 = logits.iter().map(|l| l.exp()).sum();
+        let softmax: Vec<f64> = logits.iter().map(|l| l.exp() / total).collect();
+        assert_close("the class part of a slot feature", &feature[d..], &softmax);
+    }
+}
