@@ -176,3 +176,19 @@ fn a_household_slot_feature_is_its_state_then_its_class_distribution() {
         assert_close("the class part of a slot feature", &feature[d..], &softmax);
     }
 }
+
+#[test]
+fn training_noise_is_added_to_the_attention_logits() {
+    // Gumbel noise g = [0, 2, 0] on step 1's logits [1.990099, 0.990099, 2.990099]: slot 1 ties slot
+    // 2, and the softmax is [e^-1, 1, 1] / (e^-1 + 2) = [0.155362, 0.422319, 0.422319].
+    let net = tiny_net();
+    let obs = EncodedStep {
+        e: Tensor::new(&[[0.4f32, 0.2]], &Device::Cpu).unwrap(),
+        valid: Tensor::ones((1, 1), DType::F32, &Device::Cpu).unwrap(),
+        place: None,
+    };
+    let noise = Tensor::new(&[[0f32, 2.0, 0.0]], &Device::Cpu).unwrap();
+    let (_, out) = net.step(&net.initial_state(1).unwrap(), &obs, Some(&noise)).unwrap();
+    let raw = row(out.attention_raw.as_ref().unwrap());
+    assert_close("attention with noise", &raw, &[0.155362403, 0.422318798, 0.422318798]);
+}
