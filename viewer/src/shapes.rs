@@ -41,7 +41,9 @@ impl SlotMeshes {
                     rec.log(root_path(&format!("world/slots/{slot}/mesh")), &rerun::Clear::recursive())?;
                 }
                 ShapeChange::Place { slot, table, offset } => {
-                    let table = &house.tables[table as usize];
+                    // By id, not position (a served house's ids need not be 0..n); a slot that
+                    // believes in a table the house lacks keeps its mesh where it was.
+                    let Some(table) = house.table(table) else { continue };
                     let origin = table.to_world([offset[0], offset[1], 0.0]).map(|v| v as f32);
                     let turn = rerun::RotationAxisAngle::new(
                         [0.0, 0.0, 1.0],
