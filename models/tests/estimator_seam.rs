@@ -75,6 +75,9 @@ fn a_snapshot_of_another_shape_is_refused_and_changes_nothing() {
     let mut short = before.clone();
     short.s.pop();
     assert!(matches!(memory.restore(&short), Err(EstimatorError::Snapshot(_))));
+    let mut counts = before.clone();
+    counts.n.push(0.5);
+    assert!(matches!(memory.restore(&counts), Err(EstimatorError::Snapshot(_))));
     let mut wrong_clouds = before.clone();
     wrong_clouds.clouds = vec![0.5; 7];
     assert!(matches!(memory.restore(&wrong_clouds), Err(EstimatorError::Snapshot(_))));
