@@ -156,6 +156,8 @@ fn grid_scores_count_voxels_and_overlap() {
     // A lower threshold counts the 0.2 voxel as occupied.
     assert_eq!(grid_scores(&[0.9, 0.2, 0.7, 0.1], &truth, 0.15), (0.75, 2.0 / 3.0));
     assert_eq!(grid_scores(&[0.0; 4], &[false; 4], 0.5), (1.0, 1.0), "two empty grids agree");
+    // A voxel exactly at the threshold is occupied.
+    assert_eq!(grid_scores(&[0.5, 0.0], &[true, false], 0.5), (1.0, 1.0));
 }
 
 #[test]
@@ -449,6 +451,7 @@ fn the_shape_report_does_not_depend_on_the_thread_count() {
     let (one, one_progress) = on_threads(1);
     let (three, three_progress) = on_threads(3);
     assert!(one.last().objects > 0);
+    assert_eq!(one.episodes, 5, "the report counts the episodes it scored");
     assert_eq!(one, three, "the same sums, in the same order");
     assert_eq!(one_progress, vec![5]);
     assert_eq!(three_progress, vec![2, 4, 5]);
