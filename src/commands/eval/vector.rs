@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use obm_models::batch_clustering::{BatchClustering, BatchKind};
 use obm_models::learned::{LearnedKind, LearnedNet, TrainTask, Validation};
-use obm_models::metrics::{VectorReport, evaluate_vector};
+use obm_models::metrics::{ByStep, VectorReport, evaluate_vector};
 use obm_models::tracker::Association;
 use obm_models::tracker::constant_velocity::ConstantVelocityTracker;
 use obm_world::episode::{Episode, Split};
@@ -121,18 +121,17 @@ pub(super) fn run(args: &EvalArgs, task: TrainTask) -> Result<()> {
         "| method | error {header} | matched error {header} | matched MSE {header} | s.e. of error {header} | s.e. of matched MSE {header} |"
     );
     println!("|---|---|---|---|---|---|");
+    // The figures the JSON holds, by observation count (ascending, as the header).
+    let col = |by_step: &ByStep| by_step.values().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" ");
     for (method, report) in methods.iter().zip(&reports) {
-        let col = |measure: &dyn Fn(usize) -> Option<(f64, f64, f64)>, pick: fn((f64, f64, f64)) -> f64| {
-            steps.iter().map(|&s| format!("{:.3}", pick(measure(s).unwrap_or_default()))).collect::<Vec<_>>().join(" ")
-        };
-        let (mean, se) = (|s| report.errors(s), |s| report.standard_errors(s));
+        let f = report.figures(&steps);
         println!(
             "| {method} | {} | {} | {} | {} | {} |",
-            col(&mean, |e| e.0),
-            col(&mean, |e| e.1),
-            col(&mean, |e| e.2),
-            col(&se, |e| e.0),
-            col(&se, |e| e.2)
+            col(&f.error),
+            col(&f.matched_error),
+            col(&f.matched_mse),
+            col(&f.standard_error.error),
+            col(&f.standard_error.matched_mse)
         );
     }
     if let Some(path) = &args.json {
