@@ -179,7 +179,7 @@ impl AppState {
     }
 
     /// Deletes the log of a session that could not be restored; false if `id` is not one.
-    pub fn delete_unrestored(&self, id: &str) -> Result<bool, ApiError> {
+    fn delete_unrestored(&self, id: &str) -> Result<bool, ApiError> {
         let mut unrestored = self.unrestored.write().unwrap_or_else(|p| p.into_inner());
         if !unrestored.contains_key(id) {
             return Ok(false);
@@ -216,7 +216,7 @@ impl AppState {
                 ),
             ));
         }
-        let net = LearnedNet::load(kind, &path).map_err(|e| ApiError::internal(format!("{e:#}")))?;
+        let net = LearnedNet::load(kind, &path).map_err(ApiError::internal)?;
         nets.insert((kind, config), net.clone());
         Ok(net)
     }
@@ -243,8 +243,13 @@ impl AppState {
         Ok((id, handle))
     }
 
-    /// Deletes a session and its log; its recording is finalised.
-    pub fn delete(&self, id: &str, handle: &SessionHandle) -> Result<(), ApiError> {
+    /// Deletes a session and its log; its recording is finalised. Of a stored session that could not
+    /// be restored, only the log is there to delete.
+    pub fn delete(&self, id: &str) -> Result<(), ApiError> {
+        if self.delete_unrestored(id)? {
+            return Ok(());
+        }
+        let handle = self.session(id)?;
         let mut guard = handle.lock().unwrap_or_else(|p| p.into_inner());
         let session = guard.take().ok_or_else(|| ApiError::not_found(format!("session {id:?}")))?;
         self.store.delete_session(id).map_err(ApiError::internal)?;

@@ -14,10 +14,10 @@ use obm_world::{House, ObjectClass, Observation};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
+use crate::AppState;
 use crate::error::ApiError;
 use crate::metrics::Phase;
 use crate::session::{Session, SessionSpec};
-use crate::{AppState, SessionHandle};
 
 /// `POST /v1/sessions` body; every field optional, so `-d '{}'` works.
 #[derive(Debug, Default, Deserialize)]
@@ -305,17 +305,7 @@ pub async fn get_recording(State(app): State<AppState>, Path(id): Path<String>) 
 
 /// `DELETE /v1/sessions/{id}`: forgets the session and its log; its recording file is finalised and kept.
 pub async fn delete_session(State(app): State<AppState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
-    let app2 = app.clone();
-    let unrestored_id = id.clone();
-    if tokio::task::spawn_blocking(move || app2.delete_unrestored(&unrestored_id))
-        .await
-        .map_err(ApiError::internal)??
-    {
-        return Ok(StatusCode::NO_CONTENT);
-    }
-    let session: SessionHandle = app.session(&id)?;
-    let app2 = app.clone();
-    tokio::task::spawn_blocking(move || app2.delete(&id, &session)).await.map_err(ApiError::internal)??;
+    tokio::task::spawn_blocking(move || app.delete(&id)).await.map_err(ApiError::internal)??;
     Ok(StatusCode::NO_CONTENT)
 }
 
